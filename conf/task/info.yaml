@@ -1,0 +1,2 @@
+# List the installed backends (with availability), hands, materials and objects
+name: info

@@ -1,0 +1,5 @@
+"""``python -m gkb`` is the ``gkb`` command."""
+
+from gkb.app import main
+
+main()

@@ -1,0 +1,26 @@
+"""Hand poses along approach directions, relative to an object (frame O)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gkb.errors import ConfigError
+from gkb.transforms import axis_angle, look_at, make_pose
+
+
+def standoff_pose(vertices_O: np.ndarray, approach_O, clearance: float, roll: float = 0.0,
+                  through_O=None) -> np.ndarray:
+    """``X_OH``: the palm facing along ``approach_O``, on the line through ``through_O`` (default:
+    the vertices' bounding-box centre) along the approach, ``clearance`` before the object's
+    first point along it; ``roll`` turns the hand about the approach."""
+    a = np.asarray(approach_O, dtype=float).reshape(3)
+    n = np.linalg.norm(a)
+    if not np.isfinite(n) or n < 1e-9:
+        raise ConfigError(f"approach must be a non-zero direction, got {a.tolist()}")
+    a = a / n
+    v = np.asarray(vertices_O, dtype=float)
+    c = 0.5 * (v.min(axis=0) + v.max(axis=0)) if through_O is None else np.asarray(through_O, float)
+    # the object's extent towards the hand, measured from c against the approach
+    reach = float(np.max((v - c) @ (-a)))
+    R = look_at(a) @ axis_angle([0.0, 0.0, 1.0], roll)
+    return make_pose(R, c - a * (reach + clearance))

@@ -1,0 +1,129 @@
+"""Closing the hand kinematically, as GraspIt!'s autoGrasp does, over a backend's distances.
+
+The joints are set directly (no dynamics): every finger advances by conservative
+advancement, i.e. by its links' signed distance to the scene divided by the fastest speed
+any point of its moving links has per radian of joint motion, so a link can never jump
+through the object. A finger whose distal link comes within ``tolerance`` stops and holds
+(the worm drive is not back-drivable); when its proximal link stops first, the distal joint
+breaks away and keeps closing alone (the Barrett TorqueSwitch). Joint limits stop a joint
+too. The spread does not move while closing.
+
+Against a dynamic close with the object held fixed this gives the same grasp (proximal
+angles within 0.5 deg, the same links touching) in well under a millisecond a grasp in the
+fast engines, and it is the same algorithm on every backend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gkb.grasp import GraspOutcome
+from gkb.sim import CloseSettings, Simulator
+
+_COUPLED, _DISTAL, _STOPPED = 0, 1, 2
+_DISTMAX = 0.05  # distances beyond 5 cm are not needed exactly
+
+
+class _FingerState:
+    __slots__ = ("finger", "ip", "id", "mode", "v_prox", "v_coupled", "v_distal", "prox_links", "dist_links",
+                 "hi_p", "hi_d", "q0_d")
+
+    def __init__(self, hand, finger):
+        self.finger = finger
+        self.ip = hand.joint_index(finger.proximal_joint)
+        self.id = hand.joint_index(finger.distal_joint)
+        self.prox_links = list(finger.proximal_links)
+        self.dist_links = list(finger.distal_links)
+        dj = hand.joint(finger.distal_joint)
+        r_p = max(hand.origin_reach(l) for l in self.prox_links)
+        r_d = max(hand.origin_reach(l) for l in self.dist_links)
+        l_pd = float(np.linalg.norm(dj.X_PJ[:3, 3]))
+        # speeds (m/rad of the driving joint) bounding every point of the moving links
+        self.v_prox = r_p
+        self.v_coupled = l_pd + r_d + finger.coupling * r_d
+        self.v_distal = r_d
+        self.hi_p = hand.joint(finger.proximal_joint).upper
+        self.hi_d = dj.upper
+        self.mode = _COUPLED
+
+
+def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings: CloseSettings | None = None
+               ) -> GraspOutcome:
+    """Close the open hand at ``X_WH`` and ``spread`` until every finger stalls."""
+    s = settings or CloseSettings()
+    hand = sim.hand
+    q = hand.open_configuration(spread)
+    forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(hand.fingers),)).copy()
+    sim.set_hand(X_WH, q)
+    d_all = sim.link_distances(hand.link_names, distmax=s.start_penetration)
+    if np.min(d_all) < -s.start_penetration:
+        worst = hand.link_names[int(np.argmin(d_all))]
+        return GraspOutcome(X_WH, spread, q, failed=True,
+                            reason=f"hand starts in penetration ({-np.min(d_all) * 1e3:.1f} mm at {worst})")
+    fingers = [_FingerState(hand, f) for f in hand.fingers]
+    for f in fingers:
+        f.q0_d = q[f.id]
+    stopped: list[str] = []
+    it = 0
+    while it < s.max_iterations:
+        active = [f for f in fingers if f.mode != _STOPPED]
+        if not active:
+            break
+        it += 1
+        query: list[str] = []
+        for f in active:
+            query += f.dist_links if f.mode == _DISTAL else f.prox_links + f.dist_links
+        d = dict(zip(query, sim.link_distances(query, distmax=_DISTMAX)))
+        for f in active:
+            dd = min(d[l] for l in f.dist_links)
+            if dd < s.tolerance or (f.mode == _DISTAL and q[f.id] >= f.hi_d - 1e-9):
+                f.mode = _STOPPED
+                stopped += f.dist_links
+                continue
+            if f.mode == _COUPLED:
+                dp = min(d[l] for l in f.prox_links)
+                if dp < s.tolerance or q[f.ip] >= f.hi_p - 1e-9:
+                    f.mode = _DISTAL  # breakaway: the distal joint keeps closing alone
+                    stopped += f.prox_links
+            if f.mode == _COUPLED:
+                step = min(min(dp, _DISTMAX) / f.v_prox, min(dd, _DISTMAX) / f.v_coupled)
+                step = min(step, f.hi_p - q[f.ip])
+                q[f.ip] += step
+                q[f.id] = min(f.q0_d + f.finger.coupling * q[f.ip], f.hi_d)
+            else:
+                step = min(min(dd, _DISTMAX) / f.v_distal, f.hi_d - q[f.id])
+                q[f.id] += step
+        sim.set_hand(X_WH, q)
+    return finish_grasp(sim, X_WH, spread, q, forces, s, iterations=it, stopped=stopped)
+
+
+def finish_grasp(sim: Simulator, X_WH, spread, q, forces, settings: CloseSettings, iterations=0, stopped=()
+                 ) -> GraspOutcome:
+    """Read the contacts at the closed hand and score them (shared by every way of closing)."""
+    from gkb.quality import ferrari_canny, gws_volume
+
+    hand = sim.hand
+    contacts = sim.contacts(settings.contact_margin)
+    finger_of = {}
+    for k, f in enumerate(hand.fingers):
+        for l in f.proximal_links + f.distal_links:
+            finger_of[l] = k
+    counts = np.zeros(len(hand.fingers))
+    for c in contacts:
+        if c.link in finger_of:
+            counts[finger_of[c.link]] += 1
+    for c in contacts:
+        k = finger_of.get(c.link)
+        c.force = float(forces[k] / counts[k]) if k is not None else 0.0
+    out = GraspOutcome(np.array(X_WH, dtype=float), float(spread), q.copy(), contacts, iterations=iterations,
+                       stopped_links=list(stopped))
+    obj = sim.obj
+    if contacts and obj is not None:
+        pts = np.array([c.point for c in contacts])
+        nrm = np.array([c.normal for c in contacts])
+        mu = np.array([c.mu for c in contacts])
+        com_W = sim.X_WO[:3, :3] @ np.asarray(obj.com) + sim.X_WO[:3, 3]
+        out.epsilon = float(ferrari_canny(pts, nrm, mu, com_W, obj.max_radius))
+        if out.epsilon > 0.0:
+            out.volume = float(gws_volume(pts, nrm, mu, com_W, obj.max_radius))
+    return out

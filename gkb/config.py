@@ -1,0 +1,58 @@
+"""The structured config of the ``gkb`` app (the schema Hydra validates ``conf/`` against),
+and the checks of values that types alone cannot catch."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from gkb.catalog import ObjectSpec
+from gkb.errors import ConfigError
+from gkb.hold import HoldConfig
+
+
+@dataclass
+class HandConfig:
+    name: str = "barrett"
+
+
+@dataclass
+class GkbSchema:
+    default_sim: str = "pybullet"
+    seed: int = 0
+    cache_dir: Optional[str] = None
+    hand: HandConfig = field(default_factory=HandConfig)
+    object: ObjectSpec = field(default_factory=ObjectSpec)
+    hold: HoldConfig = field(default_factory=HoldConfig)
+    task: Any = None
+    sim: Any = None
+
+
+def register_schema() -> None:
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="gkb_schema", node=GkbSchema)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def validate(cfg) -> None:
+    """One-line :class:`ConfigError` for the first invalid value, before anything runs."""
+    from gkb.materials import get_material
+
+    obj = cfg.object
+    if obj.weight is not None and not (_finite(obj.weight) and obj.weight > 0):
+        raise ConfigError(f"object.weight must be a number > 0 kg, got {obj.weight}")
+    if not (_finite(obj.scale) and obj.scale > 0):
+        raise ConfigError(f"object.scale must be a number > 0, got {obj.scale}")
+    get_material(obj.material)
+    HoldConfig(**dict(cfg.hold)).validate()
+    task = cfg.task or {}
+    for key in ("force", "clearance"):
+        if key in task and not (_finite(task[key]) and task[key] >= 0):
+            raise ConfigError(f"task.{key} must be a number >= 0, got {task[key]}")
+    if "force" in task and task["force"] <= 0:
+        raise ConfigError(f"task.force must be > 0 N, got {task['force']}")

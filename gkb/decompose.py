@@ -1,0 +1,654 @@
+"""Convex decomposition of object meshes with CoACD, and a disk cache of the result.
+
+The physics engines collide convex pieces, not arbitrary meshes, so every
+:class:`~gkb.objects.GraspObject` carries a list of convex pieces in its object frame.
+:func:`decompose` makes them with CoACD (approximate convex decomposition by collision-aware
+concavity and tree search) and keeps the result on disk, one ``.npz`` file per mesh and
+settings, so a mesh is decomposed once per machine.
+
+What was measured on this project's 2-core machine (see ``benchmarks/README.md``):
+
+* pybullet_data's ``objects/mug.obj`` is not closed: it has two open 12-edge boundary loops
+  where the handle meets the body. CoACD's default ``preprocess_mode='auto'`` then remeshes
+  it (manifold preprocessing) into about 99,000 triangles and takes about 47 s.
+* :func:`repair_mesh` closes such loops with triangle fans from each loop's centroid; the
+  closed mesh is manifold, so CoACD can run with ``preprocess_mode='off'`` and the fast
+  :class:`CoacdParams` below: the mug takes about 2 s, in about 29 pieces with under 10 %
+  excess volume, and the cup's cavity and the handle's hole stay empty.
+* CoACD's documentation warns that ``preprocess_mode='off'`` may crash on non-manifold
+  input, so :func:`decompose` checks :func:`is_manifold` after repair and falls back to
+  ``preprocess_mode='on'`` (at ``preprocess_resolution``, 30 by default) when an edge is
+  still shared by more than two faces (pybullet_data's ``objects/mug_col.obj``, for one).
+* ``max_convex_hull=8``, ``threshold=0.2`` and CoACD's own ``decimate`` were tried and
+  rejected: they fill the mug's cavity or the handle's hole, or drop volume.
+
+CoACD is imported only inside the functions that run it, so the rest of gkb imports without
+it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import inspect
+import json
+import logging
+import os
+import tempfile
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from gkb.errors import DecompositionError, MeshError
+
+__all__ = [
+    "CoacdParams",
+    "cache_key",
+    "coacd_version",
+    "coverage",
+    "decompose",
+    "default_cache_dir",
+    "inside_pieces",
+    "is_convex",
+    "is_manifold",
+    "repair_mesh",
+    "simplify_hull",
+    "surface_error",
+    "winding_number",
+]
+
+log = logging.getLogger(__name__)
+
+#: Relative tolerance on ``hull volume - mesh volume`` under which a mesh counts as convex.
+CONVEX_RTOL = 1e-6
+
+#: Version of the cache file layout; part of every cache key.
+_CACHE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class CoacdParams:
+    """Settings passed to ``coacd.run_coacd``.
+
+    The defaults are the fast settings measured on this project's machine for hand-sized
+    objects (the mug in about 2 s instead of about 47 s with CoACD's defaults), not CoACD's
+    own defaults (``threshold=0.05, preprocess_mode='auto', preprocess_resolution=50,
+    mcts_nodes=20, mcts_iterations=150, mcts_max_depth=3``).
+
+    Attributes:
+        threshold: concavity threshold in CoACD's normalised units (fraction of the
+            mesh's bounding box diagonal); lower means more, tighter pieces. 0.2 fills cavities.
+        mcts_iterations, mcts_max_depth, mcts_nodes: Monte-Carlo tree search budget for
+            each cut.
+        preprocess_mode: ``'off'``, ``'on'`` or ``'auto'``. ``'off'`` needs a manifold
+            mesh; :func:`decompose` switches to ``'on'`` by itself when the repaired mesh
+            is not manifold.
+        preprocess_resolution: voxel resolution of the manifold preprocessing when it runs.
+        max_convex_hull: upper bound on the number of pieces, -1 for none (8 drops detail).
+        resolution: sampling resolution of the concavity metric.
+        seed: random seed, for repeatable pieces.
+        pca: align the mesh with its principal axes before cutting.
+        merge: merge pieces afterwards while the concavity stays under ``threshold``.
+        decimate: CoACD's own simplification of each piece to ``max_ch_vertex`` vertices
+            (off: it was seen to drop volume; use :func:`simplify_hull` instead).
+        max_ch_vertex: vertex limit of a piece when ``decimate`` is on.
+        extrude, extrude_margin: extrude neighbouring pieces along their shared faces.
+        apx_mode: ``'ch'`` (convex hulls) or ``'box'`` (boxes).
+        real_metric: use the real (unnormalised) concavity metric.
+    """
+
+    threshold: float = 0.05
+    mcts_iterations: int = 30
+    mcts_max_depth: int = 2
+    mcts_nodes: int = 10
+    preprocess_mode: str = "off"
+    preprocess_resolution: int = 30
+    max_convex_hull: int = -1
+    resolution: int = 2000
+    seed: int = 0
+    pca: bool = False
+    merge: bool = True
+    decimate: bool = False
+    max_ch_vertex: int = 256
+    extrude: bool = False
+    extrude_margin: float = 0.01
+    apx_mode: str = "ch"
+    real_metric: bool = False
+
+    def __post_init__(self) -> None:
+        if self.preprocess_mode not in ("off", "on", "auto"):
+            raise DecompositionError(
+                f"CoACD preprocess_mode must be 'off', 'on' or 'auto', not {self.preprocess_mode!r}"
+            )
+        if self.apx_mode not in ("ch", "box"):
+            raise DecompositionError(f"CoACD apx_mode must be 'ch' or 'box', not {self.apx_mode!r}")
+        if not (np.isfinite(self.threshold) and 0.0 < self.threshold <= 1.0):
+            raise DecompositionError(f"CoACD threshold must be in (0, 1], not {self.threshold!r}")
+
+    def as_dict(self) -> dict:
+        """The settings as a plain dict (the keyword arguments of ``coacd.run_coacd``)."""
+        return dataclasses.asdict(self)
+
+
+# ----------------------------------------------------------------------------------------
+# Mesh checks and repair
+
+
+def _edge_face_counts(mesh: trimesh.Trimesh) -> np.ndarray:
+    """How many faces share each distinct (undirected) edge of ``mesh``."""
+    if len(mesh.faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    return counts
+
+
+def is_manifold(mesh: trimesh.Trimesh) -> bool:
+    """True when every edge of ``mesh`` is shared by exactly two faces.
+
+    Such a mesh is closed (no boundary edge) and has no edge with more than two faces
+    around it. CoACD's ``preprocess_mode='off'`` needs it.
+    """
+    counts = _edge_face_counts(mesh)
+    return bool(len(counts) > 0 and np.all(counts == 2))
+
+
+def is_convex(mesh: trimesh.Trimesh, rtol: float = CONVEX_RTOL) -> bool:
+    """True when ``mesh`` is closed and its volume equals its convex hull's within ``rtol``."""
+    if len(mesh.faces) < 4 or not mesh.is_watertight:
+        return False
+    try:
+        hull_volume = float(mesh.convex_hull.volume)
+    except Exception:  # qhull fails on flat or degenerate input
+        return False
+    volume = abs(float(mesh.volume))
+    return hull_volume > 0.0 and abs(hull_volume - volume) <= rtol * hull_volume
+
+
+def _boundary_loops(mesh: trimesh.Trimesh) -> list[list[tuple[int, int]]]:
+    """The open boundary of ``mesh`` as loops of directed edges ``(a, b)``.
+
+    Each edge is directed as it appears in its single face, so a loop runs the way the
+    faces beside it wind.
+    """
+    counts = _edge_face_counts(mesh)
+    if len(counts) == 0 or np.all(counts != 1):
+        return []
+    sorted_edges = mesh.edges_sorted
+    unique, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
+    _, counts = np.unique(inverse, return_counts=True)
+    boundary = counts[inverse] == 1
+    directed = mesh.edges[boundary]
+
+    outgoing: dict[int, list[int]] = defaultdict(list)
+    for a, b in directed:
+        outgoing[int(a)].append(int(b))
+
+    loops: list[list[tuple[int, int]]] = []
+    for start in list(outgoing):
+        while outgoing.get(start):
+            loop: list[tuple[int, int]] = []
+            a = start
+            while outgoing.get(a):
+                b = outgoing[a].pop()
+                loop.append((a, b))
+                a = b
+                if a == start:
+                    break
+            if loop and loop[-1][1] == loop[0][0] and len(loop) >= 3:
+                loops.append(loop)
+    return loops
+
+
+def repair_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A cleaned, closed copy of ``mesh``; ``mesh`` itself is left as it is.
+
+    Steps: drop visuals (texture seams split vertices), merge coincident vertices, drop
+    degenerate and duplicate faces and unreferenced vertices, cap each open boundary loop
+    with a triangle fan from the loop's centroid (wound to match the faces beside it), then
+    make the winding consistent and the normals point outwards.
+
+    A mesh whose holes are simple loops (pybullet_data's mug) comes out watertight; edges
+    shared by more than two faces are left as they are (check :func:`is_manifold`).
+    """
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    out = trimesh.Trimesh(vertices=vertices.copy(), faces=faces.copy(), process=False)
+    if len(out.faces) == 0:
+        return out
+    out.merge_vertices()
+    out.update_faces(out.nondegenerate_faces())
+    out.update_faces(out.unique_faces())
+    out.remove_unreferenced_vertices()
+
+    loops = _boundary_loops(out)
+    if loops:
+        new_vertices = [out.vertices]
+        new_faces = [out.faces]
+        next_index = len(out.vertices)
+        for loop in loops:
+            ring = [a for a, _ in loop]
+            centre = out.vertices[ring].mean(axis=0)
+            new_vertices.append(centre[None, :])
+            # the face beside edge (a, b) contains a -> b, so the cap contains b -> a
+            new_faces.append(np.array([[b, a, next_index] for a, b in loop], dtype=np.int64))
+            next_index += 1
+        log.debug("capped %d open boundary loop(s) of sizes %s", len(loops), [len(l) for l in loops])
+        out = trimesh.Trimesh(
+            vertices=np.vstack(new_vertices), faces=np.vstack(new_faces), process=False
+        )
+        out.update_faces(out.nondegenerate_faces())
+    trimesh.repair.fix_normals(out, multibody=True)
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Cache
+
+
+def coacd_version() -> str:
+    """The installed CoACD's version string, or ``'none'`` when it is not installed."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("coacd")
+    except PackageNotFoundError:
+        pass
+    try:
+        import coacd  # noqa: PLC0415
+
+        return str(getattr(coacd, "__version__", "unknown"))
+    except ImportError:
+        return "none"
+
+
+def default_cache_dir() -> Path:
+    """``$GKB_CACHE_DIR`` when set, else ``~/.cache/gkb/coacd``."""
+    env = os.environ.get("GKB_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    return Path.home() / ".cache" / "gkb" / "coacd"
+
+
+def cache_key(mesh: trimesh.Trimesh, params: CoacdParams = CoacdParams()) -> str:
+    """The sha256 hex digest naming the cache file of ``mesh`` decomposed with ``params``.
+
+    It hashes the raw input mesh exactly as given (vertices as little-endian float64 bytes,
+    then faces as little-endian int64 bytes: no merging, no reordering), the settings as
+    sorted JSON, CoACD's version and the cache layout version. A rotated, moved or rescaled
+    mesh therefore gets a different key (unlike trimesh's rotation-invariant identifier).
+    """
+    vertices = np.ascontiguousarray(mesh.vertices, dtype="<f8")
+    faces = np.ascontiguousarray(mesh.faces, dtype="<i8")
+    h = hashlib.sha256()
+    h.update(b"gkb-coacd-cache-v%d\0" % _CACHE_FORMAT)
+    h.update(np.asarray(vertices.shape, dtype="<i8").tobytes())
+    h.update(vertices.tobytes())
+    h.update(np.asarray(faces.shape, dtype="<i8").tobytes())
+    h.update(faces.tobytes())
+    h.update(json.dumps(params.as_dict(), sort_keys=True).encode())
+    h.update(b"\0coacd=" + coacd_version().encode())
+    return h.hexdigest()
+
+
+def _cache_path(cache_dir: Path, key: str) -> Path:
+    return cache_dir / f"{key}.npz"
+
+
+def _save_pieces(path: Path, key: str, pieces: list[trimesh.Trimesh]) -> None:
+    """Write ``pieces`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    vertex_counts = np.array([len(p.vertices) for p in pieces], dtype=np.int64)
+    face_counts = np.array([len(p.faces) for p in pieces], dtype=np.int64)
+    vertices = (
+        np.vstack([p.vertices for p in pieces]).astype("<f8")
+        if pieces
+        else np.zeros((0, 3), "<f8")
+    )
+    faces = (
+        np.vstack([p.faces for p in pieces]).astype("<i8") if pieces else np.zeros((0, 3), "<i8")
+    )
+    fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(
+                f,
+                key=np.array(key),
+                vertices=vertices,
+                faces=faces,
+                vertex_counts=vertex_counts,
+                face_counts=face_counts,
+            )
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _load_pieces(path: Path, key: str) -> list[trimesh.Trimesh]:
+    """Read pieces written by :func:`_save_pieces`; raises ``ValueError`` on anything odd."""
+    with np.load(path, allow_pickle=False) as data:
+        if str(data["key"]) != key:
+            raise ValueError("key mismatch")
+        vertices = np.asarray(data["vertices"], dtype=np.float64)
+        faces = np.asarray(data["faces"], dtype=np.int64)
+        vertex_counts = np.asarray(data["vertex_counts"], dtype=np.int64)
+        face_counts = np.asarray(data["face_counts"], dtype=np.int64)
+    if (
+        vertices.ndim != 2
+        or vertices.shape[1] != 3
+        or faces.ndim != 2
+        or faces.shape[1] != 3
+        or len(vertex_counts) != len(face_counts)
+        or len(vertex_counts) == 0
+        or vertex_counts.sum() != len(vertices)
+        or face_counts.sum() != len(faces)
+        or np.any(vertex_counts < 4)
+        or np.any(face_counts < 4)
+        or not np.all(np.isfinite(vertices))
+    ):
+        raise ValueError("inconsistent arrays")
+    pieces = []
+    v0 = f0 = 0
+    for nv, nf in zip(vertex_counts, face_counts):
+        v = vertices[v0 : v0 + nv]
+        f = faces[f0 : f0 + nf]
+        if f.min() < 0 or f.max() >= nv:
+            raise ValueError("face index out of range")
+        pieces.append(trimesh.Trimesh(vertices=v, faces=f, process=False))
+        v0 += nv
+        f0 += nf
+    return pieces
+
+
+# ----------------------------------------------------------------------------------------
+# Decomposition
+
+
+def _mesh_label(mesh: trimesh.Trimesh, name: str | None) -> str:
+    if name:
+        return name
+    meta = getattr(mesh, "metadata", None) or {}
+    for k in ("file_name", "name"):
+        if meta.get(k):
+            return str(meta[k])
+    return f"mesh with {len(mesh.vertices)} vertices and {len(mesh.faces)} faces"
+
+
+def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[trimesh.Trimesh]:
+    """Call CoACD on a repaired mesh and return its pieces as convex trimesh meshes."""
+    try:
+        import coacd  # noqa: PLC0415
+    except ImportError as exc:
+        raise DecompositionError(
+            f"cannot decompose {label}: CoACD is not installed (pip install coacd)"
+        ) from exc
+    if hasattr(coacd, "set_log_level"):
+        coacd.set_log_level("error")
+
+    kwargs = params.as_dict()
+    if kwargs["preprocess_mode"] == "off" and not is_manifold(mesh):
+        log.info(
+            "%s is not manifold after repair: CoACD runs with preprocess_mode='on' "
+            "(resolution %d)",
+            label,
+            params.preprocess_resolution,
+        )
+        kwargs["preprocess_mode"] = "on"
+    accepted = set(inspect.signature(coacd.run_coacd).parameters)
+    defaults = CoacdParams().as_dict()
+    for k in list(kwargs):
+        if k not in accepted:
+            if kwargs[k] != defaults[k]:
+                log.warning("this CoACD does not accept %s=%r: ignored", k, kwargs[k])
+            del kwargs[k]
+
+    cmesh = coacd.Mesh(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        np.ascontiguousarray(mesh.faces, dtype=np.int32),
+    )
+    t0 = time.perf_counter()
+    try:
+        parts = coacd.run_coacd(cmesh, **kwargs)
+    except Exception as exc:
+        raise DecompositionError(f"CoACD failed on {label}: {exc}") from exc
+    log.debug("CoACD: %s in %.2f s, %d pieces", label, time.perf_counter() - t0, len(parts))
+
+    pieces = []
+    for vs, fs in parts:
+        vs = np.asarray(vs, dtype=np.float64)
+        if len(vs) < 4 or not np.all(np.isfinite(vs)):
+            continue
+        try:
+            hull = trimesh.convex.convex_hull(vs)
+        except Exception:  # a flat sliver: qhull cannot make a solid of it
+            continue
+        if hull.volume > 0.0:
+            pieces.append(hull)
+    if not pieces:
+        raise DecompositionError(f"CoACD returned no convex piece for {label}")
+    return pieces
+
+
+def decompose(
+    mesh: trimesh.Trimesh,
+    params: CoacdParams = CoacdParams(),
+    cache_dir: str | os.PathLike | None = None,
+    *,
+    use_cache: bool = True,
+    name: str | None = None,
+) -> list[trimesh.Trimesh]:
+    """Convex pieces of ``mesh``, in ``mesh``'s frame, made by CoACD and cached on disk.
+
+    Args:
+        mesh: the object's mesh (metres, object frame); not modified.
+        params: CoACD settings; they are part of the cache key.
+        cache_dir: folder of the cache; ``None`` means :func:`default_cache_dir`.
+        use_cache: ``False`` neither reads nor writes the cache.
+        name: how error messages name the mesh (default: its file name when trimesh
+            recorded one).
+
+    Returns:
+        Convex, closed ``trimesh.Trimesh`` pieces. A mesh already convex (its volume within
+        1e-6 relative of its hull's) gives ``[its convex hull]`` without running CoACD (and
+        without writing the cache).
+
+    Raises:
+        MeshError: the mesh has no faces or non-finite vertices.
+        DecompositionError: CoACD is missing, failed, or returned nothing.
+
+    A cache file that cannot be read is logged as a warning, recomputed and rewritten.
+    The open boundary loops of the mesh are capped first (:func:`repair_mesh`); a mesh that
+    is still not manifold is decomposed with ``preprocess_mode='on'``.
+    """
+    label = _mesh_label(mesh, name)
+    if len(mesh.faces) == 0:
+        raise MeshError(f"cannot decompose {label}: it has no faces")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise MeshError(f"cannot decompose {label}: it has non-finite vertices")
+
+    key = cache_key(mesh, params)
+    path = None
+    if use_cache:
+        path = _cache_path(Path(cache_dir) if cache_dir is not None else default_cache_dir(), key)
+        if path.exists():
+            try:
+                pieces = _load_pieces(path, key)
+                log.debug("CoACD cache hit for %s: %s", label, path)
+                return pieces
+            except Exception as exc:  # corrupt, truncated or foreign file
+                log.warning("ignoring unreadable CoACD cache file %s (%s): recomputing", path, exc)
+
+    repaired = repair_mesh(mesh)
+    if is_convex(repaired):
+        return [repaired.convex_hull]
+
+    pieces = _run_coacd(repaired, params, label)
+    if path is not None:
+        try:
+            _save_pieces(path, key, pieces)
+        except OSError as exc:
+            log.warning("cannot write CoACD cache file %s: %s", path, exc)
+    return pieces
+
+
+# ----------------------------------------------------------------------------------------
+# Checking a decomposition
+
+
+def winding_number(mesh: trimesh.Trimesh, points, chunk: int = 2048) -> np.ndarray:
+    """Generalised winding number of ``mesh`` at each of ``points`` (about 1 inside, 0 out).
+
+    Sum of the signed solid angles of the triangles over 4 pi (Jacobson et al. 2013). It
+    needs no spatial index (trimesh's ``contains`` needs rtree) and degrades gracefully on
+    meshes with small holes. Cost: points x faces; fine for a few thousand faces.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
+    out = np.empty(len(pts))
+    for start in range(0, len(pts), chunk):
+        p = pts[start : start + chunk]
+        a = tri[None, :, 0, :] - p[:, None, :]
+        b = tri[None, :, 1, :] - p[:, None, :]
+        c = tri[None, :, 2, :] - p[:, None, :]
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = (
+            la * lb * lc
+            + np.einsum("ijk,ijk->ij", a, b) * lc
+            + np.einsum("ijk,ijk->ij", b, c) * la
+            + np.einsum("ijk,ijk->ij", c, a) * lb
+        )
+        out[start : start + chunk] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
+
+
+def inside_pieces(pieces: list[trimesh.Trimesh], points, tol: float = 0.0) -> np.ndarray:
+    """Whether each of ``points`` lies in at least one convex piece (``tol`` metres of slack)."""
+    from scipy.spatial import ConvexHull  # noqa: PLC0415
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    inside = np.zeros(len(pts), dtype=bool)
+    for piece in pieces:
+        eq = ConvexHull(np.asarray(piece.vertices, dtype=np.float64)).equations
+        inside |= np.all(pts @ eq[:, :3].T + eq[:, 3] <= tol, axis=1)
+    return inside
+
+
+def coverage(
+    mesh: trimesh.Trimesh, pieces: list[trimesh.Trimesh], samples: int = 20000, seed: int = 0
+) -> dict[str, float]:
+    """Monte-Carlo comparison of convex ``pieces`` with the solid of ``mesh`` (repaired).
+
+    Returns a dict of fractions of the mesh's volume:
+
+    * ``excess``: sum of the pieces' volumes over the mesh's volume, minus 1 (counts the
+      pieces' overlaps; exact, no sampling);
+    * ``missed``: mesh volume no piece covers;
+    * ``spill``: volume of the pieces' union outside the mesh (a filled cavity shows here).
+    """
+    solid = repair_mesh(mesh)
+    volume = abs(float(solid.volume))
+    rng = np.random.default_rng(seed)
+    lo = np.minimum(solid.bounds[0], np.min([p.bounds[0] for p in pieces], axis=0))
+    hi = np.maximum(solid.bounds[1], np.max([p.bounds[1] for p in pieces], axis=0))
+    pts = rng.uniform(lo, hi, size=(samples, 3))
+    box = float(np.prod(hi - lo))
+    in_mesh = np.abs(winding_number(solid, pts)) > 0.5
+    in_pieces = inside_pieces(pieces, pts)
+    return {
+        "excess": sum(float(p.volume) for p in pieces) / volume - 1.0,
+        "missed": box * np.count_nonzero(in_mesh & ~in_pieces) / samples / volume,
+        "spill": box * np.count_nonzero(~in_mesh & in_pieces) / samples / volume,
+    }
+
+
+# ----------------------------------------------------------------------------------------
+# Simplification of convex pieces
+
+
+def _initial_simplex(points: np.ndarray) -> list[int]:
+    """Indices of four points spanning a tetrahedron of large volume (quickhull's start)."""
+    i0 = int(np.argmin(points[:, 0]))
+    d = np.linalg.norm(points - points[i0], axis=1)
+    i1 = int(np.argmax(d))
+    line = points[i1] - points[i0]
+    line /= np.linalg.norm(line)
+    rel = points - points[i0]
+    off_line = rel - np.outer(rel @ line, line)
+    i2 = int(np.argmax(np.linalg.norm(off_line, axis=1)))
+    normal = np.cross(line, points[i2] - points[i0])
+    normal /= np.linalg.norm(normal)
+    i3 = int(np.argmax(np.abs(rel @ normal)))
+    return [i0, i1, i2, i3]
+
+
+def simplify_hull(piece: trimesh.Trimesh, max_vertices: int = 16) -> trimesh.Trimesh:
+    """A convex hull of at most ``max_vertices`` of ``piece``'s hull vertices.
+
+    Some engines (DART) want convex pieces with few vertices. The simplification is a
+    greedy farthest-point selection, like a quickhull stopped early: start from a large
+    tetrahedron of hull vertices, then repeatedly add the hull vertex farthest outside the
+    current hull's face planes, until ``max_vertices`` are chosen. The result lies inside
+    ``piece`` (it is the hull of a subset of its vertices), so it never makes a piece
+    collide where the object is not; it loses volume instead.
+
+    Measured on the 29 CoACD pieces of pybullet_data's mug with ``max_vertices=16``: see
+    ``benchmarks/README.md`` ("simplify_hull" line) for the volume kept and the largest
+    surface error (distance from the piece's vertices to the simplified hull).
+
+    Raises:
+        MeshError: ``max_vertices < 4`` or the piece is flat.
+    """
+    if max_vertices < 4:
+        raise MeshError(f"simplify_hull needs max_vertices >= 4, not {max_vertices}")
+    try:
+        hull = piece.convex_hull
+    except Exception as exc:
+        raise MeshError(f"cannot simplify a flat or empty convex piece: {exc}") from exc
+    points = np.asarray(hull.vertices, dtype=np.float64)
+    if len(points) <= max_vertices:
+        return hull
+    from scipy.spatial import ConvexHull  # noqa: PLC0415
+
+    scale = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    chosen = _initial_simplex(points)
+    if len(set(chosen)) < 4:
+        raise MeshError("cannot simplify a flat convex piece")
+    while len(chosen) < max_vertices:
+        current = ConvexHull(points[chosen])
+        # signed distance of every point to every face plane; > 0 is outside
+        dist = points @ current.equations[:, :3].T + current.equations[:, 3]
+        outside = dist.max(axis=1)
+        outside[chosen] = -np.inf
+        best = int(np.argmax(outside))
+        if outside[best] <= 1e-12 * scale:
+            break
+        chosen.append(best)
+    return trimesh.convex.convex_hull(points[chosen])
+
+
+def surface_error(piece: trimesh.Trimesh, simplified: trimesh.Trimesh) -> float:
+    """Largest distance (metres) from a vertex of ``piece``'s hull to ``simplified``'s surface.
+
+    For a ``simplified`` hull inside ``piece`` (what :func:`simplify_hull` returns) this is
+    the Hausdorff distance between the two solids: the distance to a convex set is convex,
+    so its largest value over ``piece`` is at one of ``piece``'s vertices.
+    """
+    points = np.asarray(piece.convex_hull.vertices, dtype=np.float64)
+    triangles = np.asarray(simplified.triangles, dtype=np.float64)
+    best = np.full(len(points), np.inf)
+    for start in range(0, len(points), 256):
+        p = points[start : start + 256]
+        P = np.repeat(p, len(triangles), axis=0)
+        T = np.tile(triangles, (len(p), 1, 1))
+        d = np.linalg.norm(trimesh.triangles.closest_point(T, P) - P, axis=1)
+        best[start : start + 256] = d.reshape(len(p), len(triangles)).min(axis=1)
+    return float(best.max()) if len(best) else 0.0

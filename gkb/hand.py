@@ -1,0 +1,195 @@
+"""The hand interface: a hand is a tree of links, revolute joints with limits, and fingers.
+
+A :class:`HandModel` is pure data plus forward kinematics in numpy. Physics backends build
+their models from it (through the URDF and MJCF generated from it, see
+:mod:`gkb.hands.generate`), and the core closes the hand over the backends' distance queries
+(:mod:`gkb.closing`). A second hand is a new description (links, joints, fingers) plus a
+small subclass where its closing behaviour differs.
+
+Frames: ``H`` is the hand frame (the palm's centre on its surface, z along the palm normal,
+i.e. the approach direction); every link ``L`` has its own frame; ``X_HL`` is the pose of a
+link in the hand frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gkb.transforms import axis_angle, make_pose
+
+
+@dataclass(frozen=True)
+class BoxGeom:
+    """A collision and visual box of a link: full side lengths and its pose in the link frame."""
+
+    size: tuple[float, float, float]
+    X_LG: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def corners_L(self) -> np.ndarray:
+        """The eight corners in the link frame, (8, 3)."""
+        h = 0.5 * np.asarray(self.size)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        c = signs * h
+        return c @ self.X_LG[:3, :3].T + self.X_LG[:3, 3]
+
+
+@dataclass(frozen=True)
+class Link:
+    name: str
+    mass: float
+    boxes: tuple[BoxGeom, ...]
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def inertia(self) -> np.ndarray:
+        """Inertia about the link's centre of mass (boxes of uniform density, parallel axes)."""
+        vols = np.array([np.prod(b.size) for b in self.boxes])
+        if len(self.boxes) == 0 or vols.sum() <= 0:
+            return np.eye(3) * 1e-6
+        I = np.zeros((3, 3))
+        c = np.asarray(self.com)
+        for b, v in zip(self.boxes, vols):
+            m = self.mass * v / vols.sum()
+            x, y, z = b.size
+            Ib = m / 12.0 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+            R = b.X_LG[:3, :3]
+            d = b.X_LG[:3, 3] - c
+            I += R @ Ib @ R.T + m * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+        return I
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A revolute joint; ``X_PJ`` is the joint frame in the parent link frame, the child link
+    frame coincides with the joint frame at angle 0 and turns about ``axis`` (in that frame)."""
+
+    name: str
+    parent: str
+    child: str
+    axis: tuple[float, float, float]
+    X_PJ: np.ndarray
+    lower: float
+    upper: float
+    effort: float  # N m
+    velocity: float  # rad/s
+    fixed: bool = False
+
+
+@dataclass(frozen=True)
+class Finger:
+    """A finger that closes as a non-back-drivable Barrett finger does.
+
+    ``proximal`` drives ``distal`` through ``coupling`` (distal = coupling * proximal) until the
+    proximal links are stopped; then the distal joint breaks away and closes alone.
+    """
+
+    name: str
+    proximal_joint: str
+    distal_joint: str
+    proximal_links: tuple[str, ...]
+    distal_links: tuple[str, ...]
+    coupling: float
+    force_limit: float  # N at the finger pads
+
+
+class HandModel:
+    """Links, joints, fingers and the spread of a hand, with forward kinematics."""
+
+    def __init__(
+        self,
+        name: str,
+        base_link: str,
+        links: list[Link],
+        joints: list[Joint],
+        fingers: list[Finger],
+        spread_joints: dict[str, float],
+        spread_limits: tuple[float, float],
+        max_graspable_extents: tuple[float, float, float],
+        description: str = "",
+    ):
+        self.name = name
+        self.base_link = base_link
+        self.links = {l.name: l for l in links}
+        self.link_names = [l.name for l in links]
+        self.joints = joints
+        self.joint_names = [j.name for j in joints if not j.fixed]
+        self.fingers = fingers
+        self.spread_joints = dict(spread_joints)  # joint name -> sign times the spread angle
+        self.spread_limits = spread_limits
+        self.max_graspable_extents = tuple(max_graspable_extents)
+        self.description = description
+        self._joint_index = {n: i for i, n in enumerate(self.joint_names)}
+        self._by_child = {j.child: j for j in joints}
+        # topological order of joints from the base
+        order: list[Joint] = []
+        known = {base_link}
+        pending = list(joints)
+        while pending:
+            nxt = [j for j in pending if j.parent in known]
+            if not nxt:
+                raise ValueError(f"hand '{name}': joints do not form a tree from '{base_link}'")
+            for j in nxt:
+                order.append(j)
+                known.add(j.child)
+                pending.remove(j)
+        self._order = order
+
+    # -- joint vectors ---------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def joint_index(self, name: str) -> int:
+        return self._joint_index[name]
+
+    def joint(self, name: str) -> Joint:
+        return next(j for j in self.joints if j.name == name)
+
+    def lower(self) -> np.ndarray:
+        return np.array([self.joint(n).lower for n in self.joint_names])
+
+    def upper(self) -> np.ndarray:
+        return np.array([self.joint(n).upper for n in self.joint_names])
+
+    def open_configuration(self, spread: float) -> np.ndarray:
+        """Joint vector of the completely open hand at a spread angle (radians)."""
+        lo, hi = self.spread_limits
+        if not (lo - 1e-9 <= spread <= hi + 1e-9):
+            raise ValueError(f"spread {spread:.3f} rad outside [{lo:.3f}, {hi:.3f}]")
+        q = self.lower().copy()
+        for name, sign in self.spread_joints.items():
+            q[self.joint_index(name)] = sign * spread
+        return q
+
+    def spread_of(self, q: np.ndarray) -> float:
+        name, sign = next(iter(self.spread_joints.items()))
+        return float(sign * q[self.joint_index(name)])
+
+    # -- kinematics ------------------------------------------------------------------------
+    def fk(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Poses ``X_HL`` of every link for the joint vector ``q``."""
+        X = {self.base_link: np.eye(4)}
+        for j in self._order:
+            angle = 0.0 if j.fixed else float(q[self._joint_index[j.name]])
+            X[j.child] = X[j.parent] @ j.X_PJ @ make_pose(axis_angle(j.axis, angle))
+        return X
+
+    def joint_axis_H(self, q: np.ndarray, joint: str, poses=None) -> tuple[np.ndarray, np.ndarray]:
+        """A point on and the direction of a joint's axis in the hand frame."""
+        poses = poses if poses is not None else self.fk(q)
+        j = self.joint(joint)
+        X_HJ = poses[j.parent] @ j.X_PJ
+        return X_HJ[:3, 3], X_HJ[:3, :3] @ np.asarray(j.axis, float)
+
+    def origin_reach(self, link: str) -> float:
+        """The largest distance from a link's frame origin to a corner of its boxes."""
+        return max((float(np.linalg.norm(b.corners_L(), axis=1).max()) for b in self.links[link].boxes), default=0.0)
+
+    @property
+    def max_graspable_volume(self) -> float:
+        """Volume of the largest box the open hand can enclose (the paper's size denominator)."""
+        return float(np.prod(self.max_graspable_extents))
+
+    def dof_names(self) -> list[str]:
+        return ["spread"] + [f.name for f in self.fingers]

@@ -1,0 +1,146 @@
+"""The hold test: does the closed hand keep the object under gravity and disturbances?
+
+Defined once here, run by every backend over its dynamics primitives
+(:meth:`gkb.sim.Simulator.dynamics_begin` and friends), configured under ``hold`` in
+``conf/``. From the closed (kinematic) grasp, each finger is driven at the stall torque of
+the grasp's finger force (the force times the lever from the joint to the finger's
+contacts) and the object, now free, settles in the fingers without gravity: soft contacts
+need a little penetration to carry force, and two fingers at equal torque push the third
+back a few millimetres, so the settling is not judged. Then the load phases, each measured
+against the settled pose: gravity alone, then gravity plus a force of ``disturbance`` times
+the object's weight along +x, -x, +y, -y, +z, -z of the world (as DexGraspBench does). The
+grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
+object turns less than ``max_rotation_deg`` in every phase. A simulation that produces
+non-finite poses or throws the object far is reported as unstable, never as held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gkb.grasp import GraspOutcome, HoldResult
+from gkb.transforms import rotation_angle
+
+G = 9.81
+DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+@dataclass
+class HoldConfig:
+    """Settings of the hold test (``hold`` in the Hydra config)."""
+
+    timestep: float = 0.004
+    settle_steps: int = 30
+    gravity_steps: int = 20
+    disturbance_steps: int = 15
+    disturbance: float = 1.0  # force as a multiple of the object's weight
+    directions: list[str] = field(default_factory=lambda: ["+x", "-x", "+y", "-y", "+z", "-z"])
+    max_displacement: float = 0.01  # m
+    max_rotation_deg: float = 10.0
+    squeeze: float = 0.3  # rad: how far past the closed pose the fingers are driven
+    sample_every: int = 5  # steps between pose checks
+    unstable_distance: float = 0.5  # m: farther than this in one phase is a blown-up simulation
+
+    def validate(self) -> None:
+        from gkb.errors import ConfigError
+
+        if not (self.timestep > 0 and np.isfinite(self.timestep)):
+            raise ConfigError(f"hold.timestep must be > 0, got {self.timestep}")
+        for k in ("settle_steps", "gravity_steps", "disturbance_steps", "sample_every"):
+            if getattr(self, k) < 0 or (k == "sample_every" and getattr(self, k) < 1):
+                raise ConfigError(f"hold.{k} must be a positive number of steps, got {getattr(self, k)}")
+        if self.disturbance < 0 or self.max_displacement <= 0 or self.max_rotation_deg <= 0:
+            raise ConfigError("hold.disturbance must be >= 0 and hold.max_displacement, hold.max_rotation_deg > 0")
+        bad = [d for d in self.directions if d not in DIRECTIONS]
+        if bad:
+            raise ConfigError(f"hold.directions: unknown {bad}; known: {', '.join(DIRECTIONS)}")
+
+    def phases(self) -> list[tuple[str, int, np.ndarray]]:
+        """(name, steps, force direction) of every measured phase, in order."""
+        out = [("gravity", self.gravity_steps, np.zeros(3))]
+        out += [(f"force {d}", self.disturbance_steps, np.asarray(DIRECTIONS[d], float)) for d in self.directions]
+        return out
+
+
+def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
+    """Joint targets and torque limits that make each finger push at its grasp force.
+
+    A finger joint is driven ``squeeze`` rad past its closed angle with at most the force
+    times its lever: the mean distance from the joint's axis to the contacts on the links it
+    moves (half the links' reach when they touch nothing). The spread keeps its angle.
+    """
+    hand = sim.hand
+    q = np.asarray(outcome.joints, dtype=float)
+    forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(hand.fingers),))
+    target = q.copy()
+    limits = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
+    poses = hand.fk(q)
+    X_HW = np.linalg.inv(outcome.X_WH)
+    for k, f in enumerate(hand.fingers):
+        for jname, moved in ((f.proximal_joint, f.proximal_links + f.distal_links), (f.distal_joint, f.distal_links)):
+            j, i = hand.joint(jname), hand.joint_index(jname)
+            p, a = hand.joint_axis_H(q, jname, poses)
+            pts_H = [X_HW[:3, :3] @ c.point + X_HW[:3, 3] for c in outcome.contacts if c.link in moved]
+            if pts_H:
+                lever = float(np.mean([np.linalg.norm(np.cross(pt - p, a)) for pt in pts_H]))
+            else:
+                lever = 0.5 * max(hand.origin_reach(l) for l in moved)
+            limits[i] = min(j.effort, max(float(forces[k]), 0.0) * max(lever, 0.01))
+            target[i] = min(q[i] + squeeze, j.upper)
+    return target, limits
+
+
+def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
+    """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
+    cfg = config or HoldConfig()
+    if outcome.failed:
+        return HoldResult(False, float("nan"), float("nan"), failed_phase="execute", reason=outcome.reason)
+    obj = sim.obj
+    weight_N = obj.weight * G
+    com_O = np.asarray(obj.com, dtype=float)
+    target, limits = drive_targets(sim, outcome, forces, cfg.squeeze)
+    sim.set_hand(outcome.X_WH, outcome.joints)
+    sim.dynamics_begin(target, limits, cfg.timestep)
+    steps = 0
+    phases: list[dict] = []
+    worst_d = worst_r = 0.0
+    try:
+        sim.dynamics_step(cfg.settle_steps, np.zeros(3), gravity=False)
+        steps += cfg.settle_steps
+        X0 = sim.object_pose()
+        if not np.all(np.isfinite(X0)):
+            return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
+                              steps=steps)
+        p0 = X0[:3, :3] @ com_O + X0[:3, 3]
+        for name, n, direction in cfg.phases():
+            force = direction * cfg.disturbance * weight_N
+            d_max = r_max = 0.0
+            done = 0
+            while done < n:
+                k = min(cfg.sample_every, n - done)
+                sim.dynamics_step(k, force, gravity=True)
+                done += k
+                X = sim.object_pose()
+                if not np.all(np.isfinite(X)):
+                    return HoldResult(False, float("inf"), float("inf"), name, "simulation unstable (non-finite pose)",
+                                      phases, steps + done)
+                d = float(np.linalg.norm(X[:3, :3] @ com_O + X[:3, 3] - p0))
+                r = rotation_angle(X0[:3, :3].T @ X[:3, :3])
+                d_max, r_max = max(d_max, d), max(r_max, r)
+                if d > cfg.unstable_distance:
+                    phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
+                    return HoldResult(False, d_max, r_max, name, "object thrown or simulation unstable", phases,
+                                      steps + done)
+                if d > cfg.max_displacement or np.rad2deg(r) > cfg.max_rotation_deg:
+                    break
+            steps += done
+            phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
+            worst_d, worst_r = max(worst_d, d_max), max(worst_r, r_max)
+            if d_max > cfg.max_displacement or np.rad2deg(r_max) > cfg.max_rotation_deg:
+                what = "moved" if d_max > cfg.max_displacement else "turned"
+                return HoldResult(False, worst_d, worst_r, name, f"object {what} too far", phases, steps)
+        return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
+    finally:
+        sim.dynamics_end()

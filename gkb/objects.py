@@ -1,0 +1,474 @@
+"""Objects to grasp: rough shape, size, weight, material, mesh and convex pieces.
+
+gkb describes an object the way Curtis and Xiao's grasping knowledge base does: by a rough
+shape (its oriented bounding box), a size in [0, 1] (the box's volume over the largest box
+the hand can enclose), a weight and a material; and, for the physics engines, by its mesh
+and its convex pieces.
+
+Frames: the object frame O is the frame the mesh's vertices are given in (metres). The
+bounding box frame B sits at the box's centre with its x, y, z axes along the box's length,
+width and height (length >= width >= height), right-handed; ``OBB.X_OB`` is B's pose in O.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from gkb.errors import ConfigError, MeshError
+from gkb.materials import Material, get_material
+
+__all__ = [
+    "MAX_LENGTH",
+    "MIN_THICKNESS",
+    "OBB",
+    "SHAPES",
+    "GraspObject",
+    "box_mesh",
+    "compute_obb",
+    "cylinder_mesh",
+    "load_mesh",
+    "make_object",
+    "mug_mesh",
+    "mug_mesh_path",
+    "size_of",
+    "validate_mesh",
+]
+
+log = logging.getLogger(__name__)
+
+#: A mesh whose bounding box is thinner than this (metres) is flat: it has no volume to grasp.
+MIN_THICKNESS = 1e-4
+
+#: A mesh longer than this (metres) is taken to be in another unit (millimetres, centimetres).
+MAX_LENGTH = 2.0
+
+
+# ----------------------------------------------------------------------------------------
+# Oriented bounding box
+
+
+@dataclass(frozen=True)
+class OBB:
+    """An oriented bounding box: the object's rough shape.
+
+    Attributes:
+        X_OB: 4x4 pose of the box frame B in the object frame O. B's origin is the box's
+            centre; its x, y, z axes are the box's length, width and height axes (a proper
+            rotation, det +1).
+        extents: full side lengths (metres) along B's x, y, z: length >= width >= height.
+    """
+
+    X_OB: np.ndarray
+    extents: np.ndarray
+
+    def __post_init__(self) -> None:
+        X = np.array(self.X_OB, dtype=np.float64)
+        e = np.array(self.extents, dtype=np.float64).reshape(3)
+        X.setflags(write=False)
+        e.setflags(write=False)
+        object.__setattr__(self, "X_OB", X)
+        object.__setattr__(self, "extents", e)
+
+    @property
+    def volume(self) -> float:
+        """The box's volume, m^3."""
+        return float(np.prod(self.extents))
+
+    @property
+    def center(self) -> np.ndarray:
+        """The box's centre in O."""
+        return self.X_OB[:3, 3].copy()
+
+    @property
+    def axes(self) -> np.ndarray:
+        """3x3 rotation whose columns are the length, width and height axes in O."""
+        return self.X_OB[:3, :3].copy()
+
+    def contains(self, point_O, tol: float = 1e-9) -> bool:
+        """True when ``point_O`` (in O) lies in the box, with ``tol`` metres of slack."""
+        p = np.asarray(point_O, dtype=np.float64).reshape(3)
+        p_B = self.axes.T @ (p - self.center)
+        return bool(np.all(np.abs(p_B) <= self.extents / 2.0 + tol))
+
+
+def compute_obb(mesh: trimesh.Trimesh) -> OBB:
+    """The minimum-volume oriented bounding box of ``mesh`` (trimesh's, on its convex hull).
+
+    The box's axes are reordered so that the extents are sorted descending (length, width,
+    height), and the height axis is flipped if needed so the rotation is proper.
+
+    Raises:
+        MeshError: the mesh is flat or has too few vertices for a box with volume.
+    """
+    try:
+        box = mesh.bounding_box_oriented
+        T = np.asarray(box.primitive.transform, dtype=np.float64)
+        ext = np.asarray(box.primitive.extents, dtype=np.float64)
+    except Exception as exc:  # qhull on flat input, or trimesh's 2-D path
+        raise MeshError(f"cannot fit a bounding box to a flat or empty mesh: {exc}") from exc
+    order = np.argsort(-ext, kind="stable")
+    R = T[:3, :3][:, order]
+    ext = ext[order]
+    # re-orthonormalise (trimesh's transform is orthonormal up to rounding)
+    u, _, vt = np.linalg.svd(R)
+    R = u @ vt
+    if np.linalg.det(R) < 0.0:
+        R[:, 2] = -R[:, 2]
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = T[:3, 3]
+    return OBB(X_OB=X, extents=ext)
+
+
+def size_of(obb: OBB, max_volume: float) -> float:
+    """The paper's size of an object: its box's volume over ``max_volume``.
+
+    ``max_volume`` is the largest box volume the hand can enclose, supplied by the hand.
+    The ratio is returned as it is: above 1 means the object is too big for the hand.
+
+    Raises:
+        ConfigError: ``max_volume`` is not a finite number > 0.
+    """
+    if not _positive_finite(max_volume):
+        raise ConfigError(f"max_volume must be a finite number > 0 m^3, not {max_volume!r}")
+    return obb.volume / float(max_volume)
+
+
+# ----------------------------------------------------------------------------------------
+# Loading and checking meshes
+
+
+def _positive_finite(x) -> bool:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(x) and x > 0.0
+
+
+def _unit_hint(length: float) -> str:
+    if length >= 20.0:
+        return "is it in millimetres? set object.scale=0.001"
+    return "is it in centimetres? set object.scale=0.01"
+
+
+def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:
+    """Check that ``mesh`` is a solid in metres and return its bounding box.
+
+    ``label`` names the mesh in the messages (its file name, say).
+
+    Raises:
+        MeshError: no faces; non-finite vertices; flat (thinner than :data:`MIN_THICKNESS`)
+            or of zero volume; longer than :data:`MAX_LENGTH` (another unit).
+    """
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if len(mesh.faces) == 0 or len(vertices) == 0:
+        raise MeshError(f"mesh '{label}' is empty: it has no faces")
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
+        raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
+    used = vertices[np.unique(np.asarray(mesh.faces))]
+    # flat check first: trimesh's bounding box of a flat mesh needs optional packages
+    centred = used - used.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    spans = np.ptp(centred @ vt.T, axis=0)
+    if len(used) < 4 or spans.min() < MIN_THICKNESS:
+        raise MeshError(
+            f"mesh '{label}' is degenerate: it is flat (thickness {spans.min():.2g} m < "
+            f"{MIN_THICKNESS:g} m)"
+        )
+    try:
+        obb = compute_obb(mesh)
+    except MeshError as exc:
+        raise MeshError(f"mesh '{label}' is degenerate: {exc}") from None
+    length = float(obb.extents[0])
+    if length > MAX_LENGTH:
+        shown = f"{length:.0f}" if length >= 100 else f"{length:.3g}"
+        raise MeshError(f"mesh '{label}' is {shown} m long: {_unit_hint(length)}")
+    if obb.extents[2] < MIN_THICKNESS:
+        raise MeshError(
+            f"mesh '{label}' is degenerate: it is flat (thickness {obb.extents[2]:.2g} m < "
+            f"{MIN_THICKNESS:g} m)"
+        )
+    with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by a zero volume
+        volume = abs(float(mesh.volume))
+    if volume <= 1e-6 * obb.volume:
+        raise MeshError(f"mesh '{label}' is degenerate: its volume is zero")
+    return obb
+
+
+def _scene_to_mesh(scene: trimesh.Scene) -> trimesh.Trimesh:
+    """Concatenate a scene's triangle meshes, placed by the scene graph, without visuals.
+
+    Visuals are dropped on purpose: copying textured geometry needs Pillow, and neither the
+    planner nor the engines use them.
+    """
+    vertices, faces = [], []
+    offset = 0
+    for node in scene.graph.nodes_geometry:
+        T, geometry_name = scene.graph[node]
+        geometry = scene.geometry.get(geometry_name)
+        if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
+            continue
+        v = np.asarray(geometry.vertices, dtype=np.float64)
+        if T is not None and not np.allclose(T, np.eye(4)):
+            v = trimesh.transform_points(v, T)
+        vertices.append(v)
+        faces.append(np.asarray(geometry.faces, dtype=np.int64) + offset)
+        offset += len(v)
+    if not vertices:
+        return trimesh.Trimesh(vertices=np.zeros((0, 3)), faces=np.zeros((0, 3), int), process=False)
+    return trimesh.Trimesh(vertices=np.vstack(vertices), faces=np.vstack(faces), process=False)
+
+
+def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh:
+    """Read a mesh file into one triangle mesh in metres (vertices times ``scale``).
+
+    Any format this trimesh reads works (obj, stl, ply, off, glb/gltf; dae when pycollada
+    is installed). A file with several meshes (a scene) is concatenated, each placed by the
+    scene graph. Coincident vertices are merged (texture seams split them in obj files).
+
+    Raises:
+        MeshError: one line naming the file and the problem: ``scale`` not finite and > 0;
+            missing file; format not readable here; unparseable; and every problem of
+            :func:`validate_mesh` (empty, non-finite, flat or zero volume, not in metres).
+    """
+    p = Path(path)
+    label = p.name
+    if not _positive_finite(scale):
+        raise MeshError(f"mesh '{label}': scale must be a finite number > 0, not {scale!r}")
+    if not p.is_file():
+        raise MeshError(f"mesh file '{path}' does not exist")
+    suffix = p.suffix.lower().lstrip(".")
+    formats = trimesh.available_formats()
+    if suffix not in formats:
+        readable = ", ".join(sorted(f for f in formats if f in {"obj", "stl", "ply", "off", "glb", "gltf", "dae"}))
+        extra = " (install pycollada for dae)" if suffix == "dae" else ""
+        raise MeshError(
+            f"mesh '{label}' cannot be read: trimesh here reads {readable}, not '.{suffix}'{extra}"
+        )
+    try:
+        # process=False: trimesh would silently drop non-finite vertices
+        scene = trimesh.load_scene(str(p), file_type=suffix, process=False)
+        raw = _scene_to_mesh(scene)
+    except Exception as exc:  # trimesh raises many kinds on bad input
+        text = str(exc).strip().splitlines()
+        detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+        raise MeshError(f"mesh '{label}' cannot be read as .{suffix}: {detail}") from None
+    if len(raw.faces) == 0:
+        raise MeshError(f"mesh '{label}' is empty: it has no faces")
+    vertices = np.asarray(raw.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
+        raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
+    mesh = trimesh.Trimesh(vertices=vertices * float(scale), faces=raw.faces, process=True)
+    mesh.metadata["file_name"] = label
+    mesh.metadata["file_path"] = str(p.resolve())
+    validate_mesh(mesh, label)
+    return mesh
+
+
+# ----------------------------------------------------------------------------------------
+# Objects
+
+
+@dataclass
+class GraspObject:
+    """An object to grasp, in its object frame O (metres, kilograms).
+
+    Attributes:
+        name: how logs and results name the object.
+        mesh: triangle mesh in O.
+        weight: kg.
+        material: its :class:`~gkb.materials.Material` (friction against the finger pads).
+        com: (3,) centre of mass in O; need not be the volume centroid.
+        obb: minimum-volume oriented bounding box (the rough shape).
+        size: ``obb.volume`` over the hand's largest enclosable box volume.
+        max_radius: largest distance from ``com`` to a mesh vertex (the quality metric's
+            torque scale).
+        pieces: convex pieces in O for the physics engines; empty until decomposed
+            (:func:`gkb.decompose.decompose`).
+        source: the mesh file's path, or None for a mesh made in memory.
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    weight: float
+    material: Material
+    com: np.ndarray
+    obb: OBB
+    size: float
+    max_radius: float
+    pieces: list = field(default_factory=list)
+    source: str | None = None
+
+    @property
+    def friction(self) -> float:
+        """Coulomb friction coefficient of the material against the finger pads."""
+        return self.material.friction
+
+
+def _solid_for_mass(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """``mesh`` if watertight, else its repaired copy if that is watertight, else None."""
+    if mesh.is_watertight:
+        return mesh
+    from gkb.decompose import repair_mesh  # noqa: PLC0415  (no CoACD needed)
+
+    repaired = repair_mesh(mesh)
+    return repaired if repaired.is_watertight else None
+
+
+def make_object(
+    mesh_or_path: trimesh.Trimesh | str | os.PathLike,
+    *,
+    name: str | None = None,
+    weight: float | None = None,
+    material: str | Material = "plastic",
+    com=None,
+    scale: float = 1.0,
+    max_volume: float,
+) -> GraspObject:
+    """Build a :class:`GraspObject` from a mesh or a mesh file.
+
+    Args:
+        mesh_or_path: a ``trimesh.Trimesh`` (copied, then scaled) or a file for
+            :func:`load_mesh`.
+        name: default: the file's stem, else ``'object'``.
+        weight: kg; default: the material's density times the mesh's volume. The volume is
+            the mesh's when it is watertight, or its repaired copy's when capping its open
+            boundary loops closes it (:func:`gkb.decompose.repair_mesh`), else the box's.
+        material: a name of :data:`gkb.materials.MATERIALS` or a ``Material``.
+        com: centre of mass in O; default: the volume centroid of the (repaired) watertight
+            mesh, else the box's centre. It must lie in the bounding box.
+        scale: multiplies the vertices (0.001 for a mesh in millimetres).
+        max_volume: the largest box volume the hand can enclose (m^3), for the size.
+
+    Raises:
+        MeshError: the mesh is bad (see :func:`load_mesh`).
+        MaterialError: unknown material.
+        ConfigError: weight, com or max_volume invalid.
+    """
+    mat = get_material(material)
+    if not _positive_finite(max_volume):
+        raise ConfigError(f"max_volume must be a finite number > 0 m^3, not {max_volume!r}")
+    if isinstance(mesh_or_path, trimesh.Trimesh):
+        source = None
+        label = name or str(mesh_or_path.metadata.get("file_name") or "object")
+        if not _positive_finite(scale):
+            raise MeshError(f"mesh '{label}': scale must be a finite number > 0, not {scale!r}")
+        mesh = mesh_or_path.copy()
+        if float(scale) != 1.0:
+            mesh.apply_scale(float(scale))
+        if name is None and mesh.metadata.get("file_name"):
+            name = Path(str(mesh.metadata["file_name"])).stem
+        source = mesh.metadata.get("file_path")
+        obb = validate_mesh(mesh, label)
+    else:
+        mesh = load_mesh(mesh_or_path, scale=scale)
+        source = str(mesh_or_path)
+        if name is None:
+            name = Path(mesh_or_path).stem
+        obb = compute_obb(mesh)
+    name = name or "object"
+
+    solid = None
+    if weight is None or com is None:
+        solid = _solid_for_mass(mesh)
+        if solid is None:
+            log.info("object '%s': mesh is not watertight: mass taken from its bounding box", name)
+
+    if weight is None:
+        volume = abs(float(solid.volume)) if solid is not None else obb.volume
+        weight = mat.density * volume
+    elif isinstance(weight, bool) or not _positive_finite(weight):
+        raise ConfigError(f"object '{name}': weight must be a finite number > 0 kg, not {weight!r}")
+    weight = float(weight)
+
+    if com is None:
+        com = np.asarray(solid.center_mass, dtype=np.float64) if solid is not None else obb.center
+        if not obb.contains(com, tol=1e-6):  # a centroid always lies in the hull; rounding aside
+            com = obb.center
+    else:
+        try:
+            com = np.asarray(com, dtype=np.float64).reshape(3)
+        except (TypeError, ValueError):
+            raise ConfigError(f"object '{name}': com must be 3 numbers (metres), not {com!r}") from None
+        if not np.all(np.isfinite(com)):
+            raise ConfigError(f"object '{name}': com must be finite, not {com.tolist()}")
+        if not obb.contains(com, tol=1e-9):
+            raise ConfigError(
+                f"object '{name}': com {com.tolist()} lies outside the object's bounding box"
+            )
+
+    max_radius = float(np.linalg.norm(np.asarray(mesh.vertices) - com, axis=1).max())
+    return GraspObject(
+        name=name,
+        mesh=mesh,
+        weight=weight,
+        material=mat,
+        com=com,
+        obb=obb,
+        size=size_of(obb, max_volume),
+        max_radius=max_radius,
+        pieces=[],
+        source=source,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Primitive shapes
+
+
+def _check_lengths(what: str, values) -> None:
+    for v in values:
+        if not _positive_finite(v):
+            raise ConfigError(f"{what} must be finite numbers > 0 m, not {list(values)!r}")
+
+
+def box_mesh(extents) -> trimesh.Trimesh:
+    """A box with full side lengths ``extents`` (metres) along x, y, z, centred at the origin."""
+    e = [float(x) for x in np.asarray(extents, dtype=np.float64).reshape(3)]
+    _check_lengths("box extents", e)
+    return trimesh.creation.box(extents=e)
+
+
+def cylinder_mesh(radius: float, height: float, sections: int = 32) -> trimesh.Trimesh:
+    """A cylinder along z (metres), centred at the origin, with ``sections`` sides."""
+    _check_lengths("cylinder radius and height", [radius, height])
+    if int(sections) < 3:
+        raise ConfigError(f"cylinder sections must be >= 3, not {sections!r}")
+    return trimesh.creation.cylinder(radius=float(radius), height=float(height), sections=int(sections))
+
+
+def mug_mesh_path() -> str:
+    """Path of pybullet_data's ``objects/mug.obj`` (a mug about 12 cm long, in metres).
+
+    Raises:
+        MeshError: pybullet (which ships pybullet_data) is not installed.
+    """
+    try:
+        import pybullet_data  # noqa: PLC0415
+    except ImportError:
+        raise MeshError("mesh 'mug.obj' needs pybullet_data: pip install pybullet") from None
+    return os.path.join(pybullet_data.getDataPath(), "objects", "mug.obj")
+
+
+def mug_mesh() -> trimesh.Trimesh:
+    """pybullet_data's mug, loaded with :func:`load_mesh` (open at the handle: see decompose)."""
+    return load_mesh(mug_mesh_path())
+
+
+#: Shape builders by name: ``SHAPES['box']((0.1, 0.06, 0.04))``, ``SHAPES['mug']()``.
+SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {
+    "box": box_mesh,
+    "cylinder": cylinder_mesh,
+    "mug": mug_mesh,
+}

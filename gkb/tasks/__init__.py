@@ -1,0 +1,27 @@
+"""gkb's tasks: what one run of the app does, chosen by ``task=NAME``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from omegaconf import DictConfig
+
+from gkb.errors import ConfigError
+
+
+def _tasks() -> dict[str, Callable[[DictConfig], object]]:
+    from gkb.tasks import execute, info
+
+    return {"execute": execute.run, "info": info.run}
+
+
+def run_task(cfg: DictConfig):
+    from gkb.config import validate
+
+    tasks = _tasks()
+    name = (cfg.task or {}).get("name")
+    if name not in tasks:
+        raise ConfigError(f"unknown task '{name}'; known: {', '.join(sorted(tasks))}")
+    if name != "info":
+        validate(cfg)
+    return tasks[name](cfg)

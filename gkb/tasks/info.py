@@ -1,0 +1,46 @@
+"""``gkb task=info``: the installed backends (with availability), hands, materials, objects."""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig
+
+from gkb.hands import get_hand, hand_names
+from gkb.materials import MATERIALS
+from gkb.plugins import backends, broken_plugins
+from gkb.resources import conf_dir
+from gkb.tasks.common import output_dir, sim_choice, write_json
+
+
+def run(cfg: DictConfig) -> dict:
+    default, _ = sim_choice(cfg)
+    rows = []
+    for name, b in backends().items():
+        ok = b.probe()
+        rows.append({"name": name, "plugin": b.plugin, "available": ok, "reason": b.reason,
+                     "install_hint": b.spec.install_hint, "description": b.spec.description})
+    objects = sorted(p.stem for p in (conf_dir() / "object").glob("*.yaml"))
+    info = {
+        "default_sim": default,
+        "backends": rows,
+        "broken_plugins": [{"name": p.name, "reason": p.reason} for p in broken_plugins()],
+        "hands": {n: get_hand(n).description for n in hand_names()},
+        "materials": {n: {"friction": m.friction, "density": m.density} for n, m in MATERIALS.items()},
+        "objects": objects,
+    }
+    out = ["backends:"]
+    for r in rows:
+        mark = "available" if r["available"] else f"unavailable: {r['reason']} (install: {r['install_hint']})"
+        star = " (default)" if r["name"] == default else ""
+        out.append(f"  {r['name']:<10} {mark}{star}")
+    if not rows:
+        out.append("  none installed: pip install ./plugins/sim_mujoco (or sim_pybullet, sim_dart)")
+    for p in info["broken_plugins"]:
+        out.append(f"  plugin '{p['name']}' failed to import: {p['reason']}")
+    out.append("hands:")
+    out += [f"  {n:<10} {d}" for n, d in info["hands"].items()]
+    out.append("materials (friction against the finger pads, density kg/m^3):")
+    out += [f"  {n:<10} mu {m['friction']:.2f}  {m['density']:.0f}" for n, m in info["materials"].items()]
+    out.append("objects: " + ", ".join(objects) + "   (object=mesh object.mesh=PATH for any mesh)")
+    print("\n".join(out))
+    write_json(output_dir() / "info.json", info)
+    return info

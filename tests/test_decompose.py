@@ -1,0 +1,360 @@
+"""Tests of gkb.decompose: repair, CoACD decomposition, its disk cache, hull simplification.
+
+CoACD runs here only on small meshes (about 2 s each on the 2-core machine).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from gkb import decompose as dec
+from gkb.decompose import (
+    CoacdParams,
+    cache_key,
+    coverage,
+    decompose,
+    default_cache_dir,
+    inside_pieces,
+    is_convex,
+    is_manifold,
+    repair_mesh,
+    simplify_hull,
+    surface_error,
+    winding_number,
+)
+from gkb.errors import DecompositionError, MeshError
+from gkb.objects import box_mesh, cylinder_mesh, load_mesh, mug_mesh_path
+
+pybullet_data = pytest.importorskip("pybullet_data")
+DATA = Path(pybullet_data.getDataPath())
+
+
+@pytest.fixture(scope="module")
+def mug():
+    return load_mesh(mug_mesh_path())
+
+
+@pytest.fixture(scope="module")
+def mug_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("coacd_cache")
+
+
+@pytest.fixture(scope="module")
+def mug_run(mug, mug_cache):
+    """The mug decomposed once with an empty cache: (pieces, seconds)."""
+    pytest.importorskip("coacd")
+    t0 = time.perf_counter()
+    pieces = decompose(mug, cache_dir=mug_cache)
+    return pieces, time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def random_object():
+    # a non-convex pybullet_data object (volume a third of its hull's), in metres as its URDF
+    return load_mesh(DATA / "random_urdfs/010/010.obj", scale=0.015)
+
+
+def _no_coacd(monkeypatch):
+    """Make ``import coacd`` fail for the duration of a test."""
+    monkeypatch.setitem(sys.modules, "coacd", None)
+
+
+# ---------------------------------------------------------------------------------------
+# manifold check and repair
+
+
+def test_is_manifold():
+    assert is_manifold(box_mesh((0.1, 0.2, 0.3)))
+    assert not is_manifold(load_mesh(mug_mesh_path()))  # two holes
+    # pybullet_data's mug collision mesh has edges shared by four faces
+    assert not is_manifold(load_mesh(DATA / "objects/mug_col.obj"))
+    assert not is_manifold(trimesh.Trimesh())
+
+
+def test_repair_closes_the_mug(mug):
+    before = mug.copy()
+    loops = dec._boundary_loops(mug)
+    assert sorted(len(loop) for loop in loops) == [12, 12]
+
+    repaired = repair_mesh(mug)
+
+    assert not mug.is_watertight and np.array_equal(mug.vertices, before.vertices)
+    assert repaired.is_watertight and repaired.is_winding_consistent
+    assert is_manifold(repaired)
+    assert repaired.volume > 0
+    assert repaired.volume == pytest.approx(abs(mug.volume), rel=1e-3)
+    assert len(repaired.faces) == len(mug.faces) + 24  # one fan triangle per boundary edge
+
+
+def test_repair_caps_a_hole_in_a_box_and_fixes_winding():
+    box = box_mesh((0.1, 0.2, 0.3))
+    faces = box.faces[1:].copy()  # one triangle missing
+    faces[:3] = faces[:3, ::-1]  # and three faces wound the wrong way
+    broken = trimesh.Trimesh(box.vertices, faces, process=False)
+    repaired = repair_mesh(broken)
+    assert repaired.is_watertight and repaired.is_winding_consistent
+    assert repaired.volume == pytest.approx(0.006, rel=1e-9)
+
+
+def test_repair_merges_duplicates_and_drops_degenerate_faces():
+    box = box_mesh((0.1, 0.1, 0.1))
+    # unmerged copy: every face with its own three vertices, plus a duplicate and a sliver
+    v = box.vertices[box.faces].reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    f = np.vstack([f, f[:1], [[0, 0, 1]]])
+    messy = trimesh.Trimesh(v, f, process=False)
+    repaired = repair_mesh(messy)
+    assert len(repaired.vertices) == 8 and len(repaired.faces) == 12
+    assert repaired.is_watertight
+
+
+# ---------------------------------------------------------------------------------------
+# convex input
+
+
+def test_convex_box_is_one_piece_without_coacd(monkeypatch, tmp_path):
+    _no_coacd(monkeypatch)
+    box = box_mesh((0.1, 0.06, 0.04))
+    box.apply_transform(trimesh.transformations.random_rotation_matrix(np.random.default_rng(1).random(3)))
+    pieces = decompose(box, cache_dir=tmp_path)
+    assert len(pieces) == 1
+    assert pieces[0].volume == pytest.approx(box.volume, rel=1e-9)
+    assert list(tmp_path.iterdir()) == []  # nothing cached for a convex mesh
+
+
+def test_convex_pybullet_meshes_are_one_piece(monkeypatch, tmp_path):
+    _no_coacd(monkeypatch)
+    for name in ("cube.obj", "sphere_smooth.obj"):
+        mesh = load_mesh(DATA / name, scale=0.05)
+        assert is_convex(mesh)
+        assert len(decompose(mesh, cache_dir=tmp_path)) == 1
+    assert not is_convex(load_mesh(mug_mesh_path()))
+
+
+def test_missing_coacd_is_a_decomposition_error(monkeypatch, tmp_path, random_object):
+    _no_coacd(monkeypatch)
+    with pytest.raises(DecompositionError, match="cannot decompose 010.obj: CoACD is not installed"):
+        decompose(random_object, cache_dir=tmp_path)
+
+
+def test_bad_meshes_are_mesh_errors(tmp_path):
+    with pytest.raises(MeshError, match="no faces"):
+        decompose(trimesh.Trimesh(), cache_dir=tmp_path)
+    box = box_mesh((0.1, 0.1, 0.1))
+    v = box.vertices.copy()
+    v[0, 0] = np.inf
+    with pytest.raises(MeshError, match="cannot decompose thing: it has non-finite vertices"):
+        decompose(trimesh.Trimesh(v, box.faces, process=False), cache_dir=tmp_path, name="thing")
+
+
+def test_params_are_frozen_and_checked():
+    p = CoacdParams()
+    assert (p.threshold, p.mcts_iterations, p.mcts_max_depth, p.mcts_nodes) == (0.05, 30, 2, 10)
+    assert (p.preprocess_mode, p.preprocess_resolution, p.max_convex_hull) == ("off", 30, -1)
+    assert (p.resolution, p.seed, p.decimate) == (2000, 0, False)
+    with pytest.raises(Exception):
+        p.threshold = 0.2
+    with pytest.raises(DecompositionError, match="preprocess_mode"):
+        CoacdParams(preprocess_mode="sometimes")
+    with pytest.raises(DecompositionError, match="threshold"):
+        CoacdParams(threshold=0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# CoACD on non-convex meshes
+
+
+def test_random_object_decomposes_into_convex_pieces(random_object, tmp_path):
+    pytest.importorskip("coacd")
+    pieces = decompose(random_object, cache_dir=tmp_path)
+    assert len(pieces) >= 3
+    for p in pieces:
+        assert p.is_watertight and p.is_convex and p.volume > 0
+    stats = coverage(random_object, pieces, samples=6000)
+    # union of pieces within a few % of the mesh: little missed, little added
+    assert stats["missed"] < 0.02
+    assert stats["spill"] < 0.05
+    assert abs(stats["excess"]) < 0.05
+
+
+def test_mug_decomposition_keeps_cavity_and_handle_hole_empty(mug, mug_run):
+    pieces, seconds = mug_run
+    assert len(pieces) >= 10
+    assert all(p.is_convex for p in pieces)
+    solid = repair_mesh(mug)
+    # the cup's cavity: its axis is z through the origin, the bottom at z=0, 1 dm tall
+    cavity = np.array([[0.0, 0.0, z] for z in np.linspace(0.02, 0.095, 8)])
+    assert np.all(np.abs(winding_number(solid, cavity)) < 0.5)
+    assert not inside_pieces(pieces, cavity).any()
+    # the handle's hole: on the +y side, between the cup's wall and the handle
+    line = np.array([[0.0, y, 0.05] for y in np.linspace(0.045, 0.08, 36)])
+    hole = line[np.abs(winding_number(solid, line)) < 0.5]
+    assert len(hole) >= 5
+    assert not inside_pieces(pieces, hole).any()
+    stats = coverage(mug, pieces, samples=6000)
+    assert stats["missed"] < 0.01
+    assert stats["excess"] < 0.15
+    assert seconds < 20.0
+
+
+def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path):
+    coacd = pytest.importorskip("coacd")
+    seen = []
+    real = coacd.run_coacd
+
+    def spy(mesh, **kwargs):
+        seen.append(kwargs)
+        return real(mesh, **kwargs)
+
+    monkeypatch.setattr(coacd, "run_coacd", spy)
+    mesh = load_mesh(DATA / "objects/mug_col.obj")
+    pieces = decompose(mesh, cache_dir=tmp_path)
+    assert seen and seen[0]["preprocess_mode"] == "on"
+    assert seen[0]["preprocess_resolution"] == 30
+    assert len(pieces) >= 2
+
+    seen.clear()
+    decompose(load_mesh(DATA / "random_urdfs/000/000.obj", scale=0.015), cache_dir=tmp_path)
+    assert seen[0]["preprocess_mode"] == "off"  # manifold after repair: no remeshing
+
+
+def test_coacd_failure_is_a_decomposition_error(monkeypatch, tmp_path, random_object):
+    coacd = pytest.importorskip("coacd")
+
+    def boom(mesh, **kwargs):
+        raise RuntimeError("qhull exploded")
+
+    monkeypatch.setattr(coacd, "run_coacd", boom)
+    with pytest.raises(DecompositionError, match="CoACD failed on 010.obj: qhull exploded"):
+        decompose(random_object, cache_dir=tmp_path)
+    monkeypatch.setattr(coacd, "run_coacd", lambda mesh, **kw: [])
+    with pytest.raises(DecompositionError, match="no convex piece for my object"):
+        decompose(random_object, cache_dir=tmp_path, name="my object")
+
+
+# ---------------------------------------------------------------------------------------
+# cache
+
+
+def test_cache_hit_is_fast_and_identical(mug, mug_run, mug_cache):
+    pieces, first = mug_run
+    files = list(mug_cache.glob("*.npz"))
+    assert [f.name for f in files] == [cache_key(mug, CoacdParams()) + ".npz"]
+
+    t0 = time.perf_counter()
+    again = decompose(mug, cache_dir=mug_cache)
+    second = time.perf_counter() - t0
+
+    assert second < first / 10
+    assert len(again) == len(pieces)
+    for a, b in zip(pieces, again):
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    # no pickle in the cache file
+    with np.load(files[0], allow_pickle=False) as data:
+        assert {"vertices", "faces", "vertex_counts", "face_counts", "key"} <= set(data.files)
+    assert not list(mug_cache.glob("*.tmp"))
+
+
+def test_cache_key_follows_the_raw_mesh_and_params(mug):
+    key = cache_key(mug)
+    assert len(key) == 64 and int(key, 16) >= 0
+    assert cache_key(mug.copy()) == key
+
+    rotated = mug.copy()
+    rotated.apply_transform(_rot4(90))
+    assert cache_key(rotated) != key
+    # trimesh's own identifier does not see the rotation; the cache key must
+    assert rotated.identifier_hash == mug.identifier_hash
+    moved = mug.copy().apply_translation([0.01, 0, 0])
+    assert cache_key(moved) != key
+    assert cache_key(mug, CoacdParams(threshold=0.04)) != key
+    assert cache_key(mug, CoacdParams(seed=1)) != key
+    # float32 and float64 vertices of the same values hash alike
+    same = trimesh.Trimesh(mug.vertices.astype(np.float64), mug.faces.astype(np.int32), process=False)
+    assert cache_key(same) == key
+
+
+def _rot4(degrees):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", degrees, degrees=True).as_matrix()
+    return T
+
+
+def test_corrupt_cache_file_is_recomputed(random_object, tmp_path, caplog):
+    pytest.importorskip("coacd")
+    first = decompose(random_object, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.npz")
+    for garbage in (b"not an npz file", path.read_bytes()[:200]):
+        path.write_bytes(garbage)
+        with caplog.at_level(logging.WARNING, logger="gkb.decompose"):
+            caplog.clear()
+            again = decompose(random_object, cache_dir=tmp_path)
+        assert any("unreadable CoACD cache file" in r.getMessage() for r in caplog.records)
+        assert len(again) == len(first)
+        for a, b in zip(first, again):
+            assert np.allclose(a.vertices, b.vertices)
+        # rewritten: the next call reads it without a warning
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="gkb.decompose"):
+            decompose(random_object, cache_dir=tmp_path)
+        assert not caplog.records
+
+
+def test_use_cache_false_and_default_dir(monkeypatch, tmp_path, random_object):
+    pytest.importorskip("coacd")
+    monkeypatch.setenv("GKB_CACHE_DIR", str(tmp_path / "envcache"))
+    assert default_cache_dir() == tmp_path / "envcache"
+    decompose(random_object, use_cache=False)
+    assert not (tmp_path / "envcache").exists()
+    decompose(random_object)
+    assert len(list((tmp_path / "envcache").glob("*.npz"))) == 1
+    monkeypatch.delenv("GKB_CACHE_DIR")
+    assert default_cache_dir() == Path.home() / ".cache" / "gkb" / "coacd"
+
+
+# ---------------------------------------------------------------------------------------
+# simplify_hull
+
+
+def test_simplify_hull_of_mug_pieces(mug_run):
+    pieces, _ = mug_run
+    total = kept = 0.0
+    for p in pieces:
+        s = simplify_hull(p, max_vertices=16)
+        assert len(s.vertices) <= 16
+        assert s.is_convex and s.is_watertight
+        # inside the piece: every chosen vertex is one of the piece's
+        d = np.linalg.norm(s.vertices[:, None, :] - p.vertices[None, :, :], axis=2).min(axis=1)
+        assert d.max() < 1e-12
+        assert s.volume <= p.volume * (1 + 1e-9)
+        assert surface_error(p, s) < 0.003  # metres, on a 12 cm mug
+        total += p.volume
+        kept += s.volume
+    assert kept / total > 0.95
+
+
+@pytest.mark.parametrize(
+    "mesh, min_kept",
+    [
+        (cylinder_mesh(0.03, 0.1, sections=64), 0.88),
+        (trimesh.creation.icosphere(subdivisions=3, radius=0.04), 0.6),
+    ],
+)
+def test_simplify_hull_of_smooth_convex_shapes(mesh, min_kept):
+    for n in (4, 8, 16, 32):
+        s = simplify_hull(mesh, max_vertices=n)
+        assert len(s.vertices) <= n and s.is_convex
+    s = simplify_hull(mesh, 16)
+    assert s.volume / mesh.volume > min_kept
+    small = box_mesh((0.1, 0.1, 0.1))
+    assert len(simplify_hull(small, 16).vertices) == 8  # already small enough
+    with pytest.raises(MeshError):
+        simplify_hull(small, 3)

@@ -1,0 +1,412 @@
+"""Tests of gkb.objects and gkb.materials on pybullet_data's meshes and trimesh primitives."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from gkb.errors import ConfigError, GkbError, MaterialError, MeshError
+from gkb.materials import MATERIALS, Material, get_material, material_names
+from gkb.objects import (
+    OBB,
+    SHAPES,
+    GraspObject,
+    box_mesh,
+    compute_obb,
+    cylinder_mesh,
+    load_mesh,
+    make_object,
+    mug_mesh_path,
+    size_of,
+)
+
+pybullet_data = pytest.importorskip("pybullet_data")
+DATA = Path(pybullet_data.getDataPath())
+
+# pybullet_data's URDFs scale these meshes; the same scales put them in metres
+DUCK = (DATA / "duck.obj", 0.05)
+RANDOM = [(DATA / f"random_urdfs/{i:03d}/{i:03d}.obj", 0.015) for i in (0, 10, 22)]
+
+
+def _assert_proper_rotation(R):
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-9)
+
+
+def _assert_inside_obb(obb, points, tol=1e-6):
+    p_B = (np.asarray(points) - obb.center) @ obb.axes
+    assert np.all(np.abs(p_B) <= obb.extents / 2 + tol)
+
+
+# ---------------------------------------------------------------------------------------
+# OBB
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("dims", [(0.3, 0.2, 0.1), (0.05, 0.12, 0.08)])
+def test_obb_of_rotated_box_recovers_its_dims(seed, dims):
+    rot = Rotation.random(random_state=seed).as_matrix()
+    T = np.eye(4)
+    T[:3, :3] = rot
+    T[:3, 3] = np.random.default_rng(seed).uniform(-0.5, 0.5, 3)
+    mesh = box_mesh(dims)
+    mesh.apply_transform(T)
+
+    obb = compute_obb(mesh)
+
+    assert np.allclose(obb.extents, sorted(dims, reverse=True), atol=1e-6)
+    assert obb.volume == pytest.approx(np.prod(dims), rel=1e-6)
+    assert np.allclose(obb.center, T[:3, 3], atol=1e-6)
+    _assert_proper_rotation(obb.axes)
+    # each box axis is one of the rotated box's axes (up to sign), longest first
+    order = np.argsort(dims)[::-1]
+    for k in range(3):
+        assert abs(obb.axes[:, k] @ rot[:, order[k]]) == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "path, scale", [(DATA / "objects/mug.obj", 1.0), DUCK, *RANDOM, (DATA / "l_finger.stl", 1.0)]
+)
+def test_obb_of_pybullet_meshes_sorted_proper_and_enclosing(path, scale):
+    mesh = load_mesh(path, scale=scale)
+    obb = compute_obb(mesh)
+    assert obb.extents[0] >= obb.extents[1] >= obb.extents[2] > 0
+    _assert_proper_rotation(obb.axes)
+    _assert_inside_obb(obb, mesh.vertices)
+    # never bigger than the axis-aligned box
+    assert obb.volume <= np.prod(mesh.extents) * (1 + 1e-6)
+    assert obb.X_OB.shape == (4, 4) and np.allclose(obb.X_OB[3], [0, 0, 0, 1])
+
+
+def test_obb_is_immutable():
+    obb = compute_obb(box_mesh((0.1, 0.2, 0.3)))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        obb.extents = np.ones(3)
+    with pytest.raises(ValueError):
+        obb.extents[0] = 1.0
+
+
+def test_size_is_box_volume_over_max_volume_unclamped():
+    obb = compute_obb(box_mesh((0.2, 0.1, 0.05)))
+    assert size_of(obb, 0.002) == pytest.approx(0.5)
+    assert size_of(obb, 0.0005) == pytest.approx(2.0)  # too big for the hand: said, not hidden
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="max_volume"):
+            size_of(obb, bad)
+
+
+# ---------------------------------------------------------------------------------------
+# load_mesh
+
+
+def test_load_mug_in_metres():
+    mesh = load_mesh(mug_mesh_path())
+    assert isinstance(mesh, trimesh.Trimesh)
+    assert len(mesh.faces) == 864
+    assert 0.05 < mesh.extents.max() < 0.2
+    assert mesh.metadata["file_name"] == "mug.obj"
+
+
+def test_load_scale_multiplies_vertices():
+    a = load_mesh(DUCK[0], scale=0.05)
+    b = load_mesh(DUCK[0], scale=0.025)
+    assert np.allclose(a.extents, 2 * b.extents)
+
+
+@pytest.mark.parametrize("ext", ["stl", "ply", "off", "glb", "obj"])
+def test_load_formats(tmp_path, ext):
+    mug = load_mesh(mug_mesh_path())
+    path = tmp_path / f"mug.{ext}"
+    mug.export(path)
+    back = load_mesh(path)
+    assert len(back.faces) == len(mug.faces)
+    assert back.volume == pytest.approx(mug.volume, rel=1e-5)
+    assert np.allclose(back.bounds, mug.bounds, atol=1e-6)
+
+
+def test_load_scene_is_concatenated(tmp_path):
+    mug = load_mesh(mug_mesh_path())
+    duck = load_mesh(DUCK[0], scale=DUCK[1])
+    scene = trimesh.Scene()
+    scene.add_geometry(mug, geom_name="mug")
+    T = np.eye(4)
+    T[:3, 3] = [0.3, 0.0, 0.0]
+    scene.add_geometry(duck, geom_name="duck", transform=T)
+    path = tmp_path / "two.glb"
+    scene.export(path)
+    both = load_mesh(path)
+    assert len(both.faces) == len(mug.faces) + len(duck.faces)
+    assert both.bounds[1][0] == pytest.approx(0.3 + duck.bounds[1][0], abs=1e-5)
+
+
+def _mug_lines():
+    return Path(mug_mesh_path()).read_text().splitlines()
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(MeshError, match="nothere.obj' does not exist"):
+        load_mesh(tmp_path / "nothere.obj")
+
+
+@pytest.mark.parametrize(
+    "name, content",
+    [
+        ("junk.stl", bytes(range(256)) * 2),
+        ("junk.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1 2\n"),
+        ("junk.glb", b"glTF" + b"\x00" * 40),
+    ],
+)
+def test_unparseable_file(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(MeshError, match=name) as err:
+        load_mesh(path)
+    assert "\n" not in str(err.value)
+
+
+def test_unsupported_format_names_file_and_formats():
+    if "dae" in trimesh.available_formats():
+        pytest.skip("pycollada is installed: dae is readable")
+    with pytest.raises(MeshError, match=r"'duck.dae' cannot be read.*obj.*dae"):
+        load_mesh(DATA / "duck.dae")
+
+
+def test_empty_mesh(tmp_path):
+    path = tmp_path / "verts_only.obj"
+    path.write_text("\n".join(l for l in _mug_lines() if l.startswith("v ")))
+    with pytest.raises(MeshError, match="'verts_only.obj' is empty"):
+        load_mesh(path)
+
+
+def test_non_finite_vertices(tmp_path):
+    lines = _mug_lines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("v "))
+    lines[i] = "v nan 0 0"
+    path = tmp_path / "nan_mug.obj"
+    path.write_text("\n".join(lines))
+    with pytest.raises(MeshError, match="'nan_mug.obj' has 1 non-finite"):
+        load_mesh(path)
+
+
+@pytest.mark.parametrize("name", ["plane.obj", "cloth_z_up.obj"])
+def test_flat_mesh_is_degenerate(name):
+    with pytest.raises(MeshError, match=f"'{name}' is degenerate: it is flat"):
+        load_mesh(DATA / name)
+
+
+def test_zero_volume_mesh_is_degenerate(tmp_path):
+    # every face of the mug twice, once each way: not flat, but encloses nothing
+    mug = load_mesh(mug_mesh_path())
+    folded = trimesh.Trimesh(mug.vertices, np.vstack([mug.faces, mug.faces[:, ::-1]]), process=False)
+    path = tmp_path / "folded.ply"
+    folded.export(path)
+    with pytest.raises(MeshError, match="'folded.ply' is degenerate: its volume is zero"):
+        load_mesh(path)
+
+
+def test_millimetre_mesh_detected_and_scale_fixes_it(tmp_path):
+    mug = load_mesh(mug_mesh_path())
+    path = tmp_path / "mug.stl"
+    mug.copy().apply_scale(1000.0).export(path)
+    with pytest.raises(MeshError) as err:
+        load_mesh(path)
+    msg = str(err.value)
+    assert msg.startswith("mesh 'mug.stl' is 115 m long: is it in millimetres?")
+    assert "object.scale=0.001" in msg
+    fixed = load_mesh(path, scale=0.001)
+    assert np.allclose(fixed.extents, mug.extents, atol=1e-6)
+
+
+def test_centimetre_sized_mesh_hint():
+    # random_urdfs meshes are about 8 units long; their URDFs scale them by 0.015
+    with pytest.raises(MeshError, match=r"'000.obj' is 7.78 m long: is it in centimetres\? set object.scale=0.01"):
+        load_mesh(RANDOM[0][0])
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf"), "big"])
+def test_bad_scale(scale):
+    with pytest.raises(MeshError, match="'mug.obj': scale must be"):
+        load_mesh(mug_mesh_path(), scale=scale)
+
+
+def test_mesh_errors_are_gkb_errors_of_one_line(tmp_path):
+    with pytest.raises(GkbError) as err:
+        load_mesh(tmp_path / "x.stl")
+    assert "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------------------------------
+# materials
+
+
+def test_material_table():
+    for name in ("wood", "metal", "plastic", "glass"):
+        assert name in MATERIALS
+    for name, m in MATERIALS.items():
+        assert m.name == name
+        assert 0.1 <= m.friction <= 2.0
+        assert 100.0 <= m.density <= 20000.0
+    # ordering the docstring argues for: rubber grips most, glass least of the rigid ones
+    assert MATERIALS["rubber"].friction > MATERIALS["wood"].friction > MATERIALS["glass"].friction
+    assert MATERIALS["metal"].density > MATERIALS["glass"].density > MATERIALS["plastic"].density
+    assert material_names() == sorted(MATERIALS)
+
+
+def test_get_material_is_case_insensitive():
+    assert get_material("Wood") is MATERIALS["wood"]
+    assert get_material("  METAL ") is MATERIALS["metal"]
+    m = Material("foam", 0.8, 30.0)
+    assert get_material(m) is m
+
+
+def test_unknown_material_lists_known_ones():
+    with pytest.raises(MaterialError) as err:
+        get_material("unobtainium")
+    assert str(err.value) == "unknown material 'unobtainium'; known: " + ", ".join(
+        sorted(MATERIALS)
+    )
+    assert "glass, metal" in str(err.value)
+
+
+def test_material_is_frozen_and_checked():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        MATERIALS["wood"].friction = 3.0
+    with pytest.raises(MaterialError):
+        Material("bad", -0.1, 1000.0)
+    with pytest.raises(MaterialError):
+        Material("bad", 0.5, 0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# make_object
+
+MAX_VOLUME = 0.15**3
+
+
+def test_object_from_watertight_mesh_defaults():
+    duck = load_mesh(DUCK[0], scale=DUCK[1])
+    assert duck.is_watertight
+    obj = make_object(duck, material="Rubber", max_volume=MAX_VOLUME)
+    assert isinstance(obj, GraspObject)
+    assert obj.name == "duck"
+    assert obj.material is MATERIALS["rubber"]
+    assert obj.friction == MATERIALS["rubber"].friction
+    assert obj.weight == pytest.approx(MATERIALS["rubber"].density * duck.volume)
+    assert np.allclose(obj.com, duck.center_mass)
+    assert obj.size == pytest.approx(obj.obb.volume / MAX_VOLUME)
+    assert obj.max_radius == pytest.approx(np.linalg.norm(duck.vertices - obj.com, axis=1).max())
+    assert obj.pieces == []
+    assert obj.source == str(DUCK[0].resolve())
+    assert obj.mesh is not duck  # copied
+
+
+def test_object_from_path_and_open_mug():
+    obj = make_object(mug_mesh_path(), material="ceramic", max_volume=MAX_VOLUME)
+    assert obj.name == "mug"
+    assert obj.source == mug_mesh_path()
+    # the mug is open at the handle; capping the two holes closes it, so its volume counts
+    assert not obj.mesh.is_watertight
+    assert obj.weight == pytest.approx(2400.0 * 2.2735e-4, rel=1e-3)
+    # centre of mass on the cup's axis side, shifted towards the handle (+y), below mid-height
+    assert obj.com[0] == pytest.approx(0.0, abs=1e-6)
+    assert 0.0 < obj.com[1] < 0.01
+    assert 0.0 < obj.com[2] < 0.05
+    assert obj.obb.contains(obj.com)
+
+
+def test_object_unclosable_mesh_uses_box():
+    # pybullet_data's mug collision mesh has edges shared by four faces: repair cannot close it
+    mesh = load_mesh(DATA / "objects/mug_col.obj")
+    obj = make_object(mesh, material="plastic", max_volume=MAX_VOLUME)
+    assert obj.weight == pytest.approx(1050.0 * obj.obb.volume)
+    assert np.allclose(obj.com, obj.obb.center)
+
+
+def test_object_custom_weight_and_com():
+    mesh = box_mesh((0.1, 0.06, 0.04))
+    obj = make_object(mesh, name="brick", weight=0.3, com=[0.02, -0.01, 0.005], max_volume=MAX_VOLUME)
+    assert obj.name == "brick"
+    assert obj.weight == 0.3
+    assert np.allclose(obj.com, [0.02, -0.01, 0.005])
+    corner = np.array([-0.05, 0.03, -0.02])
+    assert obj.max_radius == pytest.approx(np.linalg.norm(corner - obj.com))
+    assert obj.material is MATERIALS["plastic"]
+    assert obj.source is None
+
+
+@pytest.mark.parametrize("weight", [0.0, -1.0, float("nan"), float("inf"), "heavy", True])
+def test_object_bad_weight(weight):
+    with pytest.raises(ConfigError, match="'brick': weight must be"):
+        make_object(box_mesh((0.1, 0.1, 0.1)), name="brick", weight=weight, max_volume=1.0)
+
+
+@pytest.mark.parametrize("com", [[0.2, 0.0, 0.0], [float("nan"), 0, 0], [0, 0], "middle"])
+def test_object_bad_com(com):
+    with pytest.raises(ConfigError, match="'brick': com"):
+        make_object(box_mesh((0.1, 0.1, 0.1)), name="brick", com=com, max_volume=1.0)
+
+
+def test_object_bad_material_and_max_volume():
+    with pytest.raises(MaterialError, match="known: cardboard"):
+        make_object(box_mesh((0.1, 0.1, 0.1)), material="jelly", max_volume=1.0)
+    with pytest.raises(ConfigError, match="max_volume"):
+        make_object(box_mesh((0.1, 0.1, 0.1)), max_volume=0.0)
+
+
+def test_object_scale_and_mesh_checks():
+    duck_raw = load_mesh(DUCK[0], scale=1.0)
+    # 1.6 units long, accepted as metres; scale it down as its URDF does
+    obj = make_object(duck_raw, scale=0.05, max_volume=MAX_VOLUME)
+    assert obj.obb.extents[0] == pytest.approx(0.05 * compute_obb(duck_raw).extents[0])
+    with pytest.raises(MeshError, match="'duck.obj' is 1607 m long: is it in millimetres"):
+        make_object(duck_raw, scale=1000.0, max_volume=MAX_VOLUME)
+    with pytest.raises(MeshError, match="scale must be"):
+        make_object(duck_raw, scale=-1.0, max_volume=MAX_VOLUME)
+
+
+# ---------------------------------------------------------------------------------------
+# primitives
+
+
+def test_box_and_cylinder_meshes():
+    box = box_mesh((0.1, 0.2, 0.3))
+    assert np.allclose(box.extents, [0.1, 0.2, 0.3])
+    assert np.allclose(box.bounds.mean(axis=0), 0.0)
+    assert box.is_watertight and box.volume == pytest.approx(0.006)
+
+    n = 32
+    cyl = cylinder_mesh(0.03, 0.1, sections=n)
+    polygon_area = 0.5 * n * 0.03**2 * math.sin(2 * math.pi / n)
+    assert cyl.volume == pytest.approx(polygon_area * 0.1, rel=1e-9)
+    assert np.allclose(cyl.bounds.mean(axis=0), 0.0, atol=1e-12)
+    assert cyl.extents[2] == pytest.approx(0.1)
+
+    for bad in [(0.1, 0.0, 0.1), (0.1, -1, 0.1), (float("nan"), 1, 1)]:
+        with pytest.raises(ConfigError):
+            box_mesh(bad)
+    with pytest.raises(ConfigError):
+        cylinder_mesh(0.0, 0.1)
+    with pytest.raises(ConfigError):
+        cylinder_mesh(0.03, 0.1, sections=2)
+
+
+def test_shapes_registry():
+    assert set(SHAPES) >= {"box", "cylinder", "mug"}
+    assert np.allclose(SHAPES["box"]((0.1, 0.06, 0.04)).extents, [0.1, 0.06, 0.04])
+    assert SHAPES["cylinder"](0.02, 0.1).is_watertight
+    assert len(SHAPES["mug"]().faces) == 864
+    assert os.path.isfile(mug_mesh_path()) and mug_mesh_path().endswith(os.path.join("objects", "mug.obj"))
+
+
+def test_obb_dataclass_direct():
+    obb = OBB(X_OB=np.eye(4), extents=[0.3, 0.2, 0.1])
+    assert obb.volume == pytest.approx(0.006)
+    assert obb.contains([0.149, 0.099, 0.049])
+    assert not obb.contains([0.151, 0.0, 0.0])
