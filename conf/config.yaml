@@ -13,3 +13,8 @@ default_sim: pybullet
 seed: 0
 # where CoACD's convex pieces are cached (null: $GKB_CACHE_DIR or ~/.cache/gkb/coacd)
 cache_dir: null
+
+hydra:
+  callbacks:
+    crossval:
+      _target_: gkb.callbacks.CrossvalCallback

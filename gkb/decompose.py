@@ -208,9 +208,10 @@ def repair_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """A cleaned, closed copy of ``mesh``; ``mesh`` itself is left as it is.
 
     Steps: drop visuals (texture seams split vertices), merge coincident vertices, drop
-    degenerate and duplicate faces and unreferenced vertices, cap each open boundary loop
-    with a triangle fan from the loop's centroid (wound to match the faces beside it), then
-    make the winding consistent and the normals point outwards.
+    degenerate and duplicate faces and unreferenced vertices, make the winding consistent,
+    cap each open boundary loop with a triangle fan from the loop's centroid (wound to match
+    the faces beside it), then make the winding consistent again and turn closed parts with
+    negative volume inside out, so the normals point outwards.
 
     A mesh whose holes are simple loops (pybullet_data's mug) comes out watertight; edges
     shared by more than two faces are left as they are (check :func:`is_manifold`).
@@ -224,6 +225,7 @@ def repair_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     out.update_faces(out.nondegenerate_faces())
     out.update_faces(out.unique_faces())
     out.remove_unreferenced_vertices()
+    _fix_winding(out)  # boundary loops are traced along the faces' winding
 
     loops = _boundary_loops(out)
     if loops:
@@ -242,8 +244,61 @@ def repair_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
             vertices=np.vstack(new_vertices), faces=np.vstack(new_faces), process=False
         )
         out.update_faces(out.nondegenerate_faces())
-    trimesh.repair.fix_normals(out, multibody=True)
+    _fix_winding(out)
     return out
+
+
+def _fix_winding(mesh: trimesh.Trimesh) -> None:
+    """Make each connected part's faces wind consistently, and outwards when it is closed.
+
+    Walks the face adjacency breadth first (scipy's csgraph; trimesh's own
+    ``fix_normals`` needs networkx) and flips a face whose shared edge runs the same way as
+    in the face it was reached from. A closed part with negative volume is then turned
+    inside out.
+    """
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import breadth_first_order, connected_components  # noqa: PLC0415
+
+    faces = np.asarray(mesh.faces, dtype=np.int64).copy()
+    n = len(faces)
+    adjacency = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
+    if n == 0:
+        return
+    edges = np.asarray(mesh.face_adjacency_edges, dtype=np.int64).reshape(-1, 2)
+
+    def runs_forward(face_ids: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        f = faces[face_ids]
+        nxt = np.roll(f, -1, axis=1)
+        return np.any((f == u[:, None]) & (nxt == v[:, None]), axis=1)
+
+    # adjacent faces agree when their shared edge runs opposite ways in them
+    disagree = runs_forward(adjacency[:, 0], edges[:, 0], edges[:, 1]) == runs_forward(
+        adjacency[:, 1], edges[:, 0], edges[:, 1]
+    )
+    rows = np.concatenate([adjacency[:, 0], adjacency[:, 1]])
+    cols = np.concatenate([adjacency[:, 1], adjacency[:, 0]])
+    data = np.concatenate([disagree, disagree]).astype(np.int8) + 1  # 1 agree, 2 disagree
+    graph = coo_matrix((data, (rows, cols)), shape=(n, n)).tocsr()
+    parity = dict(zip(zip(rows.tolist(), cols.tolist()), (data == 2).tolist()))
+
+    n_parts, labels = connected_components(graph, directed=False)
+    flip = np.zeros(n, dtype=bool)
+    for part in range(n_parts):
+        start = int(np.flatnonzero(labels == part)[0])
+        order, pred = breadth_first_order(graph, start, directed=False, return_predecessors=True)
+        for f in order[1:]:
+            p = int(pred[f])
+            flip[f] = flip[p] ^ parity[(p, int(f))]
+    faces[flip] = faces[flip][:, ::-1]
+
+    # turn closed parts with negative volume inside out
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[faces]
+    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    for part in range(n_parts):
+        members = labels == part
+        if signed[members].sum() < 0.0:
+            faces[members] = faces[members][:, ::-1]
+    mesh.faces = faces
 
 
 # ----------------------------------------------------------------------------------------
@@ -402,10 +457,11 @@ def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[t
             params.preprocess_resolution,
         )
         kwargs["preprocess_mode"] = "on"
-    accepted = set(inspect.signature(coacd.run_coacd).parameters)
+    signature = inspect.signature(coacd.run_coacd).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.values())
     defaults = CoacdParams().as_dict()
     for k in list(kwargs):
-        if k not in accepted:
+        if not takes_any and k not in signature:
             if kwargs[k] != defaults[k]:
                 log.warning("this CoACD does not accept %s=%r: ignored", k, kwargs[k])
             del kwargs[k]

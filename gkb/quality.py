@@ -141,6 +141,15 @@ def _inputs(points, normals, mu, center, max_radius, edges):
     return P, N, MU, C, float(R), int(edges)
 
 
+def _cross(u, v):
+    """Row-wise cross products of (..., 3) arrays (cheaper than np.cross for small inputs)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    return out
+
+
 def _wrenches(P, N, MU, C, R, E) -> np.ndarray:
     n = len(P)
     if n == 0:
@@ -148,19 +157,29 @@ def _wrenches(P, N, MU, C, R, E) -> np.ndarray:
     lever = P - C
     tang = lever - np.einsum("ij,ij->i", lever, N)[:, None] * N
     tlen = np.sqrt(np.einsum("ij,ij->i", tang, tang))
-    axis = np.argmin(np.abs(N), axis=1)
-    fallback = np.eye(3)[axis] - N[np.arange(n), axis][:, None] * N
-    fallback /= np.sqrt(np.einsum("ij,ij->i", fallback, fallback))[:, None]
-    use_lever = tlen > _AXIS_TOL * R
-    t1 = np.where(use_lever[:, None], tang / np.where(use_lever, tlen, 1.0)[:, None], fallback)
-    t2 = np.cross(N, t1)
+    short = ~(tlen > _AXIS_TOL * R)
+    if short.any():  # lever arm along the normal: take the world axis least aligned with n
+        rows = np.flatnonzero(short)
+        axis = np.argmin(np.abs(N[rows]), axis=1)
+        tang[rows] = np.eye(3)[axis] - N[rows, axis][:, None] * N[rows]
+        tlen[rows] = np.sqrt(np.einsum("ij,ij->i", tang[rows], tang[rows]))
+    # basis (n, 3, 3): normal, t1, t2; the wrench of a force is linear in it
+    basis = np.empty((n, 3, 3))
+    basis[:, 0] = N
+    basis[:, 1] = tang / tlen[:, None]
+    basis[:, 2] = _cross(N, basis[:, 1])
+    wb = np.empty((n, 3, _DIM))
+    wb[:, :, :3] = basis
+    wb[:, :, 3:] = _cross(lever[:, None, :], basis) / R
     theta = 2.0 * np.pi * np.arange(E) / E
     cos, sin = np.cos(theta), np.sin(theta)
-    forces = N[:, None, :] + MU[:, None, None] * (
-        cos[None, :, None] * t1[:, None, :] + sin[None, :, None] * t2[:, None, :]
-    )
-    torques = np.cross(lever[:, None, :], forces) / R
-    return np.ascontiguousarray(np.concatenate([forces, torques], axis=2).reshape(n * E, _DIM))
+    cos[np.abs(cos) < 1e-15] = 0.0  # exact zeros at quarter turns keep symmetric grasps exact
+    sin[np.abs(sin) < 1e-15] = 0.0
+    coef = np.empty((n, E, 3))
+    coef[:, :, 0] = 1.0
+    coef[:, :, 1] = MU[:, None] * cos
+    coef[:, :, 2] = MU[:, None] * sin
+    return (coef @ wb).reshape(n * E, _DIM)
 
 
 def contact_wrenches(points, normals, mu, center, max_radius, edges=8) -> np.ndarray:
@@ -174,17 +193,20 @@ def contact_wrenches(points, normals, mu, center, max_radius, edges=8) -> np.nda
 
 
 # ----------------------------------------------------------------------------- geometry
+#
+# Both expansion paths (numpy below, numba further down) work in coordinates centred on
+# c0, the centroid of the initial simplex.  A facet is stored as its sorted vertex indices,
+# its outward unit normal a, its distance D from c0 and its offset B = D + a.c0 from the
+# origin (the signed distance of the origin inside it).  Dead facets have D = B = inf.
 
 
-def _initial_simplex(W: np.ndarray, flat: float):
-    """Greedy 6-simplex: indices (7,) or None when the wrenches span less than 6 dimensions."""
-    if len(W) < _DIM + 1:
-        return None
-    D = W - W.mean(axis=0)
-    first = int(np.argmax(np.einsum("ij,ij->i", D, D)))
-    chosen = [first]
-    D = W - W[first]
-    for _ in range(_DIM):
+def _greedy_simplex(X: np.ndarray, k: int, flat: float):
+    """k affinely independent rows of X chosen greedily (each the farthest from the affine
+    hull of those before, the first the farthest from the mean), or None when X is flat."""
+    D = X - X.mean(axis=0)
+    chosen = [int(np.argmax(np.einsum("ij,ij->i", D, D)))]
+    D = X - X[chosen[0]]
+    for _ in range(k - 1):
         d2 = np.einsum("ij,ij->i", D, D)
         j = int(np.argmax(d2))
         if not d2[j] > flat * flat:
@@ -195,91 +217,113 @@ def _initial_simplex(W: np.ndarray, flat: float):
     return np.array(chosen, dtype=np.int64)
 
 
-def _planes(W: np.ndarray, facets: np.ndarray, c0: np.ndarray):
-    """Outward unit normals (h,6), offsets (h,) and distances from c0 (h,) of facets (h,6).
+def _planes(Wc: np.ndarray, facets: np.ndarray):
+    """Outward unit normals (h, 6) and distances from c0 (h,) of facets (h, 6).
 
-    Solves ``(W[facet] - c0) x = 1``: then ``a = x / |x|`` and the plane lies ``1 / |x|``
-    beyond ``c0``.  Raises ``np.linalg.LinAlgError`` for an exactly degenerate facet.
+    Solves ``Wc[facet] x = 1`` (rows centred on c0): ``a = x / |x|`` and the plane lies
+    ``1 / |x|`` beyond c0.  Raises ``np.linalg.LinAlgError`` for an exactly degenerate facet.
     """
-    M = W[facets] - c0
-    x = np.linalg.solve(M, np.ones(facets.shape + (1,)))[..., 0]
+    x = np.linalg.solve(Wc[facets], np.ones(facets.shape + (1,)))[..., 0]
     norm = np.sqrt(np.einsum("ij,ij->i", x, x))
-    a = x / norm[:, None]
-    dist = 1.0 / norm
-    return a, a @ c0 + dist, dist
-
-
-def _final_offset(W, facet, c0) -> float:
-    """Offset of one facet's plane (the shared last step of both expansion paths)."""
-    a, b, _ = _planes(W, np.sort(facet)[None, :], c0)
-    return float(b[0])
+    return x / norm[:, None], 1.0 / norm
 
 
 _DROP = np.array([[j for j in range(_DIM) if j != i] for i in range(_DIM)], dtype=np.int64)
 _DROP7 = np.array([[j for j in range(_DIM + 1) if j != i] for i in range(_DIM + 1)], dtype=np.int64)
 
 
-def _expand_numpy(W, simplex, tol, closure_only):
-    """The expanding-polytope search in numpy: (status, facet vertex indices or None)."""
+def _expand_numpy(W, tol, flat, closure_only):
+    """The expanding-polytope search in numpy: (status, final facet's vertex indices)."""
     m = len(W)
+    simplex = _greedy_simplex(W, _DIM + 1, flat)
+    if simplex is None:
+        return _NOT_FC, None
     c0 = W[simplex].mean(axis=0)
+    Wc = W - c0
     facets = np.sort(simplex)[_DROP7]
     try:
-        a, b, dist = _planes(W, facets, c0)
+        a, d = _planes(Wc, facets)
     except np.linalg.LinAlgError:
         return _FAIL, None
-    min_dist = 0.5 * dist.min()  # every facet of a polytope containing the simplex is farther
+    min_dist = 0.5 * d.min()  # every facet of a polytope holding the simplex is farther
     cap = 256
     F = np.empty((cap, _DIM), dtype=np.int64)
     A = np.empty((cap, _DIM))
+    D = np.full(cap, np.inf)
     B = np.full(cap, np.inf)
-    nf = 7
-    F[:nf], A[:nf], B[:nf] = facets, a, b
+    nf = _DIM + 1
+    F[:nf], A[:nf], D[:nf], B[:nf] = facets, a, d, d + a @ c0
     powers = m ** np.arange(_DIM - 1, dtype=np.int64)
     for _ in range(2 * m + 10):
         i = int(np.argmin(B[:nf]))
-        bi = B[i]
-        if closure_only and bi > tol:
+        if closure_only and B[i] > tol:
             return _FC, None
-        s = W @ A[i]
+        s = Wc @ A[i]
         j = int(np.argmax(s))
-        if not s[j] - bi > tol:
-            return (_DONE if bi > tol else _NOT_FC), F[i].copy()
-        vis = A[:nf] @ W[j] - B[:nf] > tol
-        V = F[:nf][vis]
-        if np.any(V == j):
-            return _FAIL, None
-        ridges = V[:, _DROP].reshape(-1, _DIM - 1)
+        if not s[j] - D[i] > tol:
+            return (_DONE if B[i] > tol else _NOT_FC), F[i].copy()
+        vis = A[:nf] @ Wc[j] - D[:nf] > tol
+        ridges = F[:nf][vis][:, _DROP].reshape(-1, _DIM - 1)
         keys = ridges @ powers
         order = np.argsort(keys, kind="stable")
         ks = keys[order]
         differ = np.empty(len(ks) + 1, dtype=bool)
         differ[0] = differ[-1] = True
         np.not_equal(ks[1:], ks[:-1], out=differ[1:-1])
-        once = differ[:-1] & differ[1:]
-        if len(ks) >= 3 and np.any(ks[2:] == ks[:-2]):  # a ridge of three seen facets
+        if len(ks) > 2 and np.any(ks[2:] == ks[:-2]):  # a ridge of three seen facets
             return _FAIL, None
-        new = np.empty((int(once.sum()), _DIM), dtype=np.int64)
-        new[:, :-1] = ridges[order[once]]
+        once = order[differ[:-1] & differ[1:]]
+        h = len(once)
+        new = np.empty((h, _DIM), dtype=np.int64)
+        new[:, :-1] = ridges[once]
         new[:, -1] = j
         new.sort(axis=1)
         try:
-            a, b, dist = _planes(W, new, c0)
-        except np.linalg.LinAlgError:
+            a, d = _planes(Wc, new)
+        except np.linalg.LinAlgError:  # j lies on a horizon ridge's flat
             return _FAIL, None
-        if not dist.min() > min_dist:
+        if not d.min() > min_dist:
             return _FAIL, None
+        D[:nf][vis] = np.inf
         B[:nf][vis] = np.inf
-        h = len(new)
         if nf + h > cap:
             while nf + h > cap:
                 cap *= 2
-            F = np.concatenate([F, np.empty((cap - len(F), _DIM), dtype=np.int64)])
-            A = np.concatenate([A, np.empty((cap - len(A), _DIM))])
-            B = np.concatenate([B, np.full(cap - len(B), np.inf)])
-        F[nf : nf + h], A[nf : nf + h], B[nf : nf + h] = new, a, b
+            grow = cap - len(F)
+            F = np.concatenate([F, np.empty((grow, _DIM), dtype=np.int64)])
+            A = np.concatenate([A, np.empty((grow, _DIM))])
+            D = np.concatenate([D, np.full(grow, np.inf)])
+            B = np.concatenate([B, np.full(grow, np.inf)])
+        F[nf : nf + h], A[nf : nf + h], D[nf : nf + h] = new, a, d
+        B[nf : nf + h] = d + a @ c0
         nf += h
     return _FAIL, None
+
+
+def _facet_offset(W, facet, tol, flat) -> float:
+    """Offset of the hull facet found by either path, computed the same way for both.
+
+    The wrenches within ``tol`` of the facet's plane are gathered (a facet of the hull may
+    hold more than six), six well-spread ones are picked from them and the plane through
+    those is fitted by an SVD; only the set of wrenches on the facet matters, not which
+    six vertices the search stopped on.
+    """
+    center = W.mean(axis=0)  # interior: orients the plane
+
+    def plane(idx):
+        X = W[np.sort(idx)]
+        a = np.linalg.svd(X[1:] - X[0])[2][-1]
+        if a @ (center - X[0]) > 0:
+            a = -a
+        return a, float(np.mean(X @ a))
+
+    a, b = plane(facet)
+    on = np.flatnonzero(W @ a >= b - tol)
+    if len(on) > _DIM:
+        pick = _greedy_simplex(W[on], _DIM, flat)
+        if pick is not None:
+            a, b = plane(on[pick])
+    return b
 
 
 def _hull_epsilon(W, tol) -> float:
@@ -296,159 +340,206 @@ def _hull_epsilon(W, tol) -> float:
 
 # ----------------------------------------------------------------------------- numba
 #
-# The same expansion, written as loops for numba.  Every choice is made in the same order
-# as in ``_expand_numpy``: first minimum offset, first farthest wrench, facets stored in
-# creation order, new facets in ascending ridge-key order, the same failure checks.
+# The same search written as loops for numba: the same greedy simplex, the same choices in
+# the same order (first smallest offset, first farthest wrench, facets kept in creation
+# order, new facets in ascending ridge-key order) and the same checks.  Planes come from a
+# modified Gram-Schmidt on the facet's edges instead of a solve; rounding may differ from
+# the numpy path in the last bits, which only matters for exact ties, and the final value
+# is computed from the facet by the shared ``_facet_offset``.
 
 
-def _plane_loops(W, facet, c0, a_out, M, r, x):
-    """Plane of one facet by Gaussian elimination; writes a_out, returns (offset, dist).
-
-    M (6, 6), r (6,) and x (6,) are scratch arrays.
-    """
-    for row in range(_DIM):
-        r[row] = 1.0
-        for col in range(_DIM):
-            M[row, col] = W[facet[row], col] - c0[col]
-    for k in range(_DIM):
-        p = k
-        best = abs(M[k, k])
-        for row in range(k + 1, _DIM):
-            v = abs(M[row, k])
-            if v > best:
-                best = v
-                p = row
-        if best == 0.0:
-            return 0.0, -1.0
-        if p != k:
-            for col in range(_DIM):
-                t = M[k, col]
-                M[k, col] = M[p, col]
-                M[p, col] = t
-            t = r[k]
-            r[k] = r[p]
-            r[p] = t
-        for row in range(k + 1, _DIM):
-            f = M[row, k] / M[k, k]
-            for col in range(k + 1, _DIM):
-                M[row, col] -= f * M[k, col]
-            r[row] -= f * r[k]
-    for k in range(_DIM - 1, -1, -1):
-        s = r[k]
-        for col in range(k + 1, _DIM):
-            s -= M[k, col] * x[col]
-        x[k] = s / M[k, k]
-    norm = 0.0
-    for k in range(_DIM):
-        norm += x[k] * x[k]
-    norm = np.sqrt(norm)
-    off = 0.0
-    for k in range(_DIM):
-        a_out[k] = x[k] / norm
-        off += a_out[k] * c0[k]
-    dist = 1.0 / norm
-    return off + dist, dist
+def _plane_loops(Wc, facet, a_out, Q, scale):
+    """Plane of one facet (rows of Wc centred on c0): writes a_out, returns its distance
+    from c0, or -1.0 when the facet is (nearly) degenerate.  Q (5, 6) is scratch."""
+    f0 = facet[0]
+    for k in range(_DIM - 1):
+        fk = facet[k + 1]
+        for c in range(_DIM):
+            Q[k, c] = Wc[fk, c] - Wc[f0, c]
+        for _ in range(2):  # twice is enough (Gram-Schmidt with reorthogonalisation)
+            for g in range(k):
+                t = 0.0
+                for c in range(_DIM):
+                    t += Q[k, c] * Q[g, c]
+                for c in range(_DIM):
+                    Q[k, c] -= t * Q[g, c]
+        t = 0.0
+        for c in range(_DIM):
+            t += Q[k, c] * Q[k, c]
+        if not t > (_FLAT * scale) ** 2:
+            return -1.0
+        t = 1.0 / np.sqrt(t)
+        for c in range(_DIM):
+            Q[k, c] *= t
+    for c in range(_DIM):
+        a_out[c] = Wc[f0, c]
+    for _ in range(2):
+        for g in range(_DIM - 1):
+            t = 0.0
+            for c in range(_DIM):
+                t += a_out[c] * Q[g, c]
+            for c in range(_DIM):
+                a_out[c] -= t * Q[g, c]
+    t = 0.0
+    for c in range(_DIM):
+        t += a_out[c] * a_out[c]
+    dist = np.sqrt(t)
+    if not dist > 0.0:
+        return -1.0
+    for c in range(_DIM):
+        a_out[c] /= dist
+    return dist
 
 
-def _expand_loops(W, simplex, tol, closure_only):
+def _greedy_simplex_loops(W, flat):
     m = W.shape[0]
-    fail = np.full(_DIM, -1, dtype=np.int64)
+    chosen = np.full(_DIM + 1, -1, dtype=np.int64)
+    mean = np.zeros(_DIM)
+    for p in range(m):
+        for c in range(_DIM):
+            mean[c] += W[p, c]
+    for c in range(_DIM):
+        mean[c] /= m
+    best = -1.0
+    for p in range(m):
+        t = 0.0
+        for c in range(_DIM):
+            t += (W[p, c] - mean[c]) ** 2
+        if t > best:
+            best = t
+            chosen[0] = p
+    D = np.empty((m, _DIM))
+    for p in range(m):
+        for c in range(_DIM):
+            D[p, c] = W[p, c] - W[chosen[0], c]
+    q = np.empty(_DIM)
+    for k in range(1, _DIM + 1):
+        best = -1.0
+        j = 0
+        for p in range(m):
+            t = 0.0
+            for c in range(_DIM):
+                t += D[p, c] * D[p, c]
+            if t > best:
+                best = t
+                j = p
+        if not best > flat * flat:
+            chosen[0] = -1
+            return chosen
+        t = np.sqrt(best)
+        for c in range(_DIM):
+            q[c] = D[j, c] / t
+        for p in range(m):
+            t = 0.0
+            for c in range(_DIM):
+                t += D[p, c] * q[c]
+            for c in range(_DIM):
+                D[p, c] -= t * q[c]
+        chosen[k] = j
+    return chosen
+
+
+def _expand_loops(W, tol, flat, scale, closure_only):
+    m = W.shape[0]
+    none = np.full(_DIM, -1, dtype=np.int64)
+    simplex = _greedy_simplex_loops(W, flat)
+    if simplex[0] < 0:
+        return _NOT_FC, none
     c0 = np.zeros(_DIM)
     for v in simplex:
-        for k in range(_DIM):
-            c0[k] += W[v, k]
-    for k in range(_DIM):
-        c0[k] /= _DIM + 1
+        for c in range(_DIM):
+            c0[c] += W[v, c]
+    for c in range(_DIM):
+        c0[c] /= _DIM + 1
+    Wc = np.empty((m, _DIM))
+    for p in range(m):
+        for c in range(_DIM):
+            Wc[p, c] = W[p, c] - c0[c]
+    Q = np.empty((_DIM - 1, _DIM))
     cap = 256
     F = np.empty((cap, _DIM), dtype=np.int64)
     A = np.empty((cap, _DIM))
+    D = np.full(cap, np.inf)
     B = np.full(cap, np.inf)
     simp = np.sort(simplex)
-    scratch_M = np.empty((_DIM, _DIM))
-    scratch_r = np.empty(_DIM)
-    scratch_x = np.empty(_DIM)
     min_dist = np.inf
     for i in range(_DIM + 1):
-        c = 0
+        g = 0
         for k in range(_DIM + 1):
             if k != i:
-                F[i, c] = simp[k]
-                c += 1
-        b, dist = _plane_loops(W, F[i], c0, A[i], scratch_M, scratch_r, scratch_x)
-        if dist < 0.0:
-            return _FAIL, fail
-        B[i] = b
-        min_dist = min(min_dist, dist)
+                F[i, g] = simp[k]
+                g += 1
+        d = _plane_loops(Wc, F[i], A[i], Q, scale)
+        if d < 0.0:
+            return _FAIL, none
+        D[i] = d
+        t = d
+        for c in range(_DIM):
+            t += A[i, c] * c0[c]
+        B[i] = t
+        min_dist = min(min_dist, d)
     min_dist *= 0.5
     nf = _DIM + 1
     powers = np.empty(_DIM - 1, dtype=np.int64)
     powers[0] = 1
     for k in range(1, _DIM - 1):
         powers[k] = powers[k - 1] * m
-    w = np.empty(_DIM)
     vis = np.empty(cap, dtype=np.int64)
     for _ in range(2 * m + 10):
         i = 0
-        bi = B[0]
-        for k in range(1, nf):
-            if B[k] < bi:
-                bi = B[k]
-                i = k
-        if closure_only and bi > tol:
-            return _FC, fail
+        for f in range(1, nf):
+            if B[f] < B[i]:
+                i = f
+        if closure_only and B[i] > tol:
+            return _FC, none
         j = 0
         sj = -np.inf
         for p in range(m):
-            s = 0.0
-            for k in range(_DIM):
-                s += W[p, k] * A[i, k]
-            if s > sj:
-                sj = s
+            t = 0.0
+            for c in range(_DIM):
+                t += Wc[p, c] * A[i, c]
+            if t > sj:
+                sj = t
                 j = p
-        if not sj - bi > tol:
-            return (_DONE if bi > tol else _NOT_FC), F[i].copy()
-        for k in range(_DIM):
-            w[k] = W[j, k]
+        if not sj - D[i] > tol:
+            return (_DONE if B[i] > tol else _NOT_FC), F[i].copy()
         if vis.shape[0] < nf:
             vis = np.empty(cap, dtype=np.int64)
         nv = 0
         for f in range(nf):
-            if B[f] == np.inf:
+            if D[f] == np.inf:
                 continue
-            s = 0.0
-            for k in range(_DIM):
-                s += A[f, k] * w[k]
-            if s - B[f] > tol:
+            t = 0.0
+            for c in range(_DIM):
+                t += A[f, c] * Wc[j, c]
+            if t - D[f] > tol:
                 vis[nv] = f
                 nv += 1
-        ridges = np.empty((nv * _DIM, _DIM - 1), dtype=np.int64)
-        keys = np.empty(nv * _DIM, dtype=np.int64)
+        nr = nv * _DIM
+        ridges = np.empty((nr, _DIM - 1), dtype=np.int64)
+        keys = np.empty(nr, dtype=np.int64)
         r = 0
         for t in range(nv):
             f = vis[t]
             for d in range(_DIM):
-                if F[f, d] == j:
-                    return _FAIL, fail
-            for d in range(_DIM):
-                c = 0
+                g = 0
                 key = 0
                 for k in range(_DIM):
                     if k != d:
-                        ridges[r, c] = F[f, k]
-                        key += F[f, k] * powers[c]
-                        c += 1
+                        ridges[r, g] = F[f, k]
+                        key += F[f, k] * powers[g]
+                        g += 1
                 keys[r] = key
                 r += 1
         order = np.argsort(keys, kind="mergesort")
-        nr = nv * _DIM
         once = np.empty(nr, dtype=np.bool_)
         h = 0
         for t in range(nr):
-            same_prev = t > 0 and keys[order[t]] == keys[order[t - 1]]
-            same_next = t < nr - 1 and keys[order[t]] == keys[order[t + 1]]
-            if t > 1 and keys[order[t]] == keys[order[t - 2]]:
-                return _FAIL, fail
-            once[t] = not (same_prev or same_next)
+            key = keys[order[t]]
+            if t > 1 and key == keys[order[t - 2]]:  # a ridge of three seen facets
+                return _FAIL, none
+            once[t] = not ((t > 0 and key == keys[order[t - 1]]) or
+                           (t < nr - 1 and key == keys[order[t + 1]]))
             if once[t]:
                 h += 1
         if nf + h > cap:
@@ -456,20 +547,21 @@ def _expand_loops(W, simplex, tol, closure_only):
                 cap *= 2
             F2 = np.empty((cap, _DIM), dtype=np.int64)
             A2 = np.empty((cap, _DIM))
+            D2 = np.full(cap, np.inf)
             B2 = np.full(cap, np.inf)
             F2[:nf] = F[:nf]
             A2[:nf] = A[:nf]
+            D2[:nf] = D[:nf]
             B2[:nf] = B[:nf]
-            F, A, B = F2, A2, B2
+            F, A, D, B = F2, A2, D2, B2
         g = nf
         for t in range(nr):
             if not once[t]:
                 continue
             row = ridges[order[t]]
-            # insert j into the sorted ridge
             c = 0
             placed = False
-            for k in range(_DIM - 1):
+            for k in range(_DIM - 1):  # insert j into the sorted ridge
                 if not placed and j < row[k]:
                     F[g, c] = j
                     c += 1
@@ -478,37 +570,41 @@ def _expand_loops(W, simplex, tol, closure_only):
                 c += 1
             if not placed:
                 F[g, c] = j
-            b, dist = _plane_loops(W, F[g], c0, A[g], scratch_M, scratch_r, scratch_x)
-            if not dist > min_dist:
-                return _FAIL, fail
-            B[g] = b
+            d = _plane_loops(Wc, F[g], A[g], Q, scale)
+            if not d > min_dist:
+                return _FAIL, none
+            D[g] = d
+            tt = d
+            for k in range(_DIM):
+                tt += A[g, k] * c0[k]
+            B[g] = tt
             g += 1
         for t in range(nv):
+            D[vis[t]] = np.inf
             B[vis[t]] = np.inf
         nf += h
-    return _FAIL, fail
+    return _FAIL, none
 
 
 _ACCEL = {"tried": False, "expand": None}
 
 
 def _numba_expand():
-    """The numba-compiled expansion, or None (numba absent or disabled by GKB_QUALITY_NUMBA=0)."""
+    """The numba-compiled search, or None (numba absent, or GKB_QUALITY_NUMBA=0)."""
     if not _ACCEL["tried"]:
         _ACCEL["tried"] = True
         if os.environ.get("GKB_QUALITY_NUMBA", "1") != "0":
             try:
                 import numba
-            except ImportError:
-                numba = None
-            if numba is not None:
                 from numba.extending import register_jitable
-
-                register_jitable(_plane_loops)  # callable from the compiled expansion
-                try:  # numba caches beside this file, else in the user cache directory
-                    _ACCEL["expand"] = numba.njit(cache=True, nogil=True)(_expand_loops)
-                except RuntimeError:  # no writable cache directory: compile in every process
-                    _ACCEL["expand"] = numba.njit(nogil=True)(_expand_loops)
+            except ImportError:
+                return None
+            register_jitable(_plane_loops)  # callable from the compiled search
+            register_jitable(_greedy_simplex_loops)
+            try:  # numba caches beside this file, else in the user cache directory
+                _ACCEL["expand"] = numba.njit(cache=True, nogil=True)(_expand_loops)
+            except RuntimeError:  # no writable cache directory: compile in every process
+                _ACCEL["expand"] = numba.njit(nogil=True)(_expand_loops)
     return _ACCEL["expand"]
 
 
@@ -516,26 +612,26 @@ def _numba_expand():
 
 
 def _epsilon(W, closure_only=False):
-    """(epsilon, force closure) of the wrench set W (m, 6)."""
+    """(epsilon, force closure) of the wrench set W (m, 6); epsilon is NaN when
+    ``closure_only`` stopped the search early on force closure."""
     m = len(W)
     if m < _DIM + 1:
         return 0.0, False
     scale = float(np.sqrt(np.einsum("ij,ij->i", W, W).max()))
-    tol = _TOL * scale
-    simplex = _initial_simplex(W, _FLAT * scale)
-    if simplex is None:
-        return 0.0, False
+    tol, flat = _TOL * scale, _FLAT * scale
+    status, facet = _FAIL, None
     if m <= _MAX_KEYED:
-        expand = _numba_expand() or _expand_numpy
-        status, facet = expand(W, simplex, tol, closure_only)
-    else:
-        status, facet = _FAIL, None
+        kernel = _numba_expand()
+        if kernel is not None:
+            status, facet = kernel(W, tol, flat, scale, closure_only)
+        else:
+            status, facet = _expand_numpy(W, tol, flat, closure_only)
     if status == _FC:
         return float("nan"), True
     if status == _NOT_FC:
         return 0.0, False
     if status == _DONE:
-        eps = _final_offset(W, facet, W[simplex].mean(axis=0))
+        eps = _facet_offset(W, facet, tol, flat)
         return (eps, True) if eps > tol else (0.0, False)
     eps = _hull_epsilon(W, tol)
     return eps, eps > 0.0

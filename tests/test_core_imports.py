@@ -15,7 +15,7 @@ def test_every_core_module_imports_without_the_simulators():
     modules = sorted(
         "gkb." + ".".join(p.relative_to(root).with_suffix("").parts)
         for p in root.rglob("*.py")
-        if p.name != "__init__.py" and "conf" not in p.parts and "assets" not in p.parts
+        if p.name not in ("__init__.py", "__main__.py") and "conf" not in p.parts and "assets" not in p.parts
     )
     code = textwrap.dedent(f"""
         import importlib, importlib.abc, sys

@@ -10,9 +10,10 @@ from gkb.errors import ConfigError
 
 
 def _tasks() -> dict[str, Callable[[DictConfig], object]]:
-    from gkb.tasks import execute, info
+    from gkb.tasks import execute, info, validate
 
-    return {"execute": execute.run, "info": info.run}
+    return {"execute": execute.run, "info": info.run, "validate": validate.run_validate,
+            "crossval": validate.run_crossval}
 
 
 def run_task(cfg: DictConfig):

@@ -1,0 +1,112 @@
+"""The gkb command: configs, tasks, outputs and one-line errors for bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from gkb.config import register_schema
+from gkb.plugins import available_backends
+from gkb.resources import conf_dir
+
+
+def gkb(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def backend():
+    avail = available_backends()
+    assert avail, "no backend installed: pip install -e ./plugins/sim_pybullet (or sim_mujoco, sim_dart)"
+    return "pybullet" if "pybullet" in avail else avail[0]
+
+
+def _compose(overrides):
+    register_schema()
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def test_default_config_composes_with_the_groups():
+    cfg = _compose([])
+    assert cfg.hand.name == "barrett" and cfg.object.shape == "box" and cfg.task.name == "execute"
+    assert cfg.hold.timestep > 0 and cfg.get("sim") is None
+
+
+def test_every_backend_contributes_its_sim_config():
+    for name in available_backends():
+        cfg = _compose([f"+sim={name}"])
+        assert cfg.sim.name == name
+
+
+def test_structured_config_rejects_a_wrong_type():
+    from omegaconf.errors import ValidationError
+
+    with pytest.raises(ValidationError):
+        _compose(["object.weight=heavy"])
+
+
+def test_info_lists_backends_hands_materials_objects(tmp_path):
+    r = gkb("task=info", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for word in ("backends:", "barrett", "wood", "metal", "plastic", "glass", "box", "mug"):
+        assert word in r.stdout
+    for name in available_backends():
+        assert f"{name}" in r.stdout
+
+
+def test_execute_on_a_box_writes_result_json(tmp_path, backend):
+    r = gkb(f"+sim={backend}", "task=execute", "object=box", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "epsilon" in r.stdout and "hold test" in r.stdout
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["sim"] == backend and res["object"]["name"] == "box"
+    assert res["epsilon"] > 0 and res["held"] is True
+    assert len(res["contacts"]) >= 3 and len(res["grasp"]["X_OH"]) == 4
+
+
+@pytest.mark.parametrize(
+    "overrides, needle",
+    [
+        (["object.weight=-1"], "object.weight"),
+        (["object.material=unobtanium"], "unknown material 'unobtanium'"),
+        (["task.force=-5"], "task.force"),
+        (["default_sim=nope"], "unknown backend 'nope'"),
+        (["object=mesh", "object.mesh=/no/such/mesh.obj"], "mesh.obj"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, overrides, needle):
+    r = gkb("task=execute", *overrides, cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_a_mesh_in_millimetres_is_caught(tmp_path):
+    mesh = trimesh.creation.cylinder(radius=40.0, height=150.0)  # a 150 m "mug"
+    path = tmp_path / "mug_mm.stl"
+    mesh.export(path)
+    r = gkb("task=execute", "object=mesh", f"object.mesh={path}", cwd=tmp_path)
+    assert r.returncode == 2 and "millimetres" in r.stderr and "mug_mm.stl" in r.stderr, r.stderr
+
+
+def test_an_unknown_backend_choice_names_the_options(tmp_path):
+    r = gkb("+sim=nope", cwd=tmp_path)
+    assert r.returncode != 0
+    assert "sim/nope" in r.stderr
+    for name in available_backends():
+        assert name in r.stderr
+
+
+def test_verbose_shows_the_traceback(tmp_path):
+    r = gkb("task=execute", "object.weight=-1", "hydra.verbose=true", cwd=tmp_path)
+    assert r.returncode != 0 and "Traceback" in r.stderr
+
+
+def test_help_runs(tmp_path):
+    r = gkb("--help", cwd=tmp_path)
+    assert r.returncode == 0 and "task" in r.stdout
