@@ -16,10 +16,12 @@ from omegaconf import DictConfig
 from gkb.config import register_schema
 from gkb.errors import GkbError
 from gkb.resources import conf_dir
+from gkb.searchpath import register as register_search_path
 
 log = logging.getLogger("gkb")
 
 register_schema()
+register_search_path()
 
 
 def _verbose() -> bool:

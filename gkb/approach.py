@@ -24,3 +24,20 @@ def standoff_pose(vertices_O: np.ndarray, approach_O, clearance: float, roll: fl
     reach = float(np.max((v - c) @ (-a)))
     R = look_at(a) @ axis_angle([0.0, 0.0, 1.0], roll)
     return make_pose(R, c - a * (reach + clearance))
+
+
+def back_off(sim, X_WH: np.ndarray, spread: float, step: float = 0.005, max_distance: float = 0.25) -> np.ndarray:
+    """Move the open hand back along its approach (-z of H) until it touches neither the object
+    nor an obstacle: the open Barrett's fingertips curl inwards, so a pose whose palm clears the
+    object may still put the fingertips inside it. Returns the first free pose; raises
+    :class:`~gkb.errors.ConfigError` when none is found within ``max_distance``."""
+    q = sim.hand.open_configuration(spread)
+    X = np.array(X_WH, dtype=float)
+    a = X[:3, 2].copy()
+    moved = 0.0
+    while sim.hand_in_collision(X, q):
+        moved += step
+        if moved > max_distance:
+            raise ConfigError(f"no collision-free start within {max_distance} m along the approach {a.round(3).tolist()}")
+        X[:3, 3] -= a * step
+    return X

@@ -8,7 +8,7 @@ import time
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from gkb.approach import standoff_pose
+from gkb.approach import back_off, standoff_pose
 from gkb.catalog import build_object, spec_from_mapping
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
@@ -32,7 +32,9 @@ def run(cfg: DictConfig) -> dict:
     with create_simulator(name, hand, options) as sim:
         sim.load_object(obj)
         t1 = time.perf_counter()
-        outcome = sim.execute(sim.X_WO @ X_OH, float(task.spread), forces)
+        X_WH = back_off(sim, sim.X_WO @ X_OH, float(task.spread))
+        X_OH = np.linalg.inv(sim.X_WO) @ X_WH
+        outcome = sim.execute(X_WH, float(task.spread), forces)
         t_exec = time.perf_counter() - t1
         hold = None
         if task.hold:
