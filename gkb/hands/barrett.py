@@ -13,7 +13,9 @@ joints sit 50 mm out along the knuckle (at spread 0: y = +50 mm); F3's proximal 
 y = -50 mm. At spread 0 F1 and F2 close towards -y, facing F3; at 90 deg they face each other
 along x; the spread turns F1 by -spread and F2 by +spread about z.
 
-Geometry is boxes (palm, knuckles, links), which every engine collides exactly and fast.
+Geometry is boxes (palm, knuckles, links), which every engine collides exactly and fast. The
+spread mechanism lies inside the palm: of each F1/F2 knuckle only the housing of the proximal
+joint stands on the palm surface (12 mm).
 
 The largest graspable box (the paper's size denominator): the opening between opposed finger
 pads of the open hand (100 mm between the joint lines less two pad offsets of 3 mm) squared,
@@ -37,7 +39,7 @@ PROXIMAL_LENGTH = 0.070
 DISTAL_LENGTH = 0.055
 PROXIMAL_BOX = (0.025, 0.020, PROXIMAL_LENGTH)  # width (x), thickness (y, the pad side +y), length
 DISTAL_BOX = (0.022, 0.016, DISTAL_LENGTH)
-KNUCKLE_BOX = (0.025, 0.060, 0.020)
+KNUCKLE_BOX = (0.025, 0.025, 0.012)  # the proximal joint housing, on the palm
 DISTAL_REST_BEND = np.deg2rad(42.0)
 PROXIMAL_RANGE = (0.0, np.deg2rad(140.0))
 DISTAL_RANGE = (0.0, np.deg2rad(48.0))
@@ -66,8 +68,8 @@ def _finger(prefix: str, parent: str, X_parent_base: np.ndarray, spread_axis_sig
             Link(
                 knuckle,
                 MASS_KNUCKLE,
-                (BoxGeom(KNUCKLE_BOX, make_pose(p=(0.0, -KNUCKLE_ARM / 2.0, KNUCKLE_BOX[2] / 2.0))),),
-                com=(0.0, -KNUCKLE_ARM / 2.0, KNUCKLE_BOX[2] / 2.0),
+                (BoxGeom(KNUCKLE_BOX, make_pose(p=(0.0, -KNUCKLE_ARM, KNUCKLE_BOX[2] / 2.0))),),
+                com=(0.0, -KNUCKLE_ARM / 2.0, 0.0),
             )
         )
         joints.append(

@@ -18,17 +18,17 @@
   </link>
   <link name="f1_knuckle">
     <inertial>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
+      <origin xyz="0 -0.025 0" rpy="0 0 0"/>
       <mass value="0.14"/>
-      <inertia ixx="4.66666667e-05" ixy="0" ixz="0" iyy="1.19583333e-05" iyz="0" izz="4.92916667e-05"/>
+      <inertia ixx="0.000101511667" ixy="0" ixz="0" iyy="1.40116667e-05" iyz="2.1e-05" izz="0.000102083333"/>
     </inertial>
     <visual>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
-      <geometry><box size="0.025 0.06 0.02"/></geometry>
+      <origin xyz="0 -0.05 0.006" rpy="0 0 0"/>
+      <geometry><box size="0.025 0.025 0.012"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
-      <geometry><box size="0.025 0.06 0.02"/></geometry>
+      <origin xyz="0 -0.05 0.006" rpy="0 0 0"/>
+      <geometry><box size="0.025 0.025 0.012"/></geometry>
     </collision>
   </link>
   <link name="f1_proximal">
@@ -63,17 +63,17 @@
   </link>
   <link name="f2_knuckle">
     <inertial>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
+      <origin xyz="0 -0.025 0" rpy="0 0 0"/>
       <mass value="0.14"/>
-      <inertia ixx="4.66666667e-05" ixy="0" ixz="0" iyy="1.19583333e-05" iyz="0" izz="4.92916667e-05"/>
+      <inertia ixx="0.000101511667" ixy="0" ixz="0" iyy="1.40116667e-05" iyz="2.1e-05" izz="0.000102083333"/>
     </inertial>
     <visual>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
-      <geometry><box size="0.025 0.06 0.02"/></geometry>
+      <origin xyz="0 -0.05 0.006" rpy="0 0 0"/>
+      <geometry><box size="0.025 0.025 0.012"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 -0.025 0.01" rpy="0 0 0"/>
-      <geometry><box size="0.025 0.06 0.02"/></geometry>
+      <origin xyz="0 -0.05 0.006" rpy="0 0 0"/>
+      <geometry><box size="0.025 0.025 0.012"/></geometry>
     </collision>
   </link>
   <link name="f2_proximal">

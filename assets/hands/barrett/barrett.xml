@@ -12,9 +12,9 @@
       <inertial pos="0 0 -0.04" quat="0.707106781 0 0 -0.707106781" mass="0.5" diaginertia="0.000604166667 0.000866666667 0.0009375"/>
       <geom name="palm_box0" type="box" size="0.045 0.06 0.04" pos="0 0 -0.04" quat="1 0 0 0"/>
       <body name="f1_knuckle" pos="0.025 0 0" quat="0 0 0 1">
-        <inertial pos="0 -0.025 0.01" quat="0.707106781 0 0 -0.707106781" mass="0.14" diaginertia="1.19583333e-05 4.66666667e-05 4.92916667e-05"/>
+        <inertial pos="0 -0.025 0" quat="0.702735817 -0.0785007697 -0.0785007697 -0.702735817" mass="0.14" diaginertia="9.26067168e-06 0.000101511667 0.000106834328"/>
         <joint name="f1_spread" type="hinge" axis="0 0 -1" range="0 3.14159265"/>
-        <geom name="f1_knuckle_box0" type="box" size="0.0125 0.03 0.01" pos="0 -0.025 0.01" quat="1 0 0 0"/>
+        <geom name="f1_knuckle_box0" type="box" size="0.0125 0.0125 0.006" pos="0 -0.05 0.006" quat="1 0 0 0"/>
         <body name="f1_proximal" pos="0 -0.05 0.01" quat="1 0 0 0">
           <inertial pos="0 -0.007 0.035" quat="0.5 -0.5 -0.5 -0.5" mass="0.06" diaginertia="5.125e-06 2.65e-05 2.7625e-05"/>
           <joint name="f1_proximal" type="hinge" axis="-1 0 0" range="0 2.44346095"/>
@@ -27,9 +27,9 @@
         </body>
       </body>
       <body name="f2_knuckle" pos="-0.025 0 0" quat="0 0 0 1">
-        <inertial pos="0 -0.025 0.01" quat="0.707106781 0 0 -0.707106781" mass="0.14" diaginertia="1.19583333e-05 4.66666667e-05 4.92916667e-05"/>
+        <inertial pos="0 -0.025 0" quat="0.702735817 -0.0785007697 -0.0785007697 -0.702735817" mass="0.14" diaginertia="9.26067168e-06 0.000101511667 0.000106834328"/>
         <joint name="f2_spread" type="hinge" axis="0 0 1" range="0 3.14159265"/>
-        <geom name="f2_knuckle_box0" type="box" size="0.0125 0.03 0.01" pos="0 -0.025 0.01" quat="1 0 0 0"/>
+        <geom name="f2_knuckle_box0" type="box" size="0.0125 0.0125 0.006" pos="0 -0.05 0.006" quat="1 0 0 0"/>
         <body name="f2_proximal" pos="0 -0.05 0.01" quat="1 0 0 0">
           <inertial pos="0 -0.007 0.035" quat="0.5 -0.5 -0.5 -0.5" mass="0.06" diaginertia="5.125e-06 2.65e-05 2.7625e-05"/>
           <joint name="f2_proximal" type="hinge" axis="-1 0 0" range="0 2.44346095"/>

@@ -1,0 +1,185 @@
+"""The exhaustive grasp search of the paper's Algorithm 1, on any backend.
+
+Approach vectors come from the object's oriented bounding box (Fig. 1): through several
+positions on each face (against the face's outward normal) and through the middle of each
+edge (against the bisector of its two faces), each with a few rolls of the hand about the
+approach. Along each approach the open hand starts a safe distance away (backed off until
+the fingers' reach); then, for each step towards the object until the palm meets it, for
+each spread from the minimum to the maximum by a step, the grasp is executed once and
+scored, skipping poses where the open hand already touches the object. Epsilon does not depend on the finger force, so the force sweep
+of Algorithm 1 is done only where it matters: for every grasp whose epsilon passes the
+threshold, the least force (on the force grid) with which it passes the hold test is
+found by bisection, and the grasp is recorded with that force.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gkb.approach import standoff_pose
+from gkb.errors import ConfigError
+from gkb.grasp import Grasp
+from gkb.hold import HoldConfig
+from gkb.transforms import inv
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SearchConfig:
+    """Settings of the exhaustive search (``search`` in the Hydra config)."""
+
+    face_positions: int = 5  # 1: face centres; 5: centre and 4 points at +-1/3 of the face; 9: a 3x3 grid
+    edges: bool = True
+    rolls_deg: list[float] = field(default_factory=lambda: [0.0, 90.0])
+    spread_min_deg: float = 0.0
+    spread_max_deg: float = 90.0
+    spread_step_deg: float = 30.0
+    retreat_step: float = 0.01  # m between palm positions along an approach ("+10 units")
+    max_steps: int = 13  # palm positions along one approach: from 12 cm away to the nearest
+    start_clearance: float = 0.005  # m between the palm and the object at the nearest position
+    force_min: float = 1.0  # N per finger
+    force_max: float = 20.0
+    force_step: float = 1.0
+    epsilon_threshold: float = 0.05  # calibrated: see benchmarks/README.md
+    hold_check: bool = True  # find each good grasp's least holding force
+
+    def validate(self) -> None:
+        if self.face_positions not in (1, 5, 9):
+            raise ConfigError(f"search.face_positions must be 1, 5 or 9, got {self.face_positions}")
+        if not (0 < self.force_min <= self.force_max) or self.force_step <= 0:
+            raise ConfigError("search: need 0 < force_min <= force_max and force_step > 0")
+        if self.spread_step_deg <= 0 or self.spread_min_deg > self.spread_max_deg:
+            raise ConfigError("search: need spread_step_deg > 0 and spread_min_deg <= spread_max_deg")
+        if self.retreat_step <= 0 or self.max_steps < 1:
+            raise ConfigError("search: need retreat_step > 0 and max_steps >= 1")
+
+    def spreads(self) -> np.ndarray:
+        return np.deg2rad(np.arange(self.spread_min_deg, self.spread_max_deg + 1e-9, self.spread_step_deg))
+
+    def forces(self) -> np.ndarray:
+        return np.arange(self.force_min, self.force_max + 1e-9, self.force_step)
+
+
+def approach_lines(obj, cfg: SearchConfig) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """(direction, point it passes through, label) in the object frame, from the OBB."""
+    X_OB = obj.obb.X_OB
+    R, c = X_OB[:3, :3], X_OB[:3, 3]
+    h = 0.5 * np.asarray(obj.obb.extents)
+    offsets = {1: [(0, 0)], 5: [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)],
+               9: [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]}[cfg.face_positions]
+    lines = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        for sign in (1.0, -1.0):
+            n = sign * R[:, axis]
+            for u, v in offsets:
+                p = c + R[:, others[0]] * (u * h[others[0]] / 3) + R[:, others[1]] * (v * h[others[1]] / 3)
+                lines.append((-n, p, f"face{'+' if sign > 0 else '-'}{'lwh'[axis]}({u},{v})"))
+    if cfg.edges:
+        for a, b in ((0, 1), (0, 2), (1, 2)):
+            for sa in (1.0, -1.0):
+                for sb in (1.0, -1.0):
+                    n = sa * R[:, a] + sb * R[:, b]
+                    n /= np.linalg.norm(n)
+                    p = c + sa * R[:, a] * h[a] + sb * R[:, b] * h[b]
+                    lines.append((-n, p, f"edge{'lwh'[a]}{'lwh'[b]}({sa:+.0f},{sb:+.0f})"))
+    return lines
+
+
+@dataclass
+class SearchResult:
+    grasps: list[Grasp]  # recorded good grasps (forces = least holding force when checked)
+    executed: int  # grasp executions (closes)
+    hold_tests: int
+    approaches: int
+    time_s: float
+    time_to_first_good_s: float | None  # in Algorithm 1's order: the first grasp past the threshold
+    evaluations_to_first_good: int | None
+    epsilons: list[float] = field(default_factory=list)  # of every executed grasp, for calibration
+
+    @property
+    def throughput(self) -> float:
+        return self.executed / self.time_s if self.time_s > 0 else 0.0
+
+
+def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig) -> tuple[float | None, int]:
+    """The smallest force of the grid with which the grasp holds (bisection, assuming more
+    force never hurts), or None when even the largest does not; and the hold tests run."""
+    n = len(sim.hand.fingers)
+    tests = 0
+    lo, hi = 0, len(forces) - 1
+    tests += 1
+    if not sim.hold(outcome, np.full(n, forces[hi]), hold).held:
+        return None, tests
+    while lo < hi:
+        mid = (lo + hi) // 2
+        tests += 1
+        if sim.hold(outcome, np.full(n, forces[mid]), hold).held:
+            hi = mid
+        else:
+            lo = mid + 1
+    return float(forces[lo]), tests
+
+
+def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = None,
+           progress: Callable[[int, int], None] | None = None, stop_at_first: bool = False) -> SearchResult:
+    """Run Algorithm 1 on ``obj`` (already loaded in ``sim`` at ``sim.X_WO``)."""
+    cfg = cfg or SearchConfig()
+    hold = hold or HoldConfig()
+    cfg.validate()
+    hand = sim.hand
+    spreads, forces = cfg.spreads(), cfg.forces()
+    X_WO, X_OW = sim.X_WO, inv(sim.X_WO)
+    lines = approach_lines(obj, cfg)
+    rolls = np.deg2rad(cfg.rolls_deg)
+    t0 = time.perf_counter()
+    first_t = first_n = None
+    executed = tests = 0
+    good: list[Grasp] = []
+    eps_all: list[float] = []
+    n_jobs = len(lines) * len(rolls)
+    done = 0
+    for direction, through, _label in lines:
+        for roll in rolls:
+            done += 1
+            X_OH = standoff_pose(obj.mesh.vertices, direction, cfg.start_clearance, float(roll), through_O=through)
+            X_near = X_WO @ X_OH
+            a = X_near[:3, 2].copy()
+            # from the farthest start (the fingers' reach away) towards the object until the
+            # palm meets it; a pose where the open hand touches anything is skipped (the open
+            # Barrett's fingertips curl inwards: an object passes into the hand's cage only
+            # between the right distances)
+            for k in range(cfg.max_steps - 1, -1, -1):
+                X_WH = X_near.copy()
+                X_WH[:3, 3] -= a * (k * cfg.retreat_step)
+                for s in spreads:
+                    if sim.hand_in_collision(X_WH, hand.open_configuration(float(s))):
+                        continue
+                    out = sim.execute(X_WH, float(s), np.full(len(hand.fingers), forces[-1]))
+                    executed += 1
+                    eps_all.append(out.epsilon)
+                    if out.failed or out.epsilon < cfg.epsilon_threshold:
+                        continue
+                    force = float(forces[-1])
+                    if cfg.hold_check:
+                        f, n = least_holding_force(sim, out, forces, hold)
+                        tests += n
+                        if f is None:
+                            continue
+                        force = f
+                    if first_t is None:
+                        first_t, first_n = time.perf_counter() - t0, executed
+                    good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),
+                                      out.joints.copy(), out.epsilon, out.volume))
+                    if stop_at_first:
+                        return SearchResult(good, executed, tests, done, time.perf_counter() - t0, first_t,
+                                            first_n, eps_all)
+            if progress is not None:
+                progress(done, n_jobs)
+    return SearchResult(good, executed, tests, n_jobs, time.perf_counter() - t0, first_t, first_n, eps_all)

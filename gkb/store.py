@@ -1,0 +1,872 @@
+"""The grasping knowledge base on disk: one SQLite file.
+
+A store holds the object types (their feature distributions, the samples their deviations
+come from, their pregrasp sets), the force look-up table and the runs that trained them.
+It is an ordinary SQLite 3 database, readable with any SQLite client; numbers are REAL
+columns or JSON arrays of numbers (never pickles), so a float64 comes back bit for bit.
+
+Several processes may use one store at once (the jobs of a Hydra sweep): it is in WAL mode
+(readers never wait for the writer), every write is one ``BEGIN IMMEDIATE`` transaction
+(writers queue for up to ``timeout`` seconds rather than fail), and a write interrupted by an
+exception or by the process being killed leaves the store as it was before.
+
+Opening checks the file first, read-only: a file that is not an SQLite database, an SQLite
+database that is not a gkb store, a store written by a newer gkb, or a damaged file raises
+:class:`StoreError` naming the file and the problem, and the file is left as it was (gkb
+never creates its tables in someone else's database).
+
+Schema, version 1 (``PRAGMA user_version`` = 1, and ``meta``)::
+
+    meta(key TEXT PRIMARY KEY, value TEXT)
+        application = 'gkb', schema_version = '1', created (UTC ISO 8601), gkb_version,
+        force_edges (JSON, the force table's bin edges in kg, null for +inf),
+        force_default (N)
+    runs(id INTEGER PRIMARY KEY AUTOINCREMENT, started, finished, task, backend, hand,
+         source, gkb_version, host, pid, config JSON)          -- what trained what, when
+    types(id INTEGER PRIMARY KEY AUTOINCREMENT, name, material,
+          length_mean, width_mean, height_mean REAL, shape_cov JSON (9 numbers, row-major),
+          size_mean, size_std REAL, weight_mean, weight_std REAL (NULL: unknown),
+          n_objects, n_good_grasps INTEGER, run_id -> runs(id), created, updated)
+    pregrasps(type_id -> types(id) ON DELETE CASCADE, rank INTEGER, X_OH JSON (16 numbers,
+              row-major), spread REAL, joints JSON or NULL, forces JSON, epsilon, volume REAL,
+              PRIMARY KEY(type_id, rank))
+    type_samples(type_id -> types(id) ON DELETE CASCADE, kind 'sample' | 'object', idx,
+                 length, width, height, size REAL, weight REAL (NULL: unknown),
+                 PRIMARY KEY(type_id, kind, idx))
+    force_table(material, bin INTEGER, lower REAL, upper REAL (NULL: +inf), force REAL (the
+                cell's median), n INTEGER, forces JSON, PRIMARY KEY(material, bin))
+
+Ids are never reused (AUTOINCREMENT). ``export_json`` writes the whole store as one JSON
+document (``format: gkb-store``) and ``import_json`` reads one back.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import socket
+import sqlite3
+import tempfile
+import urllib.parse
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator, Mapping
+
+import numpy as np
+
+from gkb import __version__
+from gkb.errors import GkbError
+from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
+
+__all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError"]
+
+#: The schema version this gkb writes and reads (``PRAGMA user_version``).
+SCHEMA_VERSION = 1
+
+#: The ``format`` of an exported store.
+EXPORT_FORMAT = "gkb-store"
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_TABLES = ("meta", "runs", "types", "pregrasps", "type_samples", "force_table")
+
+_SCHEMA = """
+CREATE TABLE meta (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
+CREATE TABLE runs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    started TEXT NOT NULL,
+    finished TEXT,
+    task TEXT NOT NULL DEFAULT '',
+    backend TEXT NOT NULL DEFAULT '',
+    hand TEXT NOT NULL DEFAULT '',
+    source TEXT NOT NULL DEFAULT '',
+    gkb_version TEXT NOT NULL DEFAULT '',
+    host TEXT NOT NULL DEFAULT '',
+    pid INTEGER,
+    config TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE types (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    name TEXT NOT NULL,
+    material TEXT NOT NULL,
+    length_mean REAL NOT NULL,
+    width_mean REAL NOT NULL,
+    height_mean REAL NOT NULL,
+    shape_cov TEXT NOT NULL,
+    size_mean REAL NOT NULL,
+    size_std REAL NOT NULL,
+    weight_mean REAL,
+    weight_std REAL,
+    n_objects INTEGER NOT NULL,
+    n_good_grasps INTEGER NOT NULL DEFAULT 0,
+    run_id INTEGER REFERENCES runs(id) ON DELETE SET NULL,
+    created TEXT NOT NULL,
+    updated TEXT NOT NULL
+);
+CREATE TABLE pregrasps (
+    type_id INTEGER NOT NULL REFERENCES types(id) ON DELETE CASCADE,
+    rank INTEGER NOT NULL,
+    X_OH TEXT NOT NULL,
+    spread REAL NOT NULL,
+    joints TEXT,
+    forces TEXT NOT NULL,
+    epsilon REAL NOT NULL,
+    volume REAL NOT NULL,
+    PRIMARY KEY (type_id, rank)
+);
+CREATE TABLE type_samples (
+    type_id INTEGER NOT NULL REFERENCES types(id) ON DELETE CASCADE,
+    kind TEXT NOT NULL CHECK (kind IN ('sample', 'object')),
+    idx INTEGER NOT NULL,
+    length REAL NOT NULL,
+    width REAL NOT NULL,
+    height REAL NOT NULL,
+    size REAL NOT NULL,
+    weight REAL,
+    PRIMARY KEY (type_id, kind, idx)
+);
+CREATE TABLE force_table (
+    material TEXT NOT NULL,
+    bin INTEGER NOT NULL,
+    lower REAL NOT NULL,
+    upper REAL,
+    force REAL NOT NULL,
+    n INTEGER NOT NULL,
+    forces TEXT NOT NULL,
+    PRIMARY KEY (material, bin)
+);
+"""
+
+
+class StoreError(GkbError):
+    """A grasp store cannot be opened, read or written: the message names the file."""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")
+
+
+def _json(value) -> str:
+    return json.dumps(value, allow_nan=False, separators=(",", ":"))
+
+
+def _real(v) -> float | None:
+    """A float for a REAL column; NaN (unknown) is NULL."""
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+def _nan(v) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
+    d = grasp_to_dict(g)
+    return (
+        type_id,
+        rank,
+        _json([v for row in d["X_OH"] for v in row]),
+        d["spread"],
+        None if d["joints"] is None else _json(d["joints"]),
+        _json(d["forces"]),
+        d["epsilon"],
+        d["volume"],
+    )
+
+
+class GraspStore:
+    """A grasping knowledge base in an SQLite file (see the module docstring).
+
+    Args:
+        path: the store's file; created (with its tables) when missing or empty.
+        create: when False a missing file is an error instead.
+        readonly: open for reading only (writes raise :class:`StoreError`).
+        timeout: seconds a write waits for another process's write before it fails.
+
+    Use as a context manager, or call :meth:`close`.
+
+    Raises:
+        StoreError: the file is not a gkb store, is of a newer schema, is damaged, or
+            cannot be opened; the message names the file and the problem.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, create: bool = True, readonly: bool = False, timeout: float = 60.0):
+        self.path = Path(path)
+        self.readonly = bool(readonly)
+        self.timeout = float(timeout)
+        self._con: sqlite3.Connection | None = None
+        label = str(self.path)
+        exists = self.path.exists()
+        if exists and not self.path.is_file():
+            raise StoreError(f"gkb store '{label}' is not a file")
+        if not exists and (not create or readonly):
+            raise StoreError(f"gkb store '{label}' does not exist")
+        if exists and self.path.stat().st_size > 0:
+            self._inspect()
+            self._con = self._connect(readonly)
+        elif readonly:
+            raise StoreError(f"gkb store '{label}' is empty")
+        else:
+            self._con = self._connect(False)
+            try:
+                self._initialise()
+            except BaseException:
+                self.close()
+                raise
+        if not readonly:
+            self._wal()
+
+    # -- opening ---------------------------------------------------------------------------
+    def _error(self, problem: str) -> StoreError:
+        return StoreError(f"gkb store '{self.path}': {problem}")
+
+    def _ro_uri(self) -> str:
+        return "file:" + urllib.parse.quote(str(self.path.resolve())) + "?mode=ro"
+
+    def _inspect(self) -> None:
+        """Check, read-only, that the file is a gkb store this gkb can use."""
+        try:
+            with open(self.path, "rb") as f:
+                head = f.read(100)
+        except OSError as exc:
+            raise self._error(f"cannot be read: {_one_line(exc)}") from None
+        if len(head) < 100 or head[:16] != _SQLITE_MAGIC:
+            raise self._error("is not a gkb store: it is not an SQLite database")
+        try:
+            con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self.timeout, isolation_level=None)
+        except sqlite3.Error as exc:
+            raise self._error(f"cannot be opened: {_one_line(exc)}") from None
+        try:
+            con.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            self._check_schema(con)
+            check = [r[0] for r in con.execute("PRAGMA quick_check(5)")]
+            if check != ["ok"]:
+                raise self._error(f"is damaged: {'; '.join(str(c) for c in check)}")
+        except StoreError:
+            raise
+        except sqlite3.DatabaseError as exc:
+            raise self._error(f"is damaged or not a database: {_one_line(exc)}") from None
+        finally:
+            con.close()
+
+    def _check_schema(self, con: sqlite3.Connection) -> None:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if "meta" not in tables:
+            what = "an empty SQLite database" if not tables else "an SQLite database without gkb's meta table"
+            raise self._error(f"is not a gkb store: it is {what}")
+        columns = {r[1] for r in con.execute("PRAGMA table_info(meta)")}
+        if not {"key", "value"} <= columns:
+            raise self._error("is not a gkb store: its meta table is not gkb's")
+        meta = {str(k): str(v) for k, v in con.execute("SELECT key, value FROM meta")}
+        if meta.get("application") != "gkb":
+            raise self._error(f"is not a gkb store: its meta application is {meta.get('application')!r}, not 'gkb'")
+        user_version = int(con.execute("PRAGMA user_version").fetchone()[0])
+        try:
+            meta_version = int(meta.get("schema_version", ""))
+        except ValueError:
+            raise self._error(f"is damaged: schema_version {meta.get('schema_version')!r} is not a number") from None
+        if max(user_version, meta_version) > SCHEMA_VERSION:
+            raise self._error(
+                f"has schema version {max(user_version, meta_version)}, newer than this gkb's "
+                f"{SCHEMA_VERSION}: upgrade gkb to use it"
+            )
+        if user_version != meta_version or user_version < 1:
+            raise self._error(
+                f"is damaged: user_version {user_version} and meta schema_version {meta_version} disagree"
+            )
+        missing = [t for t in _TABLES if t not in tables]
+        if missing:
+            raise self._error(f"is damaged: it lacks the table(s) {', '.join(missing)}")
+
+    def _connect(self, readonly: bool) -> sqlite3.Connection:
+        try:
+            if readonly:
+                con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self.timeout, isolation_level=None)
+            else:
+                con = sqlite3.connect(str(self.path), timeout=self.timeout, isolation_level=None)
+            con.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            con.execute("PRAGMA foreign_keys = ON")
+        except sqlite3.Error as exc:
+            raise self._error(f"cannot be opened: {_one_line(exc)}") from None
+        return con
+
+    def _wal(self) -> None:
+        try:
+            mode = self._con.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+        except sqlite3.Error as exc:
+            raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
+        if str(mode).lower() != "wal":
+            raise self._error(f"cannot switch to WAL mode (journal mode is {mode})")
+
+    def _initialise(self) -> None:
+        """Create the tables of a new store, or check the store another process just made."""
+        with self._write() as con:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables:
+                self._check_schema(con)
+                return
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    con.execute(statement)
+            ft = ForceTable()
+            meta = {
+                "application": "gkb",
+                "schema_version": str(SCHEMA_VERSION),
+                "created": _now(),
+                "gkb_version": __version__,
+                "force_edges": _json([None if math.isinf(e) else e for e in ft.edges]),
+                "force_default": repr(ft.default_force),
+            }
+            con.executemany("INSERT INTO meta (key, value) VALUES (?, ?)", sorted(meta.items()))
+            con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    # -- plumbing --------------------------------------------------------------------------
+    @property
+    def con(self) -> sqlite3.Connection:
+        if self._con is None:
+            raise self._error("is closed")
+        return self._con
+
+    def close(self) -> None:
+        """Close the connection (idempotent)."""
+        if self._con is not None:
+            try:
+                self._con.close()
+            finally:
+                self._con = None
+
+    def __enter__(self) -> "GraspStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    @contextmanager
+    def _write(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction: ``BEGIN IMMEDIATE`` ... ``COMMIT``, rolled back on any error."""
+        if self.readonly:
+            raise self._error("is open read-only")
+        con = self.con
+        try:
+            con.execute("BEGIN IMMEDIATE")
+        except sqlite3.Error as exc:
+            raise self._error(f"cannot start a write: {_one_line(exc)}") from None
+        try:
+            yield con
+        except BaseException:
+            con.rollback()
+            raise
+        try:
+            con.execute("COMMIT")
+        except sqlite3.Error as exc:
+            con.rollback()
+            raise self._error(f"cannot commit: {_one_line(exc)}") from None
+
+    @contextmanager
+    def _read(self) -> Iterator[sqlite3.Connection]:
+        """A consistent snapshot for several selects."""
+        con = self.con
+        con.execute("BEGIN")
+        try:
+            yield con
+        finally:
+            con.rollback()
+
+    def _sql(self, fn, *args):
+        try:
+            return fn(*args)
+        except StoreError:
+            raise
+        except sqlite3.Error as exc:
+            raise self._error(_one_line(exc)) from None
+
+    @property
+    def schema_version(self) -> int:
+        return int(self.con.execute("PRAGMA user_version").fetchone()[0])
+
+    def meta(self) -> dict:
+        """The ``meta`` table as a dict."""
+        return dict(self.con.execute("SELECT key, value FROM meta").fetchall())
+
+    # -- runs ------------------------------------------------------------------------------
+    def start_run(
+        self, *, task: str = "", backend: str = "", hand: str = "", source: str = "", config: Mapping | None = None
+    ) -> int:
+        """Record a run (what trains the store: task, backend, hand, the objects' source and
+        the config as JSON) and return its id; types added with ``run_id`` point to it."""
+        try:
+            cfg = _json(dict(config or {}))
+        except (TypeError, ValueError) as exc:
+            raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
+
+        def go():
+            with self._write() as con:
+                cur = con.execute(
+                    "INSERT INTO runs (started, task, backend, hand, source, gkb_version, host, pid, config) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (_now(), task, backend, hand, source, __version__, socket.gethostname(), os.getpid(), cfg),
+                )
+                return int(cur.lastrowid)
+
+        return self._sql(go)
+
+    def finish_run(self, run_id: int) -> None:
+        """Stamp a run's finishing time."""
+
+        def go():
+            with self._write() as con:
+                if con.execute("UPDATE runs SET finished = ? WHERE id = ?", (_now(), int(run_id))).rowcount != 1:
+                    raise self._error(f"has no run {run_id}")
+
+        self._sql(go)
+
+    def runs(self) -> list[dict]:
+        """Every run, oldest first."""
+        cur = self.con.execute("SELECT * FROM runs ORDER BY id")
+        names = [c[0] for c in cur.description]
+        out = []
+        for row in cur.fetchall():
+            d = dict(zip(names, row))
+            d["config"] = json.loads(d["config"])
+            out.append(d)
+        return out
+
+    # -- types -----------------------------------------------------------------------------
+    def _valid(self, t: ObjectType) -> ObjectType:
+        if not isinstance(t, ObjectType):
+            raise self._error(f"can store only ObjectType, not {type(t).__name__}")
+        try:
+            return ObjectType.from_dict(t.to_dict())
+        except (ValueError, TypeError) as exc:
+            raise self._error(f"object type '{t.name}' is invalid: {_one_line(exc)}") from None
+
+    def _insert_rows(self, con: sqlite3.Connection, tid: int, t: ObjectType) -> None:
+        con.executemany(
+            "INSERT INTO pregrasps (type_id, rank, X_OH, spread, joints, forces, epsilon, volume) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            [_pregrasp_row(tid, rank, g) for rank, g in enumerate(t.pregrasps)],
+        )
+        rows = [("sample", i, r) for i, r in enumerate(t.samples)] + [("object", i, r) for i, r in enumerate(t.objects)]
+        con.executemany(
+            "INSERT INTO type_samples (type_id, kind, idx, length, width, height, size, weight) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            [(tid, kind, i, float(r[0]), float(r[1]), float(r[2]), float(r[3]), _real(r[4])) for kind, i, r in rows],
+        )
+
+    @staticmethod
+    def _type_values(t: ObjectType) -> tuple:
+        return (
+            t.name,
+            t.material,
+            float(t.shape_mean[0]),
+            float(t.shape_mean[1]),
+            float(t.shape_mean[2]),
+            _json([float(v) for v in np.asarray(t.shape_cov).reshape(9)]),
+            float(t.size_mean),
+            float(t.size_std),
+            _real(t.weight_mean),
+            _real(t.weight_std),
+            int(t.n_objects),
+            int(t.n_good_grasps),
+        )
+
+    def _insert_type(self, con, t: ObjectType, run_id, tid=None, created=None) -> int:
+        now = _now()
+        cur = con.execute(
+            "INSERT INTO types (id, name, material, length_mean, width_mean, height_mean, shape_cov, "
+            "size_mean, size_std, weight_mean, weight_std, n_objects, n_good_grasps, run_id, created, updated) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (tid, *self._type_values(t), run_id, created or now, now),
+        )
+        new_id = int(cur.lastrowid)
+        self._insert_rows(con, new_id, t)
+        return new_id
+
+    def add_type(self, t: ObjectType, *, run_id: int | None = None) -> int:
+        """Store ``t`` as a new type (its ``id`` is ignored) in one transaction; return its id.
+
+        ``t`` itself is not modified: set ``t.id`` from the answer to keep them together.
+        """
+        v = self._valid(t)
+        return self._sql(lambda: self._add(v, run_id))
+
+    def _add(self, t: ObjectType, run_id) -> int:
+        with self._write() as con:
+            return self._insert_type(con, t, run_id)
+
+    def replace_type(self, t: ObjectType, *, run_id: int | None = None) -> None:
+        """Overwrite the stored type ``t.id`` with ``t`` (features, samples, pregrasps) in one
+        transaction. ``run_id`` None keeps the type's run."""
+        if t.id is None:
+            raise self._error(f"object type '{t.name}' has no id: add it first")
+        v = self._valid(t)
+
+        def go():
+            with self._write() as con:
+                row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
+                if row is None:
+                    raise self._error(f"has no object type {v.id}")
+                con.execute(
+                    "UPDATE types SET name = ?, material = ?, length_mean = ?, width_mean = ?, height_mean = ?, "
+                    "shape_cov = ?, size_mean = ?, size_std = ?, weight_mean = ?, weight_std = ?, n_objects = ?, "
+                    "n_good_grasps = ?, run_id = ?, updated = ? WHERE id = ?",
+                    (*self._type_values(v), row[0] if run_id is None else run_id, _now(), int(v.id)),
+                )
+                con.execute("DELETE FROM pregrasps WHERE type_id = ?", (int(v.id),))
+                con.execute("DELETE FROM type_samples WHERE type_id = ?", (int(v.id),))
+                self._insert_rows(con, int(v.id), v)
+
+        self._sql(go)
+
+    def delete_type(self, type_id: int) -> None:
+        """Remove a type with its pregrasps and samples."""
+
+        def go():
+            with self._write() as con:
+                if con.execute("DELETE FROM types WHERE id = ?", (int(type_id),)).rowcount != 1:
+                    raise self._error(f"has no object type {type_id}")
+
+        self._sql(go)
+
+    def _load_types(self, con, where: str = "", args: tuple = ()) -> list[ObjectType]:
+        rows = con.execute(
+            "SELECT id, name, material, length_mean, width_mean, height_mean, shape_cov, size_mean, size_std, "
+            f"weight_mean, weight_std, n_objects, n_good_grasps FROM types {where} ORDER BY id",
+            args,
+        ).fetchall()
+        out = []
+        for r in rows:
+            tid = int(r[0])
+            try:
+                grasps = []
+                for g in con.execute(
+                    "SELECT X_OH, spread, joints, forces, epsilon, volume FROM pregrasps WHERE type_id = ? ORDER BY rank",
+                    (tid,),
+                ):
+                    grasps.append(
+                        grasp_from_dict(
+                            {
+                                "X_OH": json.loads(g[0]),
+                                "spread": g[1],
+                                "joints": None if g[2] is None else json.loads(g[2]),
+                                "forces": json.loads(g[3]),
+                                "epsilon": g[4],
+                                "volume": g[5],
+                            }
+                        )
+                    )
+                samples = {"sample": [], "object": []}
+                for kind, *vals in con.execute(
+                    "SELECT kind, length, width, height, size, weight FROM type_samples WHERE type_id = ? "
+                    "ORDER BY kind, idx",
+                    (tid,),
+                ):
+                    samples[kind].append([_nan(v) for v in vals])
+                t = ObjectType(
+                    id=tid,
+                    name=r[1],
+                    material=r[2],
+                    shape_mean=np.array([r[3], r[4], r[5]], dtype=np.float64),
+                    shape_cov=np.array(json.loads(r[6]), dtype=np.float64).reshape(3, 3),
+                    size_mean=r[7],
+                    size_std=r[8],
+                    weight_mean=_nan(r[9]),
+                    weight_std=_nan(r[10]),
+                    pregrasps=grasps,
+                    n_objects=int(r[11]),
+                    n_good_grasps=int(r[12]),
+                    samples=np.array(samples["sample"], dtype=np.float64).reshape(-1, 5),
+                    objects=np.array(samples["object"], dtype=np.float64).reshape(-1, 5),
+                )
+            except (ValueError, TypeError, KeyError) as exc:
+                raise self._error(f"object type {tid} is damaged: {_one_line(exc)}") from None
+            out.append(t)
+        return out
+
+    def types(self) -> list[ObjectType]:
+        """Every type, by id."""
+
+        def go():
+            with self._read() as con:
+                return self._load_types(con)
+
+        return self._sql(go)
+
+    def get_type(self, type_id: int) -> ObjectType:
+        """The type ``type_id``."""
+
+        def go():
+            with self._read() as con:
+                return self._load_types(con, "WHERE id = ?", (int(type_id),))
+
+        found = self._sql(go)
+        if not found:
+            raise self._error(f"has no object type {type_id}")
+        return found[0]
+
+    def count_types(self) -> int:
+        return int(self._sql(lambda: self.con.execute("SELECT COUNT(*) FROM types").fetchone()[0]))
+
+    # -- force table -----------------------------------------------------------------------
+    def _load_force_table(self, con) -> ForceTable:
+        meta = dict(con.execute("SELECT key, value FROM meta WHERE key IN ('force_edges', 'force_default')"))
+        try:
+            edges = json.loads(meta["force_edges"])
+            default = float(meta["force_default"])
+            cells = [
+                {"material": m, "bin": int(b), "forces": json.loads(f)}
+                for m, b, f in con.execute("SELECT material, bin, forces FROM force_table ORDER BY material, bin")
+            ]
+            return ForceTable.from_dict({"edges": edges, "default_force": default, "cells": cells})
+        except (KeyError, ValueError, TypeError) as exc:
+            raise self._error(f"force table is damaged: {_one_line(exc)}") from None
+
+    def force_table(self) -> ForceTable:
+        """The force look-up table (empty, with the default bins, in a new store)."""
+
+        def go():
+            with self._read() as con:
+                return self._load_force_table(con)
+
+        return self._sql(go)
+
+    def _write_force_table(self, con, ft: ForceTable) -> None:
+        con.execute("DELETE FROM force_table")
+        con.execute(
+            "INSERT OR REPLACE INTO meta (key, value) VALUES ('force_edges', ?)",
+            (_json([None if math.isinf(e) else e for e in ft.edges]),),
+        )
+        con.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('force_default', ?)", (repr(ft.default_force),))
+        con.executemany(
+            "INSERT INTO force_table (material, bin, lower, upper, force, n, forces) VALUES (?, ?, ?, ?, ?, ?, ?)",
+            [(r["material"], r["bin"], r["lower"], r["upper"], r["force"], r["n"], _json(r["forces"])) for r in ft.rows()],
+        )
+
+    def set_force_table(self, ft: ForceTable) -> None:
+        """Replace the force table, in one transaction."""
+        if not isinstance(ft, ForceTable):
+            raise self._error(f"a force table must be a ForceTable, not {type(ft).__name__}")
+        ft = ForceTable.from_dict(ft.to_dict())
+
+        def go():
+            with self._write() as con:
+                self._write_force_table(con, ft)
+
+        self._sql(go)
+
+    # -- JSON ------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The whole store as JSON-safe data (the document :meth:`export_json` writes)."""
+
+        def go():
+            with self._read() as con:
+                types = self._load_types(con)
+                run_ids = dict(con.execute("SELECT id, run_id FROM types").fetchall())
+                ft = self._load_force_table(con)
+                cur = con.execute("SELECT * FROM runs ORDER BY id")
+                names = [c[0] for c in cur.description]
+                runs = [dict(zip(names, row)) for row in cur.fetchall()]
+                meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+            return types, run_ids, ft, runs, meta
+
+        types, run_ids, ft, runs, meta = self._sql(go)
+        for r in runs:
+            r["config"] = json.loads(r["config"])
+        docs = []
+        for t in types:
+            d = t.to_dict()
+            d["run_id"] = run_ids.get(t.id)
+            docs.append(d)
+        return {
+            "format": EXPORT_FORMAT,
+            "schema_version": SCHEMA_VERSION,
+            "gkb_version": __version__,
+            "exported": _now(),
+            "created": meta.get("created"),
+            "types": docs,
+            "force_table": ft.to_dict(),
+            "runs": runs,
+        }
+
+    def export_json(self, path: str | os.PathLike) -> Path:
+        """Write the whole store to ``path`` as JSON, atomically (a temporary file in the same
+        folder, renamed over ``path``); return the path."""
+        doc = self.to_dict()
+        target = Path(path)
+        try:
+            text = json.dumps(doc, allow_nan=False, indent=1)
+        except ValueError as exc:
+            raise self._error(f"cannot be exported: {_one_line(exc)}") from None
+        folder = target.parent if str(target.parent) else Path(".")
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.write("\n")
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+        return target
+
+    def _parse_export(self, source: str, doc) -> tuple[list, dict, ForceTable | None, list]:
+        def bad(problem: str) -> StoreError:
+            return StoreError(f"gkb store export '{source}': {problem}")
+
+        if not isinstance(doc, dict) or doc.get("format") != EXPORT_FORMAT:
+            raise bad(f"is not a gkb store export (format must be '{EXPORT_FORMAT}')")
+        version = doc.get("schema_version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise bad(f"schema_version must be an integer >= 1, not {version!r}")
+        if version > SCHEMA_VERSION:
+            raise bad(f"has schema version {version}, newer than this gkb's {SCHEMA_VERSION}")
+        types_doc = doc.get("types")
+        if not isinstance(types_doc, list):
+            raise bad("'types' must be a list")
+        types, run_of = [], {}
+        for i, d in enumerate(types_doc):
+            try:
+                t = ObjectType.from_dict(d)
+            except (ValueError, TypeError) as exc:
+                raise bad(f"type {i}: {_one_line(exc)}") from None
+            run_id = d.get("run_id")
+            if run_id is not None and (isinstance(run_id, bool) or not isinstance(run_id, int)):
+                raise bad(f"type {i}: run_id must be an integer or null")
+            types.append(t)
+            run_of[i] = run_id
+        ids = [t.id for t in types if t.id is not None]
+        if len(ids) != len(set(ids)):
+            raise bad("two types have the same id")
+        ft = None
+        if doc.get("force_table") is not None:
+            try:
+                ft = ForceTable.from_dict(doc["force_table"])
+            except (ValueError, TypeError) as exc:
+                raise bad(f"force table: {_one_line(exc)}") from None
+        runs = doc.get("runs", [])
+        if not isinstance(runs, list):
+            raise bad("'runs' must be a list")
+        fields = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
+        clean = []
+        for i, r in enumerate(runs):
+            if not isinstance(r, dict) or not isinstance(r.get("id"), int) or not isinstance(r.get("started"), str):
+                raise bad(f"run {i} needs an integer id and a started time")
+            try:
+                cfg = _json(r.get("config") or {})
+            except (TypeError, ValueError):
+                raise bad(f"run {i}: config is not JSON") from None
+            clean.append({"id": r["id"], **{k: r.get(k) for k in fields if k != "config"}, "config": cfg})
+        known_runs = {r["id"] for r in clean}
+        for i, rid in run_of.items():
+            if rid is not None and rid not in known_runs:
+                raise bad(f"type {i}: run_id {rid} is not among the runs")
+        return types, run_of, ft, clean
+
+    def import_json(self, path: str | os.PathLike, *, replace: bool = False) -> list[int]:
+        """Read a store export into this store, in one transaction; return the types' ids.
+
+        The whole document is checked before anything is written; a bad document raises
+        :class:`StoreError` and leaves the store as it was. ``replace=False`` (the default)
+        adds the types, runs and force-table results to what the store has (types and runs
+        get new ids; the force tables must have the same bins unless this one is empty);
+        ``replace=True`` makes the store a copy of the export, ids included.
+        """
+        source = str(path)
+        try:
+            with open(path, encoding="utf-8") as f:
+                doc = json.load(f)
+        except OSError as exc:
+            raise StoreError(f"gkb store export '{source}' cannot be read: {_one_line(exc)}") from None
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise StoreError(f"gkb store export '{source}' is not JSON: {_one_line(exc)}") from None
+        types, run_of, ft, runs = self._parse_export(source, doc)
+        cols = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
+
+        def go():
+            with self._write() as con:
+                run_map = {}
+                if replace:
+                    for table in ("pregrasps", "type_samples", "types", "runs", "force_table"):
+                        con.execute(f"DELETE FROM {table}")
+                for r in runs:
+                    vals = tuple("" if r[c] is None and c not in ("finished", "pid") else r[c] for c in cols)
+                    if replace:
+                        con.execute(
+                            f"INSERT INTO runs (id, {', '.join(cols)}) VALUES (?{', ?' * len(cols)})", (r["id"], *vals)
+                        )
+                        run_map[r["id"]] = r["id"]
+                    else:
+                        cur = con.execute(f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", vals)
+                        run_map[r["id"]] = int(cur.lastrowid)
+                ids = []
+                for i, t in enumerate(types):
+                    rid = run_map.get(run_of[i]) if run_of[i] is not None else None
+                    ids.append(self._insert_type(con, t, rid, tid=t.id if replace else None))
+                if ft is not None:
+                    if replace:
+                        self._write_force_table(con, ft)
+                    else:
+                        current = self._load_force_table(con)
+                        if len(current) and current.edges != ft.edges:
+                            raise StoreError(
+                                f"gkb store export '{source}': its force table's bins {list(ft.edges)} differ "
+                                f"from the store's {list(current.edges)}"
+                            )
+                        merged = ForceTable(ft.edges, current.default_force if len(current) else ft.default_force)
+                        for src in (current, ft):
+                            for (m, b), forces in src.cells().items():
+                                merged._cells.setdefault((m, b), []).extend(forces)
+                        self._write_force_table(con, merged)
+                return ids
+
+        return self._sql(go)
+
+    # -- reports ---------------------------------------------------------------------------
+    def summary_rows(self) -> list[dict]:
+        """One row per type for the paper's Tables I-III: id, name, material, n_objects,
+        shape mean and std (m), size mean and std, weight mean and std (kg), the finger
+        forces of its first pregrasp (N, Table I), n_pregrasps and n_good_grasps (Table III)."""
+        rows = []
+        for t in self.types():
+            rows.append(
+                {
+                    "id": t.id,
+                    "name": t.name,
+                    "material": t.material,
+                    "n_objects": t.n_objects,
+                    "shape_mean": [float(v) for v in t.shape_mean],
+                    "shape_std": [float(v) for v in t.shape_std],
+                    "size_mean": float(t.size_mean),
+                    "size_std": float(t.size_std),
+                    "weight_mean": None if math.isnan(t.weight_mean) else float(t.weight_mean),
+                    "weight_std": None if math.isnan(t.weight_std) else float(t.weight_std),
+                    "forces": [float(v) for v in t.pregrasps[0].forces] if t.pregrasps else [],
+                    "n_pregrasps": len(t.pregrasps),
+                    "n_good_grasps": t.n_good_grasps,
+                }
+            )
+        return rows
+
+    def __repr__(self) -> str:
+        state = "closed" if self._con is None else ("read-only" if self.readonly else "open")
+        return f"GraspStore('{self.path}', {state})"
