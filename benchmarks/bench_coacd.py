@@ -69,17 +69,17 @@ def _same(a, b) -> bool:
 
 def bench(samples: int) -> list[str]:
     rows = [
-        "| mesh | faces | closed as loaded | s (cache off) | pieces | excess vol | missed | "
+        "| mesh | faces | closed as loaded | s (cache off) | CPU s | pieces | excess vol | missed | "
         "outside | same twice | cached load ms | simplify16: vol kept | max surface err mm |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---|---:|---:|---:|",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
     print("\n".join(rows), flush=True)
     with tempfile.TemporaryDirectory() as cache:
         for label, path, scale in _meshes():
             mesh = load_mesh(path, scale=scale)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             pieces = decompose(mesh, use_cache=False, name=label)
-            seconds = time.perf_counter() - t0
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             again = decompose(mesh, cache_dir=cache, name=label)  # computes and writes
             t0 = time.perf_counter()
             cached = decompose(mesh, cache_dir=cache, name=label)
@@ -91,7 +91,7 @@ def bench(samples: int) -> list[str]:
             err = max(surface_error(p, s) for p, s in zip(pieces, simple))
             rows.append(
                 f"| {label} | {len(mesh.faces)} | {'yes' if mesh.is_watertight else 'no'} | "
-                f"{seconds:.2f} | {len(pieces)} | {100 * stats['excess']:.1f} % | "
+                f"{seconds:.2f} | {cpu:.2f} | {len(pieces)} | {100 * stats['excess']:.1f} % | "
                 f"{100 * stats['missed']:.1f} % | {100 * stats['spill']:.1f} % | "
                 f"{'yes' if _same(pieces, again) else 'no'} | {load_ms:.1f} | "
                 f"{100 * kept:.1f} % | {1000 * err:.1f} |"
@@ -108,16 +108,16 @@ def alternatives(samples: int) -> list[str]:
     mug = load_mesh(mug_mesh_path())
     solid = repair_mesh(mug)
     rows = [
-        "| mug with | s | pieces | excess vol | missed | outside |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| mug with | s | CPU s | pieces | excess vol | missed | outside |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     print("\n".join(rows), flush=True)
     coacd.set_log_level("error")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     parts = coacd.run_coacd(coacd.Mesh(mug.vertices, mug.faces))  # CoACD's own defaults
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     pieces = [trimesh.convex.convex_hull(v) for v, _ in parts]
-    cases = [("CoACD defaults, unrepaired mesh (preprocess auto)", seconds, pieces)]
+    cases = [("CoACD defaults, unrepaired mesh (preprocess auto)", seconds, cpu, pieces)]
     for label, params in [
         ("gkb's CoacdParams()", CoacdParams()),
         ("preprocess_mode='on'", CoacdParams(preprocess_mode="on")),
@@ -125,13 +125,13 @@ def alternatives(samples: int) -> list[str]:
         ("threshold=0.2", CoacdParams(threshold=0.2)),
         ("decimate=True, max_ch_vertex=16", CoacdParams(decimate=True, max_ch_vertex=16)),
     ]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         pieces = decompose(mug, params, use_cache=False)
-        cases.append((label, time.perf_counter() - t0, pieces))
-    for label, seconds, pieces in cases:
+        cases.append((label, time.perf_counter() - t0, time.process_time() - c0, pieces))
+    for label, seconds, cpu, pieces in cases:
         stats = coverage(solid, pieces, samples=samples)
         rows.append(
-            f"| {label} | {seconds:.1f} | {len(pieces)} | {100 * stats['excess']:.1f} % | "
+            f"| {label} | {seconds:.1f} | {cpu:.1f} | {len(pieces)} | {100 * stats['excess']:.1f} % | "
             f"{100 * stats['missed']:.1f} % | {100 * stats['spill']:.1f} % |"
         )
         print(rows[-1], flush=True)
@@ -146,6 +146,7 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     print(f"date: {datetime.date.today().isoformat()}")
     print(f"machine: {_machine()}")
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print()
     bench(args.samples)
     if args.alternatives:

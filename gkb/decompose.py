@@ -19,6 +19,8 @@ What was measured on this project's 2-core machine (see ``benchmarks/README.md``
   input, so :func:`decompose` checks :func:`is_manifold` after repair and falls back to
   ``preprocess_mode='on'`` (at ``preprocess_resolution``, 30 by default) when an edge is
   still shared by more than two faces (pybullet_data's ``objects/mug_col.obj``, for one).
+  pybullet_data's duck needs no such fallback: its obj splits vertices along texture seams
+  (332 open edges), and merging coincident vertices closes it into a manifold.
 * ``max_convex_hull=8``, ``threshold=0.2`` and CoACD's own ``decimate`` were tried and
   rejected: they fill the mug's cavity or the handle's hole, or drop volume.
 
@@ -656,9 +658,18 @@ def simplify_hull(piece: trimesh.Trimesh, max_vertices: int = 16) -> trimesh.Tri
     ``piece`` (it is the hull of a subset of its vertices), so it never makes a piece
     collide where the object is not; it loses volume instead.
 
-    Measured on the 29 CoACD pieces of pybullet_data's mug with ``max_vertices=16``: see
-    ``benchmarks/README.md`` ("simplify_hull" line) for the volume kept and the largest
-    surface error (distance from the piece's vertices to the simplified hull).
+    Measured with ``max_vertices=16`` on the pieces :func:`decompose` makes of pybullet_data
+    meshes (``benchmarks/README.md``), as volume kept and largest surface error (distance
+    from a piece's vertex to its simplified hull, :func:`surface_error`):
+
+    * mug (12 cm, 29 pieces of up to 59 vertices): 97.6 % kept, at most 1.4 mm;
+    * duck (8 cm, 11 smooth pieces of up to 503 vertices): 77.4 % kept, at most 5.3 mm;
+    * random_urdfs 000, 010, 022 (9-15 cm): 84-98 % kept, at most 0.6-5.4 mm;
+    * a 64-sided cylinder keeps 91 %, a sphere (642 vertices) 67 %.
+
+    Smooth, round pieces lose most; use a larger ``max_vertices`` where the engine allows.
+    Picking, at each step, the candidate that adds most volume instead of the farthest one
+    was tried: at most 1 % more volume kept, for 2-3 times the time.
 
     Raises:
         MeshError: ``max_vertices < 4`` or the piece is flat.

@@ -339,8 +339,8 @@ def make_object(
     """Build a :class:`GraspObject` from a mesh or a mesh file.
 
     Args:
-        mesh_or_path: a ``trimesh.Trimesh`` (copied, then scaled) or a file for
-            :func:`load_mesh`.
+        mesh_or_path: a ``trimesh.Trimesh`` (copied without its visuals, then scaled) or a
+            file for :func:`load_mesh`.
         name: default: the file's stem, else ``'object'``.
         weight: kg; default: the material's density times the mesh's volume. The volume is
             the mesh's when it is watertight, or its repaired copy's when capping its open
@@ -360,11 +360,16 @@ def make_object(
     if not _positive_finite(max_volume):
         raise ConfigError(f"max_volume must be a finite number > 0 m^3, not {max_volume!r}")
     if isinstance(mesh_or_path, trimesh.Trimesh):
-        source = None
         label = name or str(mesh_or_path.metadata.get("file_name") or "object")
         if not _positive_finite(scale):
             raise MeshError(f"mesh '{label}': scale must be a finite number > 0, not {scale!r}")
-        mesh = mesh_or_path.copy()
+        # a copy without visuals (copying textures needs Pillow; nothing here uses them)
+        mesh = trimesh.Trimesh(
+            vertices=np.array(mesh_or_path.vertices, dtype=np.float64),
+            faces=np.array(mesh_or_path.faces, dtype=np.int64),
+            process=False,
+            metadata=dict(mesh_or_path.metadata),
+        )
         if float(scale) != 1.0:
             mesh.apply_scale(float(scale))
         if name is None and mesh.metadata.get("file_name"):

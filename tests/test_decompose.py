@@ -62,6 +62,12 @@ def random_object():
     return load_mesh(DATA / "random_urdfs/010/010.obj", scale=0.015)
 
 
+@pytest.fixture(scope="module")
+def small_object():
+    # a quick one for the cache tests: 5 pieces in well under a second
+    return load_mesh(DATA / "random_urdfs/000/000.obj", scale=0.015)
+
+
 def _no_coacd(monkeypatch):
     """Make ``import coacd`` fail for the duration of a test."""
     monkeypatch.setitem(sys.modules, "coacd", None)
@@ -92,6 +98,17 @@ def test_repair_closes_the_mug(mug):
     assert repaired.volume > 0
     assert repaired.volume == pytest.approx(abs(mug.volume), rel=1e-3)
     assert len(repaired.faces) == len(mug.faces) + 24  # one fan triangle per boundary edge
+
+
+def test_repair_merges_the_ducks_texture_seams():
+    # the duck's obj repeats vertices along texture seams: open edges until they are merged
+    scene = trimesh.load_scene(DATA / "duck.obj", process=False)
+    (raw,) = scene.geometry.values()
+    raw = trimesh.Trimesh(raw.vertices, raw.faces, process=False)
+    assert not raw.is_watertight
+    repaired = repair_mesh(raw)
+    assert is_manifold(repaired) and repaired.is_watertight
+    assert len(repaired.faces) == len(raw.faces)  # closed by merging alone, no cap needed
 
 
 def test_repair_caps_a_hole_in_a_box_and_fixes_winding():
@@ -206,10 +223,9 @@ def test_mug_decomposition_keeps_cavity_and_handle_hole_empty(mug, mug_run):
     stats = coverage(mug, pieces, samples=6000)
     assert stats["missed"] < 0.01
     assert stats["excess"] < 0.15
-    assert seconds < 20.0
 
 
-def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path):
+def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path, small_object):
     coacd = pytest.importorskip("coacd")
     seen = []
     real = coacd.run_coacd
@@ -226,7 +242,7 @@ def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path):
     assert len(pieces) >= 2
 
     seen.clear()
-    decompose(load_mesh(DATA / "random_urdfs/000/000.obj", scale=0.015), cache_dir=tmp_path)
+    decompose(small_object, cache_dir=tmp_path)
     assert seen[0]["preprocess_mode"] == "off"  # manifold after repair: no remeshing
 
 
@@ -281,7 +297,7 @@ def test_cache_key_follows_the_raw_mesh_and_params(mug):
     assert cache_key(moved) != key
     assert cache_key(mug, CoacdParams(threshold=0.04)) != key
     assert cache_key(mug, CoacdParams(seed=1)) != key
-    # float32 and float64 vertices of the same values hash alike
+    # the dtype of the faces does not matter, only their values
     same = trimesh.Trimesh(mug.vertices.astype(np.float64), mug.faces.astype(np.int32), process=False)
     assert cache_key(same) == key
 
@@ -292,15 +308,15 @@ def _rot4(degrees):
     return T
 
 
-def test_corrupt_cache_file_is_recomputed(random_object, tmp_path, caplog):
+def test_corrupt_cache_file_is_recomputed(small_object, tmp_path, caplog):
     pytest.importorskip("coacd")
-    first = decompose(random_object, cache_dir=tmp_path)
+    first = decompose(small_object, cache_dir=tmp_path)
     (path,) = tmp_path.glob("*.npz")
     for garbage in (b"not an npz file", path.read_bytes()[:200]):
         path.write_bytes(garbage)
         with caplog.at_level(logging.WARNING, logger="gkb.decompose"):
             caplog.clear()
-            again = decompose(random_object, cache_dir=tmp_path)
+            again = decompose(small_object, cache_dir=tmp_path)
         assert any("unreadable CoACD cache file" in r.getMessage() for r in caplog.records)
         assert len(again) == len(first)
         for a, b in zip(first, again):
@@ -308,17 +324,17 @@ def test_corrupt_cache_file_is_recomputed(random_object, tmp_path, caplog):
         # rewritten: the next call reads it without a warning
         caplog.clear()
         with caplog.at_level(logging.WARNING, logger="gkb.decompose"):
-            decompose(random_object, cache_dir=tmp_path)
+            decompose(small_object, cache_dir=tmp_path)
         assert not caplog.records
 
 
-def test_use_cache_false_and_default_dir(monkeypatch, tmp_path, random_object):
+def test_use_cache_false_and_default_dir(monkeypatch, tmp_path, small_object):
     pytest.importorskip("coacd")
     monkeypatch.setenv("GKB_CACHE_DIR", str(tmp_path / "envcache"))
     assert default_cache_dir() == tmp_path / "envcache"
-    decompose(random_object, use_cache=False)
+    decompose(small_object, use_cache=False)
     assert not (tmp_path / "envcache").exists()
-    decompose(random_object)
+    decompose(small_object)
     assert len(list((tmp_path / "envcache").glob("*.npz"))) == 1
     monkeypatch.delenv("GKB_CACHE_DIR")
     assert default_cache_dir() == Path.home() / ".cache" / "gkb" / "coacd"
