@@ -34,46 +34,69 @@ with ``n_i``.  ``t2_i = n_i x t1_i``.
 
 The method
 ----------
-Epsilon is computed without building the hull, by an expanding polytope (EPA-style):
+Epsilon is found without building the hull, by an expanding polytope (EPA-style) search
+over the ``m = n * edges`` wrenches (a frictionless contact contributes one):
 
-1. A 6-simplex of wrenches is chosen greedily (each vertex the wrench farthest from the
-   affine hull of those before); if none is full-dimensional, ``K`` is flat and the grasp
-   is not force closure.  Its centroid ``c0`` is interior to every later polytope and
-   orients all facets.
+1. A 6-simplex of wrenches is chosen greedily (first the wrench farthest from their mean,
+   then each time the one farthest from the affine hull of those chosen).  If none is
+   full-dimensional (thinner than 1e-10 times the largest wrench norm), ``K`` is flat and
+   the grasp is not force closure.  The simplex's centroid ``c0`` lies inside every later
+   polytope and orients all facets.
 2. Repeatedly take the facet of the current polytope ``P`` (a subset of ``K``) with the
-   smallest signed offset ``b`` (outward unit normal ``a``, plane ``a.x = b``) and the wrench
-   ``w`` farthest along ``a``.  If ``a.w - b`` exceeds the tolerance, ``w`` is added: the
-   facets it sees are removed and each horizon ridge (a ridge of exactly one seen facet) is
-   joined to ``w``.  Otherwise the facet is a facet of ``K``; if its offset is positive, it
-   is the one nearest the origin and ``b`` is epsilon (every facet of ``P`` is at least as
-   close as the nearest of ``K``, and this one is a facet of ``K``); if it is not positive,
-   that facet's plane bounds a wrench-free half-space containing the origin: no force
-   closure.  While the origin lies outside ``P`` the same step grows ``P`` toward it, so no
-   separate containment search is needed.
+   smallest offset ``b`` from the origin (outward unit normal ``a``, plane ``a.x = b``) and
+   the wrench ``w`` farthest along ``a``.  If ``a.w - b`` exceeds the tolerance, ``w`` is
+   added: the facets it sees are removed and every horizon ridge (a ridge of exactly one
+   removed facet) is joined to ``w``.  Otherwise the facet is a facet of ``K``.  If its
+   offset is positive, the origin is inside ``P`` and that offset is epsilon: no facet of
+   ``K`` is nearer than the nearest of ``P``, and this one is a facet of ``K``.  If it is not
+   positive, its plane bounds a wrench-free half-space that holds the origin: no force
+   closure.
 
-Each step costs ``O(m)`` for the support search over the ``m = n * edges`` wrenches plus
-``O(f)`` for the visibility test over the ``f`` facets built so far; the number of steps is
-at most the number of hull vertices used, in practice a few tens.  Offsets and normals come
-from one 6x6 solve per new facet, ``(P_facet - c0) x = 1``, which is well conditioned
-because ``c0`` is deep inside.  The tolerance is ``1e-12`` times the largest wrench norm;
-the result agrees with a full Qhull computation to about ``1e-13`` relative.  Any
-numerical inconsistency (a degenerate new facet, a non-manifold horizon, too many steps)
-makes the call fall back to the full hull by ``scipy.spatial.ConvexHull``; so do more than
-6000 wrenches.  Results are deterministic.
+Step 2 needs no separate search for a simplex of wrenches that contains the origin:
+while the origin is outside ``P``, the chosen facet (most negative offset) is one it lies
+beyond, and the same step grows ``P`` toward the origin until ``P`` holds it or a facet of
+``K`` separates it from ``K``.  ``force_closure`` stops as soon as every facet of ``P`` has
+a positive offset.
 
-Numba, when installed, compiles the same expansion (``cache=True``; the cache goes to
-``NUMBA_CACHE_DIR`` or, when the package directory is not writable, to a ``gkb`` folder in
-the user cache directory).  The first call in a fresh environment compiles it, which takes
-a few seconds (later processes load the cache in well under a second); every call after
-that is about ten times faster than the numpy path.  The two paths take the same steps
-and finish on the same facet, whose plane is computed by one shared routine, so they
-return the same value.  ``GKB_QUALITY_NUMBA=0`` disables numba.
+Each step costs ``O(m)`` for the farthest wrench, ``O(f)`` for the visibility test over
+the ``f`` live facets, ``O(r log r)`` to match the ``r = 6 * seen`` ridges, and one 6x6
+solve per new facet (a solve of ``(W_facet - c0) x = 1`` in numpy, a Gram-Schmidt on the
+facet's edges with numba).  The number of steps is the number of hull vertices the search
+needs: a few tens for 4 to 30 contacts, the most when every normal passes through the
+centre, as on a sphere, whose wrench spaces are round.  The tolerance is 1e-12 times the
+largest wrench norm, so the result is within that of the exact epsilon; against Qhull it
+agrees to about 1e-13 relative (the worst seen on random grasps: 3e-13).  The final value
+is recomputed from all the wrenches on the facet found (six well-spread ones, plane by
+SVD), so it does not depend on which six of them the search stopped on.  A numerical
+inconsistency (a degenerate new facet, a ridge of three removed facets, too many steps)
+or more than 6208 wrenches make the call fall back to the full hull
+(``scipy.spatial.ConvexHull``).  Results are deterministic.
+
+Numba
+-----
+When numba is installed the search runs compiled: a whole call is about 3 to 4 times
+faster than with numpy for 4 to 30 contacts (the search alone 4 to 8 times; see
+``benchmarks/README.md``).  Without numba, or with the environment variable
+``GKB_QUALITY_NUMBA=0``, it runs in numpy.  Compilation happens at the first call in a
+process, not at import: about 4 s of one core the first time (longer on a busy machine),
+after which ``cache=True`` keeps the machine code in ``__pycache__`` beside this file (or,
+when that is not writable, in numba's user cache directory, or ``NUMBA_CACHE_DIR``) and
+later processes load it in about 0.3 to 0.5 s; where no cache directory is writable it
+compiles in every process.  Both paths make the same choices in the same order (first
+smallest offset, first farthest wrench, facets kept in creation order, new facets in
+ascending ridge order) with the same tolerances and share the final step, so they return
+the same value.  Only the last bits of intermediate planes differ, which can change the
+choice between exactly tied facets (a symmetric grasp with several nearest facets), and
+then the two results may differ in the last bit.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import numbers
 import os
+import warnings
 
 import numpy as np
 
@@ -98,12 +121,22 @@ _FAIL = -1  # numerical trouble: use the full hull
 
 def _array(value, name: str) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=np.float64)
+        arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be an array of numbers: {exc}") from None
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite (got NaN or inf)")
     return arr
+
+
+def _scalar(value, name: str) -> float | None:
+    """A finite real scalar as float, None when value is not a scalar."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite (got NaN or inf)")
+    return value
 
 
 def _inputs(points, normals, mu, center, max_radius, edges):
@@ -120,25 +153,33 @@ def _inputs(points, normals, mu, center, max_radius, edges):
     if N.shape != (n, 3):
         raise ValueError(f"normals must have shape {(n, 3)} like points, got {N.shape}")
     lengths = np.sqrt(np.einsum("ij,ij->i", N, N))
-    if np.any(lengths < 1e-12):
+    if (lengths < 1e-12).any():
         raise ValueError("normals must be non-zero vectors")
     N = N / lengths[:, None]
-    MU = _array(mu, "mu")
-    if MU.ndim == 0:
-        MU = np.full(n, float(MU))
-    elif MU.shape != (n,):
-        raise ValueError(f"mu must be a scalar or have shape {(n,)}, got {MU.shape}")
-    if np.any(MU < 0):
-        raise ValueError("mu must be >= 0")
+    m = _scalar(mu, "mu")
+    if m is not None:
+        if m < 0:
+            raise ValueError("mu must be >= 0")
+        MU = np.full(n, m)
+    else:
+        MU = _array(mu, "mu")
+        if MU.shape != (n,) and MU.ndim != 0:
+            raise ValueError(f"mu must be a scalar or have shape {(n,)}, got {MU.shape}")
+        if (MU < 0).any():
+            raise ValueError("mu must be >= 0")
+        MU = np.broadcast_to(MU, (n,))
     C = _array(center, "center")
     if C.shape != (3,):
         raise ValueError(f"center must have shape (3,), got {C.shape}")
-    R = _array(max_radius, "max_radius")
-    if R.ndim != 0 or not R > 0:
+    R = _scalar(max_radius, "max_radius")
+    if R is None:
+        R = _array(max_radius, "max_radius")
+        R = float(R) if R.ndim == 0 else None
+    if R is None or not R > 0:
         raise ValueError(f"max_radius must be a positive scalar, got {max_radius!r}")
     if isinstance(edges, bool) or not isinstance(edges, numbers.Integral) or edges < 3:
         raise ValueError(f"edges must be an integer >= 3, got {edges!r}")
-    return P, N, MU, C, float(R), int(edges)
+    return P, N, MU, C, R, int(edges)
 
 
 def _cross(u, v):
@@ -148,6 +189,16 @@ def _cross(u, v):
     out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
     out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _cone_angles(E: int):
+    theta = 2.0 * np.pi * np.arange(E) / E
+    cos, sin = np.cos(theta), np.sin(theta)
+    cos[np.abs(cos) < 1e-15] = 0.0  # exact zeros at quarter turns keep symmetric grasps exact
+    sin[np.abs(sin) < 1e-15] = 0.0
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
 
 
 def _wrenches(P, N, MU, C, R, E) -> np.ndarray:
@@ -170,16 +221,17 @@ def _wrenches(P, N, MU, C, R, E) -> np.ndarray:
     basis[:, 2] = _cross(N, basis[:, 1])
     wb = np.empty((n, 3, _DIM))
     wb[:, :, :3] = basis
-    wb[:, :, 3:] = _cross(lever[:, None, :], basis) / R
-    theta = 2.0 * np.pi * np.arange(E) / E
-    cos, sin = np.cos(theta), np.sin(theta)
-    cos[np.abs(cos) < 1e-15] = 0.0  # exact zeros at quarter turns keep symmetric grasps exact
-    sin[np.abs(sin) < 1e-15] = 0.0
+    cos, sin = _cone_angles(E)
     coef = np.empty((n, E, 3))
     coef[:, :, 0] = 1.0
     coef[:, :, 1] = MU[:, None] * cos
     coef[:, :, 2] = MU[:, None] * sin
-    return (coef @ wb).reshape(n * E, _DIM)
+    with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+        wb[:, :, 3:] = _cross(lever[:, None, :], basis) / R
+        W = (coef @ wb).reshape(n * E, _DIM)
+    if not np.isfinite(W).all():
+        raise ValueError("points, center, mu or max_radius are too large: the wrenches overflow")
+    return W
 
 
 def contact_wrenches(points, normals, mu, center, max_radius, edges=8) -> np.ndarray:
@@ -194,10 +246,11 @@ def contact_wrenches(points, normals, mu, center, max_radius, edges=8) -> np.nda
 
 # ----------------------------------------------------------------------------- geometry
 #
-# Both expansion paths (numpy below, numba further down) work in coordinates centred on
-# c0, the centroid of the initial simplex.  A facet is stored as its sorted vertex indices,
-# its outward unit normal a, its distance D from c0 and its offset B = D + a.c0 from the
-# origin (the signed distance of the origin inside it).  Dead facets have D = B = inf.
+# Both search paths (numpy below, numba further down) store a facet as its sorted vertex
+# indices F, its outward unit normal A and its offset B from the origin (the signed
+# distance of the origin inside it); a removed facet has B = inf until the arrays are
+# compacted.  Planes are computed in coordinates centred on c0, the initial simplex's
+# centroid, where the plane of a facet lies at a distance d > 0 and B = d + A.c0.
 
 
 def _greedy_simplex(X: np.ndarray, k: int, flat: float):
@@ -246,23 +299,23 @@ def _expand_numpy(W, tol, flat, closure_only):
     except np.linalg.LinAlgError:
         return _FAIL, None
     min_dist = 0.5 * d.min()  # every facet of a polytope holding the simplex is farther
-    cap = 256
+    cap = 1024
     F = np.empty((cap, _DIM), dtype=np.int64)
     A = np.empty((cap, _DIM))
-    D = np.full(cap, np.inf)
     B = np.full(cap, np.inf)
-    nf = _DIM + 1
-    F[:nf], A[:nf], D[:nf], B[:nf] = facets, a, d, d + a @ c0
+    nf = live = _DIM + 1
+    F[:nf], A[:nf], B[:nf] = facets, a, d + a @ c0
     powers = m ** np.arange(_DIM - 1, dtype=np.int64)
     for _ in range(2 * m + 10):
         i = int(np.argmin(B[:nf]))
         if closure_only and B[i] > tol:
             return _FC, None
-        s = Wc @ A[i]
+        s = W @ A[i]
         j = int(np.argmax(s))
-        if not s[j] - D[i] > tol:
+        if not s[j] - B[i] > tol:
             return (_DONE if B[i] > tol else _NOT_FC), F[i].copy()
-        vis = A[:nf] @ Wc[j] - D[:nf] > tol
+        vis = A[:nf] @ W[j] - B[:nf] > tol  # dead facets have B = inf
+        vis[i] = True  # seen by construction, whatever the rounding of the second product
         ridges = F[:nf][vis][:, _DROP].reshape(-1, _DIM - 1)
         keys = ridges @ powers
         order = np.argsort(keys, kind="stable")
@@ -270,7 +323,7 @@ def _expand_numpy(W, tol, flat, closure_only):
         differ = np.empty(len(ks) + 1, dtype=bool)
         differ[0] = differ[-1] = True
         np.not_equal(ks[1:], ks[:-1], out=differ[1:-1])
-        if len(ks) > 2 and np.any(ks[2:] == ks[:-2]):  # a ridge of three seen facets
+        if len(ks) > 2 and (ks[2:] == ks[:-2]).any():  # a ridge of three seen facets
             return _FAIL, None
         once = order[differ[:-1] & differ[1:]]
         h = len(once)
@@ -284,7 +337,6 @@ def _expand_numpy(W, tol, flat, closure_only):
             return _FAIL, None
         if not d.min() > min_dist:
             return _FAIL, None
-        D[:nf][vis] = np.inf
         B[:nf][vis] = np.inf
         if nf + h > cap:
             while nf + h > cap:
@@ -292,11 +344,15 @@ def _expand_numpy(W, tol, flat, closure_only):
             grow = cap - len(F)
             F = np.concatenate([F, np.empty((grow, _DIM), dtype=np.int64)])
             A = np.concatenate([A, np.empty((grow, _DIM))])
-            D = np.concatenate([D, np.full(grow, np.inf)])
             B = np.concatenate([B, np.full(grow, np.inf)])
-        F[nf : nf + h], A[nf : nf + h], D[nf : nf + h] = new, a, d
-        B[nf : nf + h] = d + a @ c0
+        F[nf : nf + h], A[nf : nf + h], B[nf : nf + h] = new, a, d + a @ c0
         nf += h
+        live += h - len(ridges) // _DIM
+        if nf > 2 * live + 64:  # mostly dead: compact, keeping the creation order
+            keep = np.flatnonzero(B[:nf] < np.inf)
+            F[: len(keep)], A[: len(keep)], B[: len(keep)] = F[keep], A[keep], B[keep]
+            B[len(keep) : nf] = np.inf
+            nf = len(keep)
     return _FAIL, None
 
 
@@ -342,10 +398,10 @@ def _hull_epsilon(W, tol) -> float:
 #
 # The same search written as loops for numba: the same greedy simplex, the same choices in
 # the same order (first smallest offset, first farthest wrench, facets kept in creation
-# order, new facets in ascending ridge-key order) and the same checks.  Planes come from a
-# modified Gram-Schmidt on the facet's edges instead of a solve; rounding may differ from
-# the numpy path in the last bits, which only matters for exact ties, and the final value
-# is computed from the facet by the shared ``_facet_offset``.
+# order, new facets in ascending ridge-key order), the same compaction and checks.  Planes
+# come from a Gram-Schmidt on the facet's edges instead of a solve, so intermediate values
+# may differ from the numpy path in the last bits; the final value is computed from the
+# facet by the shared ``_facet_offset``.
 
 
 def _plane_loops(Wc, facet, a_out, Q, scale):
@@ -356,13 +412,12 @@ def _plane_loops(Wc, facet, a_out, Q, scale):
         fk = facet[k + 1]
         for c in range(_DIM):
             Q[k, c] = Wc[fk, c] - Wc[f0, c]
-        for _ in range(2):  # twice is enough (Gram-Schmidt with reorthogonalisation)
-            for g in range(k):
-                t = 0.0
-                for c in range(_DIM):
-                    t += Q[k, c] * Q[g, c]
-                for c in range(_DIM):
-                    Q[k, c] -= t * Q[g, c]
+        for g in range(k):
+            t = 0.0
+            for c in range(_DIM):
+                t += Q[k, c] * Q[g, c]
+            for c in range(_DIM):
+                Q[k, c] -= t * Q[g, c]
         t = 0.0
         for c in range(_DIM):
             t += Q[k, c] * Q[k, c]
@@ -373,13 +428,12 @@ def _plane_loops(Wc, facet, a_out, Q, scale):
             Q[k, c] *= t
     for c in range(_DIM):
         a_out[c] = Wc[f0, c]
-    for _ in range(2):
-        for g in range(_DIM - 1):
-            t = 0.0
-            for c in range(_DIM):
-                t += a_out[c] * Q[g, c]
-            for c in range(_DIM):
-                a_out[c] -= t * Q[g, c]
+    for g in range(_DIM - 1):
+        t = 0.0
+        for c in range(_DIM):
+            t += a_out[c] * Q[g, c]
+        for c in range(_DIM):
+            a_out[c] -= t * Q[g, c]
     t = 0.0
     for c in range(_DIM):
         t += a_out[c] * a_out[c]
@@ -391,9 +445,49 @@ def _plane_loops(Wc, facet, a_out, Q, scale):
     return dist
 
 
+def _argsort_loops(keys, n, order, tmp):
+    """Stable ascending order of keys[:n] into order[:n] (bottom-up merge sort; tmp scratch).
+
+    Hand-written: numba's np.argsort and np.sort take seconds to compile."""
+    for t in range(n):
+        order[t] = t
+    width = 1
+    while width < n:
+        lo = 0
+        while lo < n:
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            a, b, t = lo, mid, lo
+            while a < mid and b < hi:
+                if keys[order[b]] < keys[order[a]]:
+                    tmp[t] = order[b]
+                    b += 1
+                else:
+                    tmp[t] = order[a]
+                    a += 1
+                t += 1
+            while a < mid:
+                tmp[t] = order[a]
+                a += 1
+                t += 1
+            while b < hi:
+                tmp[t] = order[b]
+                b += 1
+                t += 1
+            lo = hi
+        for t in range(n):
+            order[t] = tmp[t]
+        width *= 2
+
+
+def _fill(arr, value):
+    for t in range(arr.shape[0]):
+        arr[t] = value
+
+
 def _greedy_simplex_loops(W, flat):
     m = W.shape[0]
-    chosen = np.full(_DIM + 1, -1, dtype=np.int64)
+    chosen = np.empty(_DIM + 1, dtype=np.int64)
     mean = np.zeros(_DIM)
     for p in range(m):
         for c in range(_DIM):
@@ -404,7 +498,7 @@ def _greedy_simplex_loops(W, flat):
     for p in range(m):
         t = 0.0
         for c in range(_DIM):
-            t += (W[p, c] - mean[c]) ** 2
+            t += (W[p, c] - mean[c]) * (W[p, c] - mean[c])
         if t > best:
             best = t
             chosen[0] = p
@@ -441,7 +535,8 @@ def _greedy_simplex_loops(W, flat):
 
 def _expand_loops(W, tol, flat, scale, closure_only):
     m = W.shape[0]
-    none = np.full(_DIM, -1, dtype=np.int64)
+    none = np.empty(_DIM, dtype=np.int64)  # the returned facet, -1 when there is none
+    _fill(none, -1)
     simplex = _greedy_simplex_loops(W, flat)
     if simplex[0] < 0:
         return _NOT_FC, none
@@ -456,12 +551,19 @@ def _expand_loops(W, tol, flat, scale, closure_only):
         for c in range(_DIM):
             Wc[p, c] = W[p, c] - c0[c]
     Q = np.empty((_DIM - 1, _DIM))
-    cap = 256
+    cap = 1024
     F = np.empty((cap, _DIM), dtype=np.int64)
     A = np.empty((cap, _DIM))
-    D = np.full(cap, np.inf)
-    B = np.full(cap, np.inf)
-    simp = np.sort(simplex)
+    B = np.empty(cap)
+    _fill(B, np.inf)
+    simp = simplex  # sorted in place (insertion sort)
+    for t in range(1, _DIM + 1):
+        v = simp[t]
+        u = t
+        while u > 0 and simp[u - 1] > v:
+            simp[u] = simp[u - 1]
+            u -= 1
+        simp[u] = v
     min_dist = np.inf
     for i in range(_DIM + 1):
         g = 0
@@ -472,19 +574,23 @@ def _expand_loops(W, tol, flat, scale, closure_only):
         d = _plane_loops(Wc, F[i], A[i], Q, scale)
         if d < 0.0:
             return _FAIL, none
-        D[i] = d
         t = d
         for c in range(_DIM):
             t += A[i, c] * c0[c]
         B[i] = t
         min_dist = min(min_dist, d)
     min_dist *= 0.5
-    nf = _DIM + 1
+    nf = live = _DIM + 1
     powers = np.empty(_DIM - 1, dtype=np.int64)
     powers[0] = 1
     for k in range(1, _DIM - 1):
         powers[k] = powers[k - 1] * m
     vis = np.empty(cap, dtype=np.int64)
+    keys = np.empty(64 * _DIM, dtype=np.int64)
+    ridges = np.empty((64 * _DIM, _DIM - 1), dtype=np.int64)
+    order = np.empty(64 * _DIM, dtype=np.int64)
+    tmp = np.empty(64 * _DIM, dtype=np.int64)
+    once = np.empty(64 * _DIM, dtype=np.bool_)
     for _ in range(2 * m + 10):
         i = 0
         for f in range(1, nf):
@@ -497,27 +603,34 @@ def _expand_loops(W, tol, flat, scale, closure_only):
         for p in range(m):
             t = 0.0
             for c in range(_DIM):
-                t += Wc[p, c] * A[i, c]
+                t += W[p, c] * A[i, c]
             if t > sj:
                 sj = t
                 j = p
-        if not sj - D[i] > tol:
-            return (_DONE if B[i] > tol else _NOT_FC), F[i].copy()
+        if not sj - B[i] > tol:
+            for c in range(_DIM):
+                none[c] = F[i, c]
+            return (_DONE if B[i] > tol else _NOT_FC), none
         if vis.shape[0] < nf:
             vis = np.empty(cap, dtype=np.int64)
         nv = 0
         for f in range(nf):
-            if D[f] == np.inf:
+            if B[f] == np.inf:  # dead
                 continue
             t = 0.0
             for c in range(_DIM):
-                t += A[f, c] * Wc[j, c]
-            if t - D[f] > tol:
+                t += A[f, c] * W[j, c]
+            if f == i or t - B[f] > tol:
                 vis[nv] = f
                 nv += 1
         nr = nv * _DIM
-        ridges = np.empty((nr, _DIM - 1), dtype=np.int64)
-        keys = np.empty(nr, dtype=np.int64)
+        if keys.shape[0] < nr:
+            size = 2 * nr
+            keys = np.empty(size, dtype=np.int64)
+            ridges = np.empty((size, _DIM - 1), dtype=np.int64)
+            order = np.empty(size, dtype=np.int64)
+            tmp = np.empty(size, dtype=np.int64)
+            once = np.empty(size, dtype=np.bool_)
         r = 0
         for t in range(nv):
             f = vis[t]
@@ -531,8 +644,7 @@ def _expand_loops(W, tol, flat, scale, closure_only):
                         g += 1
                 keys[r] = key
                 r += 1
-        order = np.argsort(keys, kind="mergesort")
-        once = np.empty(nr, dtype=np.bool_)
+        _argsort_loops(keys, nr, order, tmp)
         h = 0
         for t in range(nr):
             key = keys[order[t]]
@@ -547,13 +659,14 @@ def _expand_loops(W, tol, flat, scale, closure_only):
                 cap *= 2
             F2 = np.empty((cap, _DIM), dtype=np.int64)
             A2 = np.empty((cap, _DIM))
-            D2 = np.full(cap, np.inf)
-            B2 = np.full(cap, np.inf)
-            F2[:nf] = F[:nf]
-            A2[:nf] = A[:nf]
-            D2[:nf] = D[:nf]
-            B2[:nf] = B[:nf]
-            F, A, D, B = F2, A2, D2, B2
+            B2 = np.empty(cap)
+            _fill(B2, np.inf)
+            for f in range(nf):
+                for c in range(_DIM):
+                    F2[f, c] = F[f, c]
+                    A2[f, c] = A[f, c]
+                B2[f] = B[f]
+            F, A, B = F2, A2, B2
         g = nf
         for t in range(nr):
             if not once[t]:
@@ -573,16 +686,28 @@ def _expand_loops(W, tol, flat, scale, closure_only):
             d = _plane_loops(Wc, F[g], A[g], Q, scale)
             if not d > min_dist:
                 return _FAIL, none
-            D[g] = d
             tt = d
             for k in range(_DIM):
                 tt += A[g, k] * c0[k]
             B[g] = tt
             g += 1
         for t in range(nv):
-            D[vis[t]] = np.inf
             B[vis[t]] = np.inf
         nf += h
+        live += h - nv
+        if nf > 2 * live + 64:  # mostly dead: compact, keeping the creation order
+            g = 0
+            for f in range(nf):
+                if B[f] < np.inf:
+                    if g != f:
+                        for c in range(_DIM):
+                            F[g, c] = F[f, c]
+                            A[g, c] = A[f, c]
+                        B[g] = B[f]
+                    g += 1
+            for f in range(g, nf):
+                B[f] = np.inf
+            nf = g
     return _FAIL, none
 
 
@@ -590,21 +715,31 @@ _ACCEL = {"tried": False, "expand": None}
 
 
 def _numba_expand():
-    """The numba-compiled search, or None (numba absent, or GKB_QUALITY_NUMBA=0)."""
+    """The numba-compiled search, compiled (or loaded from the cache) at the first call; None
+    when numba is absent, disabled by GKB_QUALITY_NUMBA=0 or fails to compile."""
     if not _ACCEL["tried"]:
         _ACCEL["tried"] = True
-        if os.environ.get("GKB_QUALITY_NUMBA", "1") != "0":
-            try:
-                import numba
-                from numba.extending import register_jitable
-            except ImportError:
-                return None
-            register_jitable(_plane_loops)  # callable from the compiled search
-            register_jitable(_greedy_simplex_loops)
-            try:  # numba caches beside this file, else in the user cache directory
-                _ACCEL["expand"] = numba.njit(cache=True, nogil=True)(_expand_loops)
+        if os.environ.get("GKB_QUALITY_NUMBA", "1") == "0":
+            return None
+        try:
+            import numba
+            from numba.extending import register_jitable
+        except ImportError:
+            return None
+        try:
+            for helper in (_plane_loops, _argsort_loops, _fill, _greedy_simplex_loops):
+                register_jitable(helper)  # callable from the compiled search
+            try:  # numba caches beside this file, else in its user cache directory
+                kernel = numba.njit(cache=True, nogil=True)(_expand_loops)
             except RuntimeError:  # no writable cache directory: compile in every process
-                _ACCEL["expand"] = numba.njit(nogil=True)(_expand_loops)
+                kernel = numba.njit(nogil=True)(_expand_loops)
+            probe = np.vstack([np.eye(_DIM), -np.ones((1, _DIM))])  # a simplex around 0
+            kernel(probe, 1e-12, 1e-10, 1.0, False)  # compile now, inside the try
+        except Exception as exc:  # a numba that cannot compile this: stay with numpy
+            warnings.warn(f"gkb.quality: numba search unavailable ({exc!r}); using numpy",
+                          RuntimeWarning, stacklevel=3)
+            return None
+        _ACCEL["expand"] = kernel
     return _ACCEL["expand"]
 
 
@@ -623,7 +758,7 @@ def _epsilon(W, closure_only=False):
     if m <= _MAX_KEYED:
         kernel = _numba_expand()
         if kernel is not None:
-            status, facet = kernel(W, tol, flat, scale, closure_only)
+            status, facet = kernel(np.ascontiguousarray(W), tol, flat, scale, closure_only)
         else:
             status, facet = _expand_numpy(W, tol, flat, closure_only)
     if status == _FC:
@@ -637,6 +772,18 @@ def _epsilon(W, closure_only=False):
     return eps, eps > 0.0
 
 
+def _grasp_wrenches(points, normals, mu, center, max_radius, edges) -> np.ndarray:
+    """Validated contact wrenches, with the copies of frictionless contacts' edges dropped."""
+    P, N, MU, C, R, E = _inputs(points, normals, mu, center, max_radius, edges)
+    W = _wrenches(P, N, MU, C, R, E)
+    frictionless = MU == 0.0
+    if frictionless.any():  # all edges of a frictionless contact are the normal
+        keep = np.ones((len(P), E), dtype=bool)
+        keep[frictionless, 1:] = False
+        W = W[keep.ravel()]
+    return W
+
+
 def ferrari_canny(points, normals, mu, center, max_radius, edges=8) -> float:
     """Ferrari-Canny L1 grasp quality (epsilon) as GraspIt! defines it.
 
@@ -648,8 +795,7 @@ def ferrari_canny(points, normals, mu, center, max_radius, edges=8) -> float:
     surface.  Never raises for a valid grasp, however degenerate; raises ValueError on bad
     shapes or non-finite input.
     """
-    W = contact_wrenches(points, normals, mu, center, max_radius, edges)
-    return _epsilon(W)[0]
+    return _epsilon(_grasp_wrenches(points, normals, mu, center, max_radius, edges))[0]
 
 
 def force_closure(points, normals, mu, center, max_radius, edges=8) -> bool:
@@ -657,7 +803,7 @@ def force_closure(points, normals, mu, center, max_radius, edges=8) -> bool:
 
     Same arguments as ``ferrari_canny``; stops as soon as the answer is known.
     """
-    W = contact_wrenches(points, normals, mu, center, max_radius, edges)
+    W = _grasp_wrenches(points, normals, mu, center, max_radius, edges)
     return bool(_epsilon(W, closure_only=True)[1])
 
 
@@ -668,7 +814,7 @@ def gws_volume(points, normals, mu, center, max_radius, edges=8) -> float:
     """
     from scipy.spatial import ConvexHull, QhullError
 
-    W = contact_wrenches(points, normals, mu, center, max_radius, edges)
+    W = _grasp_wrenches(points, normals, mu, center, max_radius, edges)
     if len(W) < _DIM + 1:
         return 0.0
     try:
