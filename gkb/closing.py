@@ -100,7 +100,7 @@ def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings
 def finish_grasp(sim: Simulator, X_WH, spread, q, forces, settings: CloseSettings, iterations=0, stopped=()
                  ) -> GraspOutcome:
     """Read the contacts at the closed hand and score them (shared by every way of closing)."""
-    from gkb.quality import ferrari_canny, gws_volume
+    from gkb.quality import ferrari_canny
 
     hand = sim.hand
     contacts = sim.contacts(settings.contact_margin)
@@ -124,6 +124,17 @@ def finish_grasp(sim: Simulator, X_WH, spread, q, forces, settings: CloseSetting
         mu = np.array([c.mu for c in contacts])
         com_W = sim.X_WO[:3, :3] @ np.asarray(obj.com) + sim.X_WO[:3, 3]
         out.epsilon = float(ferrari_canny(pts, nrm, mu, com_W, obj.max_radius))
-        if out.epsilon > 0.0:
-            out.volume = float(gws_volume(pts, nrm, mu, com_W, obj.max_radius))
     return out
+
+
+def grasp_volume(sim: Simulator, outcome: GraspOutcome) -> float:
+    """The GWS volume of an executed grasp (a full 6-D hull: computed only where it is kept)."""
+    from gkb.quality import gws_volume
+
+    if not outcome.contacts or outcome.epsilon <= 0.0 or sim.obj is None:
+        return 0.0
+    pts = np.array([c.point for c in outcome.contacts])
+    nrm = np.array([c.normal for c in outcome.contacts])
+    mu = np.array([c.mu for c in outcome.contacts])
+    com_W = sim.X_WO[:3, :3] @ np.asarray(sim.obj.com) + sim.X_WO[:3, 3]
+    return float(gws_volume(pts, nrm, mu, com_W, sim.obj.max_radius))

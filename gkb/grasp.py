@@ -74,7 +74,8 @@ class Grasp:
 class GraspOutcome:
     """What executing a grasp gave: the closed joints, the contacts and their quality.
 
-    ``failed`` is set with a ``reason`` when the grasp could not be executed at all (the hand
+    ``volume`` is the GWS volume, 0 until :func:`gkb.closing.grasp_volume` computes it (a full
+    6-D hull costs more than the rest of the grasp). ``failed`` is set with a ``reason`` when the grasp could not be executed at all (the hand
     starts in penetration, the simulation became unstable, ...); such a grasp never holds.
     """
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gkb.approach import standoff_pose
+from gkb.closing import grasp_volume
 from gkb.errors import ConfigError
 from gkb.grasp import Grasp
 from gkb.hold import HoldConfig
@@ -176,7 +177,7 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
                     if first_t is None:
                         first_t, first_n = time.perf_counter() - t0, executed
                     good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),
-                                      out.joints.copy(), out.epsilon, out.volume))
+                                      out.joints.copy(), out.epsilon, grasp_volume(sim, out)))
                     if stop_at_first:
                         return SearchResult(good, executed, tests, done, time.perf_counter() - t0, first_t,
                                             first_n, eps_all)

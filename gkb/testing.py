@@ -32,6 +32,18 @@ def top_down_pose(top_z: float, clearance: float) -> np.ndarray:
     return make_pose(rot_x(np.pi), (0.0, 0.0, top_z + clearance))
 
 
+def side_pose(face_x: float, clearance: float) -> np.ndarray:
+    """The hand beside the object, palm facing -x of W, the palm ``clearance`` from the face at
+    ``x = face_x``; the fingers close along y of W (the hand's x axis is +z of W).
+
+    The grasps below come from the side, not from above: the open Barrett's distal links (42 deg
+    rest bend) reach 37 mm inwards 95-125 mm below the palm, inside the box and the cylinder when
+    they stand below it. From the side they are 50-60 mm deep and the fingers close around them;
+    at a clearance of 20 mm the knuckles (20 mm tall) touch the face.
+    """
+    return make_pose(np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), (face_x + clearance, 0.0, 0.0))
+
+
 class BackendContract:
     """Subclass with ``backend = "<name>"`` (and optionally ``options``) to run the contract."""
 
@@ -95,7 +107,7 @@ class BackendContract:
 
     # -- executing a grasp -----------------------------------------------------------------
     def _grasp_box(self, sim, spread=0.0, forces=(10.0, 10.0, 10.0)):
-        X_WH = top_down_pose(0.05, 0.02)
+        X_WH = side_pose(0.025, 0.02)
         return sim.execute(X_WH, spread, np.asarray(forces, float))
 
     def test_execute_closes_on_the_box(self, sim, hand, box):
@@ -137,7 +149,7 @@ class BackendContract:
 
         with create_simulator(self.backend, hand, self.options) as s:
             s.load_object(cylinder)
-            out = s.execute(top_down_pose(0.06, 0.02), 0.0, np.full(3, 10.0))
+            out = s.execute(side_pose(0.03, 0.02), 0.0, np.full(3, 10.0))
             assert not out.failed, out.reason
             assert len({c.link for c in out.contacts}) >= 3
             assert out.epsilon > 0.0

@@ -12,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from gkb.config import register_schema
 from gkb.plugins import available_backends
 from gkb.resources import conf_dir
+from gkb.searchpath import register as register_search_path
 
 
 def gkb(*args, cwd):
@@ -27,6 +28,7 @@ def backend():
 
 def _compose(overrides):
     register_schema()
+    register_search_path()
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         return compose(config_name="config", overrides=overrides)
 

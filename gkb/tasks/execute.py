@@ -10,6 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from gkb.approach import back_off, standoff_pose
 from gkb.catalog import build_object, spec_from_mapping
+from gkb.closing import grasp_volume
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.plugins import create_simulator
@@ -36,6 +37,7 @@ def run(cfg: DictConfig) -> dict:
         X_OH = np.linalg.inv(sim.X_WO) @ X_WH
         outcome = sim.execute(X_WH, float(task.spread), forces)
         t_exec = time.perf_counter() - t1
+        outcome.volume = grasp_volume(sim, outcome)
         hold = None
         if task.hold:
             t2 = time.perf_counter()

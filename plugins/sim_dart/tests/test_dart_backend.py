@@ -1,0 +1,175 @@
+"""The backend contract on DART, plus what is particular to this backend."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from gkb.catalog import ObjectSpec, build_object
+from gkb.errors import BackendError
+from gkb.testing import BackendContract, side_pose
+from gkb.transforms import axis_angle, make_pose
+
+
+class TestDartContract(BackendContract):
+    backend = "dart"
+
+
+# -- DART-specific ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def hand():
+    from gkb.hands import get_hand
+
+    return get_hand("barrett")
+
+
+@pytest.fixture(scope="module")
+def mug(hand):
+    return build_object(ObjectSpec(name="mug", shape="mug"), hand)
+
+
+def _sim(hand, options=None):
+    from gkb.plugins import create_simulator
+
+    return create_simulator("dart", hand, options)
+
+
+def test_plugin_module_imports_without_dartpy():
+    code = ("import sys; sys.modules['dartpy'] = None\n"
+            "import gkb_sim_dart.plugin as p\n"
+            "(spec,) = p.gkb_backends(); assert spec.name == 'dart'\n"
+            "assert p.gkb_config_search_paths() == ['pkg://gkb_sim_dart.conf']\n"
+            "try:\n    spec.load()\nexcept ImportError:\n    pass\nelse:\n    raise SystemExit('loaded without dartpy')\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_config_lists_every_option():
+    import yaml
+
+    from gkb_sim_dart.backend import DEFAULTS
+
+    text = resources.files("gkb_sim_dart.conf").joinpath("sim/dart.yaml").read_text()
+    conf = yaml.safe_load(text)
+    assert conf.pop("name") == "dart"
+    assert conf == DEFAULTS
+
+
+def test_unknown_option_is_an_error(hand):
+    with pytest.raises(BackendError, match="unknown options"):
+        _sim(hand, {"colision_detector": "ode"})
+    with pytest.raises(BackendError, match="collision_detector"):
+        _sim(hand, {"collision_detector": "nope"})
+
+
+def test_link_poses_match_forward_kinematics(hand):
+    rng = np.random.default_rng(3)
+    lo, hi = hand.lower(), hand.upper()
+    with _sim(hand) as sim:
+        for _ in range(5):
+            X_WH = make_pose(axis_angle(rng.normal(size=3), rng.uniform(0, np.pi)), rng.normal(size=3) * 0.2)
+            q = rng.uniform(lo, hi)
+            sim.set_hand(X_WH, q)
+            poses = sim.link_poses()
+            for link, X_HL in hand.fk(q).items():
+                # the generated URDF writes 9 significant digits (rpy 3.14159265): ~4e-9 rad
+                np.testing.assert_allclose(poses[link], X_WH @ X_HL, rtol=0, atol=1e-7, err_msg=link)
+            np.testing.assert_allclose(sim.hand_joints(), q, atol=1e-12)
+
+
+def test_object_mass_and_centre_of_mass(hand, mug):
+    with _sim(hand) as sim:
+        X_WO = make_pose(axis_angle((0, 0, 1), 0.7), (0.1, -0.2, 0.3))
+        sim.load_object(mug, X_WO)
+        body = sim.object_body
+        assert body.getMass() == pytest.approx(mug.weight, rel=1e-9)
+        np.testing.assert_allclose(body.getCOM(), X_WO[:3, :3] @ mug.com + X_WO[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(sim.object_pose(), X_WO, atol=1e-12)
+        assert body.getNumShapeNodes() == len(mug.pieces)
+        for k in range(body.getNumShapeNodes()):
+            assert body.getShapeNode(k).getDynamicsAspect().getFrictionCoeff() == pytest.approx(mug.friction)
+
+
+def test_distances_agree_with_dart_fcl(hand, mug):
+    """The compiled distances against dartpy's own (FCL, one pair per collision group)."""
+    import dartpy as dart
+
+    from gkb_sim_dart.backend import DartSimulator
+
+    with DartSimulator(hand, {"kinematic_pieces": "simplified"}) as sim:
+        sim.load_object(mug)
+        fcl = dart.collision.FCLCollisionDetector()
+        fcl.setPrimitiveShapeType(dart.collision.FCLCollisionDetector.PRIMITIVE)
+        body = sim.object_body
+        pieces = [body.getShapeNode(k) for k in range(body.getNumShapeNodes())]
+        rng = np.random.default_rng(5)
+        checked = 0
+        option = dart.collision.DistanceOption(True, 0.0)
+        for _ in range(6):
+            X_WH = make_pose(axis_angle(rng.normal(size=3), rng.uniform(0, np.pi)),
+                             mug.obb.center + rng.normal(size=3) * 0.06)
+            sim.set_hand(X_WH, rng.uniform(hand.lower(), hand.upper()))
+            ours = sim.link_distances(hand.link_names, distmax=1.0, obstacles=False)
+            for link, d in zip(hand.link_names, ours):
+                b = sim._bodies[link]
+                link_shape = next(b.getShapeNode(k) for k in range(b.getNumShapeNodes())
+                                  if b.getShapeNode(k).hasCollisionAspect())
+                ref = np.inf
+                for sn in pieces:
+                    g = fcl.createCollisionGroup()
+                    g.addShapeFrame(link_shape)
+                    g.addShapeFrame(sn)
+                    ref = min(ref, g.distance(option, dart.collision.DistanceResult()))
+                if ref > 1e-4:  # FCL clamps penetration at 0: compare where they are apart
+                    assert d == pytest.approx(ref, abs=2e-6), link
+                    checked += 1
+                else:
+                    assert d < 1e-4, link
+        assert checked >= 20
+
+
+def test_mug_pieces_load_and_a_grasp_closes(hand, mug):
+    assert len(mug.pieces) > 5
+    X_WH = make_pose(np.column_stack([(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)]), (0.0, -0.061, 0.05))
+    with _sim(hand) as sim:
+        sim.load_object(mug)
+        out = sim.execute(X_WH, 0.0, np.full(3, 15.0))
+        assert not out.failed, out.reason
+        fingers = {c.link.split("_")[0] for c in out.contacts}
+        assert fingers == {"f1", "f2", "f3"}, out.links_in_contact()
+        for c in out.contacts:
+            assert 0.0 <= c.distance < 5e-4
+            assert np.linalg.norm(c.normal) == pytest.approx(1.0, abs=1e-9)
+        sim.set_hand(out.X_WH, out.joints)
+        assert sim.link_distances(hand.link_names, 0.01).min() > -1e-6
+        res = sim.hold(out, np.full(3, 15.0))
+        assert res.held, res
+        np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-9)
+
+
+def test_hold_leaves_the_kinematic_state(hand):
+    from gkb.testing import BOX
+
+    box = build_object(BOX, hand)
+    with _sim(hand) as sim:
+        sim.load_object(box)
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+        before = sim.link_distances(hand.link_names, 0.05)
+        sim.hold(out, np.full(3, 10.0))
+        np.testing.assert_allclose(sim.hand_joints(), out.joints, atol=1e-12)
+        np.testing.assert_allclose(sim.link_distances(hand.link_names, 0.05), before, atol=1e-12)
+        again = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+        np.testing.assert_allclose(again.joints, out.joints, atol=1e-12)
+
+
+def test_close_is_idempotent_and_final(hand):
+    sim = _sim(hand)
+    sim.close()
+    sim.close()
+    with pytest.raises(BackendError):
+        sim.set_hand(np.eye(4), hand.open_configuration(0.0))
