@@ -19,7 +19,8 @@ import time
 
 import numpy as np
 
-from gkb.approach import standoff_pose
+from gkb.approach import back_off, standoff_pose
+from gkb.errors import ConfigError
 from gkb.catalog import ObjectSpec, build_object
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
@@ -34,12 +35,18 @@ APPROACHES = [(0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)]
 SPREADS = [0.0, 0.5]
 
 
-def grasp_set(obj):
+def grasp_set(sim, obj):
+    """Approaches from above and four sides, two rolls, two spreads; each starts at the nearest
+    distance where the open hand touches nothing (the Barrett's fingertips curl inwards)."""
     out = []
     for a in APPROACHES:
         for s in SPREADS:
             for roll in (0.0, np.pi / 2):
-                out.append((standoff_pose(obj.mesh.vertices, a, 0.01, roll), s))
+                X = standoff_pose(obj.mesh.vertices, a, 0.002, roll)
+                try:
+                    out.append((back_off(sim, X, s, step=0.002), s))
+                except ConfigError:
+                    continue
     return out
 
 
@@ -48,7 +55,7 @@ def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces) -> dict
     ex_ms, hold_ms, iters, held, fc = [], [], [], [], []
     with create_simulator(sim_name, hand) as sim:
         sim.load_object(obj)
-        grasps = grasp_set(obj)
+        grasps = grasp_set(sim, obj)
         for X_OH, spread in grasps:  # warm-up
             sim.execute(X_OH, spread, forces)
         for _ in range(repeat):

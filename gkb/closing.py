@@ -15,6 +15,9 @@ fast engines, and it is the same algorithm on every backend.
 
 from __future__ import annotations
 
+import functools
+from dataclasses import dataclass
+
 import numpy as np
 
 from gkb.grasp import GraspOutcome
@@ -24,27 +27,43 @@ _COUPLED, _DISTAL, _STOPPED = 0, 1, 2
 _DISTMAX = 0.05  # distances beyond 5 cm are not needed exactly
 
 
-class _FingerState:
-    __slots__ = ("finger", "ip", "id", "mode", "v_prox", "v_coupled", "v_distal", "prox_links", "dist_links",
-                 "hi_p", "hi_d", "q0_d")
+@dataclass(frozen=True)
+class _FingerBounds:
+    """What the close needs of one finger, computed once per hand."""
 
-    def __init__(self, hand, finger):
-        self.finger = finger
-        self.ip = hand.joint_index(finger.proximal_joint)
-        self.id = hand.joint_index(finger.distal_joint)
-        self.prox_links = list(finger.proximal_links)
-        self.dist_links = list(finger.distal_links)
-        dj = hand.joint(finger.distal_joint)
-        r_p = max(hand.origin_reach(l) for l in self.prox_links)
-        r_d = max(hand.origin_reach(l) for l in self.dist_links)
+    finger: object
+    ip: int
+    id: int
+    prox_links: tuple[str, ...]
+    dist_links: tuple[str, ...]
+    v_prox: float  # m/rad of the proximal joint, bounding every point of the proximal links
+    v_coupled: float  # ... of the distal links while both joints move (coupled)
+    v_distal: float  # ... of the distal links when the distal joint moves alone
+    hi_p: float
+    hi_d: float
+
+
+@functools.lru_cache(maxsize=8)
+def _bounds(hand) -> tuple[_FingerBounds, ...]:
+    out = []
+    for f in hand.fingers:
+        dj = hand.joint(f.distal_joint)
+        r_p = max(hand.origin_reach(l) for l in f.proximal_links)
+        r_d = max(hand.origin_reach(l) for l in f.distal_links)
         l_pd = float(np.linalg.norm(dj.X_PJ[:3, 3]))
-        # speeds (m/rad of the driving joint) bounding every point of the moving links
-        self.v_prox = r_p
-        self.v_coupled = l_pd + r_d + finger.coupling * r_d
-        self.v_distal = r_d
-        self.hi_p = hand.joint(finger.proximal_joint).upper
-        self.hi_d = dj.upper
+        out.append(_FingerBounds(f, hand.joint_index(f.proximal_joint), hand.joint_index(f.distal_joint),
+                                 tuple(f.proximal_links), tuple(f.distal_links), r_p, l_pd + r_d + f.coupling * r_d,
+                                 r_d, hand.joint(f.proximal_joint).upper, dj.upper))
+    return tuple(out)
+
+
+class _FingerState:
+    __slots__ = ("b", "mode", "q0_d")
+
+    def __init__(self, bounds: _FingerBounds, q0_d: float):
+        self.b = bounds
         self.mode = _COUPLED
+        self.q0_d = q0_d
 
 
 def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings: CloseSettings | None = None
@@ -60,9 +79,7 @@ def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings
         worst = hand.link_names[int(np.argmin(d_all))]
         return GraspOutcome(X_WH, spread, q, failed=True,
                             reason=f"hand starts in penetration ({-np.min(d_all) * 1e3:.1f} mm at {worst})")
-    fingers = [_FingerState(hand, f) for f in hand.fingers]
-    for f in fingers:
-        f.q0_d = q[f.id]
+    fingers = [_FingerState(b, q[b.id]) for b in _bounds(hand)]
     stopped: list[str] = []
     it = 0
     while it < s.max_iterations:
@@ -72,27 +89,28 @@ def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings
         it += 1
         query: list[str] = []
         for f in active:
-            query += f.dist_links if f.mode == _DISTAL else f.prox_links + f.dist_links
+            query += f.b.dist_links if f.mode == _DISTAL else f.b.prox_links + f.b.dist_links
         d = dict(zip(query, sim.link_distances(query, distmax=_DISTMAX)))
         for f in active:
-            dd = min(d[l] for l in f.dist_links)
-            if dd < s.tolerance or (f.mode == _DISTAL and q[f.id] >= f.hi_d - 1e-9):
+            b = f.b
+            dd = min(d[l] for l in b.dist_links)
+            if dd < s.tolerance or (f.mode == _DISTAL and q[b.id] >= b.hi_d - 1e-9):
                 f.mode = _STOPPED
-                stopped += f.dist_links
+                stopped += b.dist_links
                 continue
             if f.mode == _COUPLED:
-                dp = min(d[l] for l in f.prox_links)
-                if dp < s.tolerance or q[f.ip] >= f.hi_p - 1e-9:
+                dp = min(d[l] for l in b.prox_links)
+                if dp < s.tolerance or q[b.ip] >= b.hi_p - 1e-9:
                     f.mode = _DISTAL  # breakaway: the distal joint keeps closing alone
-                    stopped += f.prox_links
+                    stopped += b.prox_links
             if f.mode == _COUPLED:
-                step = min(min(dp, _DISTMAX) / f.v_prox, min(dd, _DISTMAX) / f.v_coupled)
-                step = min(step, f.hi_p - q[f.ip])
-                q[f.ip] += step
-                q[f.id] = min(f.q0_d + f.finger.coupling * q[f.ip], f.hi_d)
+                step = min(min(dp, _DISTMAX) / b.v_prox, min(dd, _DISTMAX) / b.v_coupled)
+                step = min(step, b.hi_p - q[b.ip])
+                q[b.ip] += step
+                q[b.id] = min(f.q0_d + b.finger.coupling * q[b.ip], b.hi_d)
             else:
-                step = min(min(dd, _DISTMAX) / f.v_distal, f.hi_d - q[f.id])
-                q[f.id] += step
+                step = min(min(dd, _DISTMAX) / b.v_distal, b.hi_d - q[b.id])
+                q[b.id] += step
         sim.set_hand(X_WH, q)
     return finish_grasp(sim, X_WH, spread, q, forces, s, iterations=it, stopped=stopped)
 

@@ -52,15 +52,18 @@ class BackendContract:
 
     # -- fixtures --------------------------------------------------------------------------
     @pytest.fixture(scope="class")
-    def hand(self):
+    @classmethod
+    def hand(cls):
         return get_hand("barrett")
 
     @pytest.fixture(scope="class")
-    def box(self, hand):
+    @classmethod
+    def box(cls, hand):
         return build_object(BOX, hand)
 
     @pytest.fixture(scope="class")
-    def cylinder(self, hand):
+    @classmethod
+    def cylinder(cls, hand):
         return build_object(CYLINDER, hand)
 
     @pytest.fixture()
