@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gkb.approach import standoff_pose
+from gkb.approach import back_off, standoff_pose
 from gkb.catalog import ObjectSpec, build_object
-from gkb.errors import BackendError
+from gkb.errors import BackendError, ConfigError
 from gkb.hand import HandModel
 from gkb.hold import HoldConfig
 
@@ -43,21 +43,30 @@ class GraspCase:
 
 
 def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: float = 0.01) -> list[GraspCase]:
-    """A seeded set of grasps: approaches along the six axes of each object's OBB, tilted by
-    up to 20 deg, with a random roll, spread in [0, 60 deg] and force in [5, 15] N."""
+    """A seeded set of grasps: approaches along the six axes of each object's OBB (in turn),
+    tilted by up to 10 deg, the hand's closing direction along one of the other two axes
+    turned by up to 10 deg, spread 0 or 30 deg plus up to 10, force in [5, 15] N. Some hold,
+    some do not: the set tests agreement on both verdicts."""
     rng = np.random.default_rng(seed)
     cases = []
     for obj in objects:
         axes = obj.obb.X_OB[:3, :3]
         for k in range(per_object):
-            a = -axes[:, k % 3] * (1 if (k // 3) % 2 == 0 else -1)
+            i = k % 3
+            a = -axes[:, i] * (1 if (k // 3) % 2 == 0 else -1)
             tilt = rng.normal(size=3)
             tilt -= tilt @ a * a
-            a = a + np.tan(np.deg2rad(rng.uniform(0, 20))) * tilt / max(np.linalg.norm(tilt), 1e-12)
-            X_OH = standoff_pose(obj.mesh.vertices, a, clearance, roll=float(rng.uniform(0, np.pi)),
-                                 through_O=obj.obb.center)
-            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, float(rng.uniform(0, np.pi / 3)),
-                                   float(rng.uniform(5, 15))))
+            a = a + np.tan(np.deg2rad(rng.uniform(0, 10))) * tilt / max(np.linalg.norm(tilt), 1e-12)
+            a /= np.linalg.norm(a)
+            # roll: the hand's x axis (across the fingers) along one of the other OBB axes
+            other = axes[:, [j for j in range(3) if j != i][int(rng.integers(2))]]
+            X0 = standoff_pose(obj.mesh.vertices, a, clearance, 0.0, through_O=obj.obb.center)
+            x0 = X0[:3, 0]
+            roll = float(np.arctan2(np.dot(np.cross(x0, other), a), np.dot(x0, other)))
+            roll += np.deg2rad(rng.uniform(-10, 10))
+            X_OH = standoff_pose(obj.mesh.vertices, a, clearance, roll, through_O=obj.obb.center)
+            spread = np.deg2rad(float(rng.choice([0.0, 30.0])) + rng.uniform(0, 10))
+            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, float(spread), float(rng.uniform(5, 15))))
     return cases
 
 
@@ -86,10 +95,19 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
             sim.load_object(by_name[name])
             for c in (c for c in cases if c.object == name):
                 forces = np.full(len(hand.fingers), c.force)
-                out = sim.execute(sim.X_WO @ c.X_OH, c.spread, forces)
+                try:  # the nearest start on a 5 mm grid where the open hand touches nothing
+                    X_WH = back_off(sim, sim.X_WO @ c.X_OH, c.spread, step=0.005)
+                except ConfigError as exc:
+                    records.append({"id": c.id, "object": c.object, "failed": True, "reason": str(exc),
+                                    "start": None, "held": False, "joints": None, "epsilon": 0.0,
+                                    "displacement": None, "rotation": None, "failed_phase": "start",
+                                    "centroids": {}})
+                    continue
+                out = sim.execute(X_WH, c.spread, forces)
                 res = sim.hold(out, forces, hold)
                 records.append({
-                    "id": c.id, "object": c.object, "failed": out.failed, "reason": out.reason or res.reason,
+                    "id": c.id, "object": c.object, "start": (np.linalg.inv(sim.X_WO) @ X_WH).tolist(),
+                    "failed": out.failed, "reason": out.reason or res.reason,
                     "joints": out.joints.tolist(), "epsilon": out.epsilon, "held": res.held,
                     "displacement": None if not np.isfinite(res.displacement) else res.displacement,
                     "rotation": None if not np.isfinite(res.rotation) else res.rotation,
@@ -117,7 +135,10 @@ def compare(runs: list[dict], hand: HandModel) -> dict:
     for a, b in itertools.combinations(sorted(ok, key=lambda r: r["sim"]), 2):
         ga = {g["id"]: g for g in a["grasps"]}
         gb = {g["id"]: g for g in b["grasps"]}
-        ids = [i for i in ga if i in gb]
+        both = [i for i in ga if i in gb and ga[i]["start"] is not None and gb[i]["start"] is not None]
+        # engines measure distances slightly differently: a grasp whose free start differs
+        # between the two is not the same grasp, and is counted apart
+        ids = [i for i in both if np.allclose(ga[i]["start"], gb[i]["start"], atol=1e-9)]
         rows = []
         for i in ids:
             x, y = ga[i], gb[i]
@@ -134,6 +155,7 @@ def compare(runs: list[dict], hand: HandModel) -> dict:
         report["pairs"][key] = {
             "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
             "grasps": len(rows),
+            "different_start": len(both) - len(ids),
             "joint_diff_median_deg": float(np.median([r["joint_diff_median_deg"] for r in rows])) if rows else None,
             "joint_diff_max_deg": float(np.max([r["joint_diff_deg"] for r in rows])) if rows else None,
             "displacement_diff_median": _median([r["displacement_diff"] for r in rows]),
