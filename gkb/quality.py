@@ -821,3 +821,10 @@ def gws_volume(points, normals, mu, center, max_radius, edges=8) -> float:
         return float(ConvexHull(W).volume)
     except (QhullError, ValueError):
         return 0.0
+
+
+def warm_up() -> None:
+    """Run one epsilon computation so the compiled search is loaded (or compiled) now, not
+    inside the first timed grasp."""
+    p = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])
+    ferrari_canny(p, -p, 0.5, np.zeros(3), 1.0)

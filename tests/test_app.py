@@ -46,10 +46,16 @@ def test_every_backend_contributes_its_sim_config():
 
 
 def test_structured_config_rejects_a_wrong_type():
-    from omegaconf.errors import ValidationError
+    from hydra.errors import ConfigCompositionException
 
-    with pytest.raises(ValidationError):
+    with pytest.raises(ConfigCompositionException) as e:
         _compose(["object.weight=heavy"])
+    assert "object.weight" in str(e.value.__cause__)
+
+
+def test_a_wrong_type_on_the_command_line_fails_before_running(tmp_path):
+    r = gkb("object.weight=heavy", cwd=tmp_path)
+    assert r.returncode != 0 and "object.weight" in r.stderr and "heavy" in r.stderr
 
 
 def test_info_lists_backends_hands_materials_objects(tmp_path):

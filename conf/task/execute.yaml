@@ -3,7 +3,7 @@
 # the hold test with `force` N per finger.
 name: execute
 approach: [-1.0, 0.0, 0.0]   # from the side (+x of the object), towards -x
-clearance: 0.02    # m between the palm and the object; backed off further until the open hand is free
+clearance: 0.003   # m between the palm and the object; backed off further until the open hand is free
 roll: 1.5707963    # rad about the approach: the fingers close along y of the object
 spread: 0.0        # rad
 force: 10.0        # N per finger

@@ -14,6 +14,7 @@ from gkb.closing import grasp_volume
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.plugins import create_simulator
+from gkb.quality import warm_up
 from gkb.tasks.common import output_dir, sim_choice, write_json
 
 log = logging.getLogger(__name__)
@@ -30,10 +31,11 @@ def run(cfg: DictConfig) -> dict:
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     forces = np.full(len(hand.fingers), float(task.force))
     X_OH = standoff_pose(obj.mesh.vertices, list(task.approach), float(task.clearance), float(task.roll))
+    warm_up()  # load the compiled quality code before timing
     with create_simulator(name, hand, options) as sim:
         sim.load_object(obj)
         t1 = time.perf_counter()
-        X_WH = back_off(sim, sim.X_WO @ X_OH, float(task.spread))
+        X_WH = back_off(sim, sim.X_WO @ X_OH, float(task.spread), step=0.002)
         X_OH = np.linalg.inv(sim.X_WO) @ X_WH
         outcome = sim.execute(X_WH, float(task.spread), forces)
         t_exec = time.perf_counter() - t1
