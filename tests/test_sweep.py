@@ -1,0 +1,52 @@
+"""Hydra sweeps over backends, end to end: the basic and the joblib launcher, and the
+cross-simulator report the sweep callback writes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gkb.plugins import available_backends
+
+
+def gkb(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def two():
+    avail = available_backends()
+    assert len(avail) >= 2, f"a sweep needs two backends; installed: {avail}"
+    prefer = [b for b in ("mujoco", "pybullet", "dart") if b in avail]
+    return sorted(prefer[:2])
+
+
+SMALL = ["task=validate", "task.objects=[box,cylinder]", "task.per_object=3"]
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_a_two_backend_validate_sweep_writes_the_crossval_report(tmp_path, two, launcher):
+    extra = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
+    r = gkb("-m", f"+sim={','.join(two)}", *SMALL, *extra, "hydra.sweep.dir=sweep", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    pair = f"{two[0]}-{two[1]}"
+    assert report["backends"] == two
+    p = report["pairs"][pair]
+    assert p["grasps"] + p["different_start"] == 6
+    assert 0.0 <= p["agreement"] <= 1.0
+    assert (tmp_path / "sweep" / "crossval.md").read_text().startswith("# Cross-simulator validation")
+    assert "cross-simulator validation" in r.stdout
+    for i in range(2):
+        job = json.loads((tmp_path / "sweep" / str(i) / "validate.json").read_text())
+        assert job["available"] and len(job["grasps"]) == 6
+
+
+def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path, two):
+    r = gkb("task=crossval", f"task.sims=[{two[0]},no_such_engine]", "task.objects=[box]", "task.per_object=2",
+            "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads((tmp_path / "run" / "crossval.json").read_text())
+    assert "no_such_engine" in report["unavailable"] and "unknown backend" in report["unavailable"]["no_such_engine"]
+    assert "no_such_engine" in r.stdout
