@@ -4,8 +4,8 @@
 
 For each object (the box 0.06 x 0.06 x 0.15 and the CoACD mug) it executes a fixed, seeded
 set of grasps (see :func:`grasps`) and prints the medians over them: one execution (the
-kinematic close and the contacts; and with the Ferrari-Canny epsilon and GWS volume the core
-computes on them), the close's iterations, one hold test with the default HoldConfig (over
+kinematic close and the contacts; and with the quality the core computes on them in
+``execute``), the close's iterations, one hold test with the default HoldConfig (over
 all grasps, and over those that held, which run every phase), and how many held.
 """
 

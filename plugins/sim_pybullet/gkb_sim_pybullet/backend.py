@@ -48,9 +48,12 @@ and pybullet does not let a link's margin be changed. The two kinds of shape dif
 normal ``n``, the separation of the *true* shapes along ``n``:
 ``d + m_o - m_h (|n.a1| + |n.a2| + |n.a3| - 1)`` (``a_i`` the box's axes). It is exact for a
 face against anything and for a box corner against a face, and never more than the true
-distance, so conservative advancement stays conservative. Against Bullet with zero margins
-it is within 1e-9 m at the median and 0.15 mm at worst (raw: 0.3-1.0 mm short).
-``m_o`` is measured once per client, by a probe against an exact box, not assumed.
+distance, so conservative advancement stays conservative. Below ``_EXACT_BAND`` (where the
+close decides that a finger stops) a pair whose closest feature is a rounded edge or corner
+is measured again on an exact, margin-0 copy of the link's box (pybullet lets a *base*'s
+margin be set). Against Bullet itself on margin-0 shapes: within 1e-9 m at the median, 1.5 um
+near contact, 0.15 mm short at worst farther away (raw: 0.3-1.0 mm short). ``m_o`` is
+measured once per simulator, by a probe against an exact box, not assumed.
 
 Other pitfalls handled here
 ---------------------------
@@ -98,6 +101,7 @@ DEFAULTS: dict[str, Any] = {
     "contact_breaking_threshold": 0.005,
     "polyhedral_features": True,
     "enable_sat": False,
+    "friction_anchor": True,
     "object_linear_damping": 0.0,
     "object_angular_damping": 0.0,
     "position_gain": 0.1,
@@ -110,9 +114,11 @@ DEFAULTS: dict[str, Any] = {
 
 _FAR = [1.0e4, 1.0e4, 1.0e4]
 
-#: Within this distance (m) of contact, a link's distance to a rounded edge or corner of its
-#: box is measured again on an exact (margin-0) copy of the box.
-_EXACT_BAND = 1.0e-3
+#: Below this corrected distance (m), a link's distance to a rounded edge or corner of its box
+#: is measured again on an exact (margin-0) copy of the box. The correction is off by at most
+#: 0.15 mm (and never too far), so above the band no finger can be within the close's stop
+#: tolerance; below it the stop is decided on exact distances.
+_EXACT_BAND = 3.0e-4
 
 
 def _options(options: dict[str, Any]) -> dict[str, Any]:
@@ -140,7 +146,7 @@ def _options(options: dict[str, Any]) -> dict[str, Any]:
     number("contact_breaking_threshold", strict=True)
     number("max_joint_velocity", allow_none=True, strict=True)
     number("distance_cutoff", allow_none=True, strict=True)
-    for key in ("enable_sat", "polyhedral_features", "correct_margins"):
+    for key in ("enable_sat", "polyhedral_features", "friction_anchor", "correct_margins"):
         if not isinstance(opts[key], bool):
             raise ConfigError(f"sim.{key} must be true or false, got {opts[key]!r}")
     return opts
@@ -268,10 +274,11 @@ class _Body:
 class _World:
     """One pybullet client with the hand, and the object and obstacles once they are added."""
 
-    def __init__(self, hand, opts: dict[str, Any], sat: bool, features: bool):
+    def __init__(self, hand, opts: dict[str, Any], sat: bool, features: bool, anchor: bool = False):
         self.hand = hand
         self.opts = opts
         self.sat = sat
+        self.anchor = anchor
         self.cid: int | None = None
         self.obj_id: int | None = None
         self.obstacles: list[tuple[int, float]] = []  # (body, hull margin)
@@ -282,6 +289,14 @@ class _World:
         if cid < 0:
             raise BackendError("pybullet could not start a DIRECT physics client")
         self.cid = cid
+        try:
+            self._setup(sat, features)
+        except BaseException:
+            self.close()  # a half-built world must not keep its client
+            raise
+
+    def _setup(self, sat: bool, features: bool) -> None:
+        cid, opts = self.cid, self.opts
         p.setPhysicsEngineParameter(
             enableFileCaching=0,
             deterministicOverlappingPairs=1,
@@ -337,7 +352,7 @@ class _World:
         for i in range(-1, n):
             p.changeDynamics(hid, i, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0,
                              restitution=0.0, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
-                             physicsClientId=cid)
+                             frictionAnchor=int(self.anchor), physicsClientId=cid)
         # per link: its box's margin (the rounding radius of its edges) and the box's orientation
         # in the link's inertial frame (what getLinkStates reports), for the margin correction
         self.box: dict[int, tuple[float, tuple | None]] = {}
@@ -413,14 +428,16 @@ class _World:
                 # a one-link multibody, not a maximal-coordinates rigid body (see the module docstring)
                 bid = p.loadURDF(path, useFixedBase=not dynamic, flags=self.flags, physicsClientId=cid)
             except p.error as exc:
-                raise BackendError(f"pybullet cannot load {body.tag} ({len(body.pieces)} convex pieces): {exc}") from None
+                raise BackendError(f"pybullet cannot load {body.tag} ({len(body.pieces)} convex pieces): "
+                                   f"{exc}") from None
         finally:
             shutil.rmtree(tmp, ignore_errors=True)  # pybullet keeps no reference to the files
         dyn = p.getDynamicsInfo(bid, -1, physicsClientId=cid)
         p.changeDynamics(bid, -1, lateralFriction=body.friction, spinningFriction=0.0, rollingFriction=0.0,
                          restitution=0.0, linearDamping=float(self.opts["object_linear_damping"]),
                          angularDamping=float(self.opts["object_angular_damping"]),
-                         activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=cid)
+                         activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, frictionAnchor=int(self.anchor),
+                         physicsClientId=cid)
         return bid, _matrix(dyn[3], dyn[4])
 
     def set_object(self, body: _Body | None, dynamic: bool) -> None:
@@ -504,7 +521,8 @@ class PybulletSimulator(Simulator):
         try:
             self._kin = _World(hand, self.opts, sat=False, features=False)
             self._dyn = _World(hand, self.opts, sat=bool(self.opts["enable_sat"]),
-                               features=bool(self.opts["polyhedral_features"]))
+                               features=bool(self.opts["polyhedral_features"]),
+                               anchor=bool(self.opts["friction_anchor"]))
             self._m_hull = self._measure_hull_margin() if self._correct else 0.0
             # Bullet reports distances of padded shapes: a box link looks up to (sqrt(3) - 1) m_h
             # farther than it is, a hull piece m_o nearer. Queries reach that much farther, so no
@@ -729,9 +747,9 @@ class PybulletSimulator(Simulator):
                 else:
                     if frames is None:
                         frames = self._box_frames([w.link_idx[n] for n in links])
-                    d, rounding = min(self._corrected(pt, m, frames, li) for pt in pts)
-                    if d < _EXACT_BAND and li in w.box_shape and any(
-                            self._corrected(pt, m, frames, li)[1] > 1e-12 for pt in pts):
+                    corr = [self._corrected(pt, m, frames, li) for pt in pts]
+                    d = min(c[0] for c in corr)
+                    if d < _EXACT_BAND and li in w.box_shape and any(c[1] > 1e-12 for c in corr):
                         exact = self._exact_points(li, body, raw + 1e-6, frames)
                         if exact:
                             d = min(pt[8] for pt in exact) + m

@@ -23,7 +23,7 @@ from gkb.hold import HoldConfig
 from gkb.plugins import create_simulator
 from gkb.sim import Obstacle
 from gkb.testing import BOX, BackendContract, side_pose
-from gkb.transforms import make_pose, quat_wxyz, rot_x, rot_z, wxyz_to_xyzw
+from gkb.transforms import look_at, make_pose, quat_wxyz, rot_x, rot_z, wxyz_to_xyzw
 
 p = pytest.importorskip("pybullet")
 
@@ -119,7 +119,8 @@ def test_margin_correction_matches_zero_margin_bullet(hand, mug):
         boxes = {}
         for name in hand.link_names:
             g = hand.links[name].boxes[0]
-            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(np.asarray(g.size) / 2).tolist(), physicsClientId=cid)
+            half = (np.asarray(g.size) / 2).tolist()
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
             b = p.createMultiBody(0.0, shape, basePosition=[9.0, 9.0, 9.0], physicsClientId=cid)
             p.changeDynamics(b, -1, collisionMargin=0.0, physicsClientId=cid)
             boxes[name] = (b, g)
@@ -129,8 +130,6 @@ def test_margin_correction_matches_zero_margin_bullet(hand, mug):
         for _ in range(60):
             z = rng.normal(size=3)
             z /= np.linalg.norm(z)
-            from gkb.transforms import look_at
-
             X = make_pose(look_at(z, rng.normal(size=3)), c - z * (np.abs(e) @ np.abs(z) + rng.uniform(-0.01, 0.04)))
             q = hand.open_configuration(rng.uniform(0.0, np.pi / 2))
             for f in hand.fingers:
@@ -148,12 +147,14 @@ def test_margin_correction_matches_zero_margin_bullet(hand, mug):
                 p.resetBasePositionAndOrientation(b, [9.0, 9.0, 9.0], [0.0, 0.0, 0.0, 1.0], physicsClientId=cid)
                 truth = min(pts, default=0.02)
                 if 0.0 < truth < 0.019:
-                    errors.append(d[k] - truth)
+                    errors.append((d[k] - truth, truth))
     errors = np.asarray(errors)
     assert len(errors) > 50
-    assert np.median(np.abs(errors)) < 1e-6
-    assert errors.max() < 5e-5, "a corrected distance must not exceed the true one"
-    assert errors.min() > -2e-4
+    assert np.median(np.abs(errors[:, 0])) < 1e-6
+    assert errors[:, 0].max() < 5e-5, "a corrected distance must not exceed the true one"
+    assert errors[:, 0].min() > -2e-4  # edges and corners farther than the exact band: a lower bound
+    near = errors[errors[:, 1] < 2e-4, 0]  # where a finger stops: exact
+    assert np.all(np.abs(near) < 5e-6), near  # GJK's own precision
 
 
 def test_obstacle_of_convex_pieces(hand, box):
@@ -179,7 +180,8 @@ def test_mug_pieces_load_and_a_grasp_closes(hand, mug):
         # every piece is in the compound: Bullet reports one closest point per piece
         w = sim._kin
         sim.set_hand(make_pose(p=(0.0, 0.0, -0.2)), hand.open_configuration(0.0))
-        assert len(p.getClosestPoints(w.hand_id, w.obj_id, 1.0, linkIndexA=-1, physicsClientId=w.cid)) == len(mug.pieces)
+        pts = p.getClosestPoints(w.hand_id, w.obj_id, 1.0, linkIndexA=-1, physicsClientId=w.cid)
+        assert len(pts) == len(mug.pieces)
 
         out = sim.execute(MUG_RIM, 0.0, np.full(3, 10.0))
         assert not out.failed, out.reason
@@ -257,6 +259,20 @@ def test_unloadable_object_is_a_backend_error(hand, box):
             sim.load_object(flat)
         assert "\n" not in str(err.value) and "flat" in str(err.value)
         sim.load_object(box)  # still usable
+
+
+def test_a_failed_start_frees_its_clients(hand):
+    import copy
+
+    other = copy.copy(hand)
+    other.name = "no_such_hand"
+    first = p.connect(p.DIRECT)
+    p.disconnect(physicsClientId=first)
+    with pytest.raises(BackendError, match="no_such_hand"):
+        create_simulator("pybullet", other)
+    again = p.connect(p.DIRECT)  # pybullet hands out the lowest free client id
+    p.disconnect(physicsClientId=again)
+    assert again == first
 
 
 def test_options_are_checked(hand):

@@ -4,7 +4,7 @@ name: pybullet
 # --- the hold test (the dynamic world) -------------------------------------------------------
 
 # Constraint-solver iterations per step (pybullet's default is 50). On 120 sampled grasps of a
-# box, a cylinder and the mug, 20 gave the verdicts of 50 on 98 % of them (10: 95 %).
+# box, a cylinder and the mug, 20 (with friction anchors) gave the verdicts of 50 on 98 %.
 solver_iterations: 20
 
 # Error reduction per step of contact penetration and of friction drift (pybullet's
@@ -22,8 +22,14 @@ contact_breaking_threshold: 0.005
 polyhedral_features: true
 
 # Find the contact normal by SAT (separating-axis test over faces and edge pairs) instead of
-# by GJK/EPA. Same verdicts on the sampled grasps, 2x slower on the mug's 29 pieces.
+# by GJK/EPA: the same verdicts on 98 % of the sampled grasps, 2x slower on the mug's pieces.
 enable_sat: false
+
+# Friction anchors (Bullet's frictionAnchor) on the hand's links and the object: a contact's
+# friction holds on to where it started instead of being solved afresh every step. Without
+# them, at 20 iterations, a box held by edge contacts crept 17 deg in 250 steps (0.2 deg with
+# 50 iterations; 0.65 deg with anchors at 20).
+friction_anchor: true
 
 # Linear and angular damping of the free object (pybullet's default is 0.04).
 object_linear_damping: 0.0
