@@ -50,10 +50,10 @@ def grasp_set(sim, obj):
     return out
 
 
-def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces) -> dict:
+def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces, options=None) -> dict:
     hand = get_hand("barrett")
     ex_ms, hold_ms, iters, held, fc = [], [], [], [], []
-    with create_simulator(sim_name, hand) as sim:
+    with create_simulator(sim_name, hand, options) as sim:
         sim.load_object(obj)
         grasps = grasp_set(sim, obj)
         for X_OH, spread in grasps:  # warm-up
@@ -91,17 +91,22 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--force", type=float, default=10.0)
     ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                    help="a backend option (YAML value), e.g. --option solver_iterations=10")
     args = ap.parse_args(argv)
     hand = get_hand("barrett")
     objs = {n: build_object(OBJECTS[n], hand) for n in args.objects.split(",")}
     avail = set(available_backends())
+    import yaml
+
+    options = {k: yaml.safe_load(v) for k, v in (o.split("=", 1) for o in args.option)}
     rows = []
     for s in args.sims.split(","):
         if s not in avail:
             print(f"skipping {s}: not available", file=sys.stderr)
             continue
         for n, obj in objs.items():
-            r = bench(s, obj, args.repeat, HoldConfig(), np.full(3, args.force))
+            r = bench(s, obj, args.repeat, HoldConfig(), np.full(3, args.force), options)
             rows.append({"sim": s, "object": n, **r})
             print(f"{s:9} {n:9} execute {r['execute_ms']:.2f} ms  hold {r['hold_ms']:.1f} ms", file=sys.stderr)
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?") \
