@@ -6,13 +6,25 @@ defaults:
   - hand: barrett
   - object: box
   - hold: default
+  - search: default
+  - train: paper
   - task: execute
   - _self_
 
-default_sim: pybullet
+default_sim: mujoco   # the fastest and most consistent on meshes (benchmarks/README.md)
 seed: 0
 # where CoACD's convex pieces are cached (null: $GKB_CACHE_DIR or ~/.cache/gkb/coacd)
 cache_dir: null
+
+# The grasping knowledge base: one SQLite file (gkb/store.py). A relative path is taken from
+# the directory gkb is started in (not Hydra's run directory), so runs and the jobs of a
+# sweep all train into one store: gkb task=train store.path=/data/kb.sqlite
+store:
+  path: gkb.sqlite
+  timeout: 60.0      # s a write waits for another process's write (a sweep's jobs queue)
+
+# The JSON file of `gkb task=export path=FILE` and `gkb task=import path=FILE`
+path: null
 
 hydra:
   callbacks:

@@ -10,6 +10,8 @@ from typing import Any, Optional
 from gkb.catalog import ObjectSpec
 from gkb.errors import ConfigError
 from gkb.hold import HoldConfig
+from gkb.search import SearchConfig
+from gkb.train import StoreConfig, TrainConfig
 
 
 @dataclass
@@ -19,12 +21,16 @@ class HandConfig:
 
 @dataclass
 class GkbSchema:
-    default_sim: str = "pybullet"
+    default_sim: str = "mujoco"
     seed: int = 0
     cache_dir: Optional[str] = None
     hand: HandConfig = field(default_factory=HandConfig)
     object: ObjectSpec = field(default_factory=ObjectSpec)
     hold: HoldConfig = field(default_factory=HoldConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)  # the grasp search (Algorithm 1)
+    train: TrainConfig = field(default_factory=TrainConfig)  # the training set and how it seeds types
+    store: StoreConfig = field(default_factory=StoreConfig)  # the knowledge base's SQLite file
+    path: Optional[str] = None  # the JSON file of task=export / task=import
     task: Any = None
     sim: Any = None
 
@@ -50,6 +56,18 @@ def validate(cfg) -> None:
         raise ConfigError(f"object.scale must be a number > 0, got {obj.scale}")
     get_material(obj.material)
     HoldConfig(**dict(cfg.hold)).validate()
+    if cfg.get("search") is not None:
+        from omegaconf import OmegaConf
+
+        SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True)).validate()
+        if not (_finite(cfg.search.epsilon_threshold) and cfg.search.epsilon_threshold >= 0):
+            raise ConfigError(f"search.epsilon_threshold must be a number >= 0, got {cfg.search.epsilon_threshold}")
+    if cfg.get("train") is not None:
+        from omegaconf import OmegaConf
+
+        OmegaConf.to_object(cfg.train).validate()
+    if cfg.get("store") is not None and not str(cfg.store.path or "").strip():
+        raise ConfigError("store.path must name a file")
     task = cfg.task or {}
     for key in ("force", "clearance"):
         if key in task and not (_finite(task[key]) and task[key] >= 0):

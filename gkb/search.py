@@ -40,15 +40,16 @@ class SearchConfig:
     rolls_deg: list[float] = field(default_factory=lambda: [0.0, 90.0])
     spread_min_deg: float = 0.0
     spread_max_deg: float = 90.0
-    spread_step_deg: float = 30.0
-    retreat_step: float = 0.01  # m between palm positions along an approach ("+10 units")
-    max_steps: int = 13  # palm positions along one approach: from 12 cm away to the nearest
+    spread_step_deg: float = 15.0
+    retreat_step: float = 0.005  # m between palm positions along an approach ("+10 units")
+    max_steps: int = 25  # palm positions along one approach: from 12 cm away to the nearest
     start_clearance: float = 0.005  # m between the palm and the object at the nearest position
     force_min: float = 1.0  # N per finger
     force_max: float = 20.0
     force_step: float = 1.0
-    epsilon_threshold: float = 0.05  # calibrated: see benchmarks/README.md
+    epsilon_threshold: float = 0.03  # calibrated on the training set: see benchmarks/README.md, Training
     hold_check: bool = True  # find each good grasp's least holding force
+    hold_warm_start: bool = True  # start each least-force search at the previous grasp's answer
 
     def validate(self) -> None:
         if self.face_positions not in (1, 5, 9):
@@ -109,19 +110,59 @@ class SearchResult:
         return self.executed / self.time_s if self.time_s > 0 else 0.0
 
 
-def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig) -> tuple[float | None, int]:
-    """The smallest force of the grid with which the grasp holds (bisection, assuming more
-    force never hurts), or None when even the largest does not; and the hold tests run."""
+def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig,
+                        hint: int | None = None) -> tuple[float | None, int]:
+    """The smallest force of the grid with which the grasp holds (assuming more force never
+    hurts), or None when even the largest does not; and the hold tests run.
+
+    Without ``hint`` the largest force is tried first, then the grid is bisected. With
+    ``hint`` (an index into ``forces``, e.g. the answer for the previous grasp of the same
+    object, whose least forces are alike) the search starts there and gallops away from it
+    (steps of 1, 2, 4, ...: down while the force holds, up while it does not) until the
+    answer is bracketed, then bisects the bracket: two tests when the hint is right, about as
+    many as plain bisection when it is far off. On the training set this runs 30 % fewer
+    hold tests than bisection from the largest force (benchmarks/README.md, Training).
+    """
     n = len(sim.hand.fingers)
+    last = len(forces) - 1
     tests = 0
-    lo, hi = 0, len(forces) - 1
-    tests += 1
-    if not sim.hold(outcome, np.full(n, forces[hi]), hold).held:
-        return None, tests
+
+    def holds(i: int) -> bool:
+        nonlocal tests
+        tests += 1
+        return bool(sim.hold(outcome, np.full(n, forces[i]), hold).held)
+
+    if hint is None:
+        if not holds(last):
+            return None, tests
+        lo, hi = 0, last  # the answer lies in [lo, hi]; hi holds
+    else:
+        h = min(max(int(hint), 0), last)
+        if holds(h):
+            hi, step, lo = h, 1, 0
+            while hi > 0:  # gallop down: find a failing index below hi
+                probe = max(hi - step, 0)
+                if holds(probe):
+                    hi = probe
+                    step *= 2
+                else:
+                    lo = probe + 1
+                    break
+        else:
+            lo, step = h + 1, 1
+            while True:  # gallop up: find a holding index above the failing ones
+                if lo > last:
+                    return None, tests
+                probe = min(h + step, last)
+                if holds(probe):
+                    hi = probe
+                    break
+                if probe == last:
+                    return None, tests
+                lo, step = probe + 1, step * 2
     while lo < hi:
         mid = (lo + hi) // 2
-        tests += 1
-        if sim.hold(outcome, np.full(n, forces[mid]), hold).held:
+        if holds(mid):
             hi = mid
         else:
             lo = mid + 1
@@ -144,6 +185,7 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
     executed = tests = 0
     good: list[Grasp] = []
     eps_all: list[float] = []
+    hint: int | None = None  # the previous good grasp's least force (index): where the next search starts
     n_jobs = len(lines) * len(rolls)
     done = 0
     for direction, through, _label in lines:
@@ -169,11 +211,12 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
                         continue
                     force = float(forces[-1])
                     if cfg.hold_check:
-                        f, n = least_holding_force(sim, out, forces, hold)
+                        f, n = least_holding_force(sim, out, forces, hold, hint if cfg.hold_warm_start else None)
                         tests += n
                         if f is None:
                             continue
                         force = f
+                        hint = int(np.searchsorted(forces, f - 1e-9))
                     if first_t is None:
                         first_t, first_n = time.perf_counter() - t0, executed
                     good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),

@@ -10,10 +10,11 @@ from gkb.errors import ConfigError
 
 
 def _tasks() -> dict[str, Callable[[DictConfig], object]]:
-    from gkb.tasks import execute, info, validate
+    from gkb.tasks import execute, info, train, validate
 
     return {"execute": execute.run, "info": info.run, "validate": validate.run_validate,
-            "crossval": validate.run_crossval}
+            "crossval": validate.run_crossval, "train": train.run_train, "show": train.run_show,
+            "export": train.run_export, "import": train.run_import}
 
 
 def run_task(cfg: DictConfig):

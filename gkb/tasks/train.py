@@ -1,0 +1,305 @@
+"""The knowledge-base tasks: ``task=train``, ``task=show``, ``task=export``, ``task=import``.
+
+- ``gkb +sim=mujoco task=train`` trains the configured training set (``train``: the paper's
+  by default, ``train.file=my.yaml`` for your own meshes, ``train.only=[a,b]`` for some)
+  into the store at ``store.path`` (default ``gkb.sqlite`` in the directory gkb is started
+  in), one transaction per object type, and writes ``train.json`` into the run directory.
+  A sweep trains one store from several processes:
+  ``gkb -m task=train hydra/launcher=joblib hydra.launcher.n_jobs=2 train.only=a,b,c,d``.
+- ``gkb task=show`` prints the store as the paper's Tables I-III and the force table.
+- ``gkb task=export path=FILE`` writes the whole store as JSON; ``gkb task=import
+  path=FILE`` reads such a file into the store (``task.replace=true``: instead of it).
+
+A store file that is not a gkb store, is of a newer schema or is damaged gives a one-line
+error and is left as it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from gkb.errors import ConfigError
+from gkb.tasks.common import output_dir, sim_choice, write_json
+from gkb.train import LogProgress, Progress, TrainResult
+
+log = logging.getLogger(__name__)
+
+INCH = 0.0254
+
+
+def _cwd() -> Path:
+    """The directory gkb was started in (Hydra's original working directory)."""
+    try:
+        from hydra.utils import get_original_cwd
+
+        return Path(get_original_cwd())
+    except Exception:
+        return Path(os.getcwd())
+
+
+def _abs(path: str) -> Path:
+    p = Path(os.path.expanduser(str(path)))
+    return p if p.is_absolute() else _cwd() / p
+
+
+def store_path(cfg: DictConfig) -> Path:
+    return _abs(cfg.store.path)
+
+
+def _multirun() -> bool:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except Exception:
+        return False
+
+
+# ----------------------------------------------------------------------------------------
+# Progress on a terminal
+
+
+class BarProgress(Progress):
+    """A one-line progress bar on ``stream`` (stderr), redrawn at most every 0.1 s."""
+
+    def __init__(self, stream=None, width: int = 28):
+        self.stream = stream or sys.stderr
+        self.width = width
+        self._last = 0.0
+        self._head = ""
+
+    def _draw(self, text: str) -> None:
+        self.stream.write("\r" + text[:160].ljust(100))
+        self.stream.flush()
+
+    def object_start(self, index: int, total: int, obj) -> None:
+        self._head = f"[{index + 1}/{total}] {obj.name}"
+        self._last = 0.0
+        self._draw(f"{self._head}: starting")
+
+    def search(self, done: int, total: int, elapsed: float) -> None:
+        now = time.monotonic()
+        if now - self._last < 0.1 and done < total:
+            return
+        self._last = now
+        frac = done / total if total else 1.0
+        fill = int(round(frac * self.width))
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        self._draw(f"{self._head} |{'#' * fill}{'.' * (self.width - fill)}| {done}/{total} approaches "
+                   f"{elapsed:.0f} s, ~{eta:.0f} s left")
+
+    def object_end(self, result: TrainResult) -> None:
+        self._draw(f"{self._head}: {result.describe()}")
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def make_progress(mode: str, every_s: float) -> Progress:
+    if mode == "auto":
+        tty = getattr(sys.stderr, "isatty", lambda: False)()
+        mode = "bar" if tty and not _multirun() else "log"
+    if mode == "bar":
+        return BarProgress()
+    if mode == "log":
+        return LogProgress(every_s)
+    return Progress()
+
+
+# ----------------------------------------------------------------------------------------
+# task=train
+
+
+def run_train(cfg: DictConfig) -> dict:
+    from gkb.hands import get_hand
+    from gkb.hold import HoldConfig
+    from gkb.search import SearchConfig
+    from gkb.train import train_set
+
+    hand = get_hand(cfg.hand.name)
+    backend, options = sim_choice(cfg)
+    settings = OmegaConf.to_object(cfg.train)
+    search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
+    hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
+    path = store_path(cfg)
+    run_config = {
+        "search": OmegaConf.to_container(cfg.search, resolve=True),
+        "hold": OmegaConf.to_container(cfg.hold, resolve=True),
+        "train": {k: v for k, v in OmegaConf.to_container(cfg.train, resolve=True).items() if k != "objects"},
+        "sim": {"name": backend, **options},
+    }
+    result = train_set(settings, backend=backend, hand=hand, store_path=path, search_cfg=search_cfg,
+                       hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
+                       progress=make_progress(settings.progress, settings.log_every_s), run_config=run_config,
+                       store_timeout=float(cfg.store.timeout), cwd=_cwd())
+    doc = {
+        "task": "train",
+        "sim": backend,
+        "hand": hand.name,
+        "store": result.store,
+        "run_id": result.run_id,
+        "time_s": result.time_s,
+        "objects": [r.summary() for r in result.results],
+        "warnings": result.warnings,
+    }
+    out = write_json(output_dir() / "train.json", doc)
+    print(format_train(doc, out))
+    return doc
+
+
+def format_train(doc: dict, path) -> str:
+    lines = [f"gkb train on {doc['sim']}: {len([o for o in doc['objects'] if o['type_id'] is not None])} types "
+             f"into {doc['store']} ({doc['time_s']:.1f} s)"]
+    head = (f"  {'object':<22} {'type':>4} {'good':>5} {'pregr.':>6} {'K x M':>6} {'executed':>8} "
+            f"{'grasps/s':>8} {'first good s':>12} {'train s':>8} {'force N':>7}")
+    lines.append(head)
+    for o in doc["objects"]:
+        if o["type_id"] is None:
+            lines.append(f"  {o['name']:<22} {'-':>4}  {o['warning']}")
+            continue
+        c = o["cluster"] or {}
+        first = o["time_s"]["first_good"]
+        lines.append(
+            f"  {o['name']:<22} {o['type_id']:>4} {o['n_good_grasps']:>5} {o['n_pregrasps']:>6} "
+            f"{str(c.get('k')) + ' x ' + str(c.get('m')):>6} {o['executed']:>8} {o['throughput']:>8.0f} "
+            f"{'-' if first is None else f'{first:.2f}':>12} {o['time_s']['train']:>8.1f} {o['force']:>7.1f}"
+        )
+    lines.append(f"  result: {path}")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------
+# task=show
+
+
+def _open_readonly(cfg: DictConfig):
+    from gkb.store import GraspStore
+
+    return GraspStore(store_path(cfg), create=False, readonly=True, timeout=float(cfg.store.timeout))
+
+
+def _g(kg) -> str:
+    return "-" if kg is None or (isinstance(kg, float) and math.isnan(kg)) else f"{1000 * kg:.0f}"
+
+
+def format_tables(rows: list[dict], forces: list[dict], store: str) -> str:
+    """The paper's Tables I-III (and the force table) as text."""
+    out = [f"gkb store {store}: {len(rows)} object types"]
+    if not rows:
+        out.append("  (no object types: train some with gkb task=train)")
+        return "\n".join(out)
+    out.append("")
+    out.append("Table I: representative objects of the object types; finger forces from one representative grasp")
+    out.append(f"  {'type':>4}  {'name':<22} {'shape l x w x h (mm)':<22} {'weight (g)':>10} {'size':>5} "
+               f"{'material':<9} finger forces (N)")
+    for r in rows:
+        shape = " x ".join(f"{1000 * v:.0f}" for v in r["shape_mean"])
+        forces_s = "[" + ", ".join(f"{f:.1f}" for f in r["forces"]) + "]" if r["forces"] else "-"
+        out.append(f"  {r['id']:>4}  {r['name']:<22} {shape:<22} {_g(r['weight_mean']):>10} {r['size_mean']:>5.2f} "
+                   f"{r['material']:<9} {forces_s}")
+    out.append("")
+    out.append("Table II: object types (shape: the bounding box, inches as in the paper; mean and deviation)")
+    out.append(f"  {'type':>4}  {'material':<9} {'mu l':>5} {'mu w':>5} {'mu h':>5} {'s l':>5} {'s w':>5} {'s h':>5}  "
+               f"{'size mu':>7} {'s':>6}  {'weight mu (g)':>13} {'s':>6}  {'objects':>7}")
+    for r in rows:
+        m = [v / INCH for v in r["shape_mean"]]
+        s = [v / INCH for v in r["shape_std"]]
+        w_std = "-" if r["weight_std"] is None else f"{1000 * r['weight_std']:.2f}"
+        out.append(f"  {r['id']:>4}  {r['material']:<9} {m[0]:>5.2f} {m[1]:>5.2f} {m[2]:>5.2f} {s[0]:>5.2f} {s[1]:>5.2f} "
+                   f"{s[2]:>5.2f}  {r['size_mean']:>7.3f} {r['size_std']:>6.3f}  {_g(r['weight_mean']):>13} {w_std:>6}  "
+                   f"{r['n_objects']:>7}")
+    out.append("")
+    out.append("Table III: number of good grasps found (and kept as the pregrasp set)")
+    out.append("  " + f"{'object type':<12}" + "".join(f"{r['id']:>7}" for r in rows))
+    out.append("  " + f"{'good grasps':<12}" + "".join(f"{r['n_good_grasps']:>7}" for r in rows))
+    out.append("  " + f"{'pregrasps':<12}" + "".join(f"{r['n_pregrasps']:>7}" for r in rows))
+    if forces:
+        out.append("")
+        out.append("Force look-up table (weight bin x material -> finger force)")
+        for f in forces:
+            hi = "inf" if f["upper"] is None else f"{1000 * f['upper']:.0f}"
+            out.append(f"  {f['material']:<9} {1000 * f['lower']:>5.0f}-{hi:<5} g  {f['force']:>5.1f} N  "
+                       f"({f['n']} object{'s' if f['n'] != 1 else ''})")
+    return "\n".join(out)
+
+
+def run_show(cfg: DictConfig) -> dict:
+    with _open_readonly(cfg) as store:
+        rows = store.summary_rows()
+        forces = store.force_table().rows()
+        path = str(store.path)
+    print(format_tables(rows, forces, path))
+    doc = {"task": "show", "store": path, "types": rows, "force_table": forces}
+    write_json(output_dir() / "show.json", doc)
+    return doc
+
+
+# ----------------------------------------------------------------------------------------
+# task=export, task=import
+
+
+def _json_path(cfg: DictConfig, task: str) -> Path:
+    p = cfg.get("path") or (cfg.task or {}).get("path")
+    if not p:
+        raise ConfigError(f"task={task} needs path=FILE (the JSON file to {'write' if task == 'export' else 'read'})")
+    return _abs(p)
+
+
+def run_export(cfg: DictConfig) -> dict:
+    target = _json_path(cfg, "export")
+    if target.exists() and target.resolve() == store_path(cfg).resolve():
+        raise ConfigError(f"task=export: path '{target}' is the store itself")
+    if not target.parent.is_dir():
+        raise ConfigError(f"task=export: the folder of '{target}' does not exist")
+    with _open_readonly(cfg) as store:
+        n = store.count_types()
+        store.export_json(target)
+        src = str(store.path)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(target, 0o666 & ~umask)  # the store writes through a private temporary file
+    print(f"gkb export: {n} object types of {src} written to {target}")
+    return {"task": "export", "store": src, "path": str(target), "types": n}
+
+
+def run_import(cfg: DictConfig) -> dict:
+    from gkb.store import GraspStore
+    from gkb.train import open_store
+
+    source = _json_path(cfg, "import")
+    if not source.is_file():
+        raise ConfigError(f"task=import: '{source}' does not exist")
+    replace = bool((cfg.task or {}).get("replace", False))
+    path = store_path(cfg)
+    timeout = float(cfg.store.timeout)
+    if path.exists():
+        with open_store(path, timeout) as store:
+            ids = store.import_json(source, replace=replace)
+            total = store.count_types()
+    else:
+        # a new store: built beside it and renamed into place, so a bad file creates nothing
+        if not path.parent.is_dir():
+            raise ConfigError(f"store.path: the folder of '{path}' does not exist")
+        tmp = path.with_name(f".{path.name}.import-{os.getpid()}")
+        try:
+            with GraspStore(tmp, timeout=timeout) as store:
+                ids = store.import_json(source, replace=replace)
+                total = store.count_types()
+                store.con.execute("PRAGMA journal_mode = DELETE")  # one file to rename
+            os.replace(tmp, path)
+        finally:
+            for leftover in (tmp, tmp.with_name(tmp.name + "-wal"), tmp.with_name(tmp.name + "-shm")):
+                if leftover.exists():
+                    leftover.unlink()
+        with GraspStore(path, timeout=timeout):
+            pass  # back to WAL mode
+    verb = "replaced the store with" if replace else "added"
+    print(f"gkb import: {verb} {len(ids)} object types from {source} into {path} ({total} types now)")
+    return {"task": "import", "store": str(path), "path": str(source), "type_ids": ids, "types": total}
