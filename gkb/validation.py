@@ -44,9 +44,9 @@ class GraspCase:
 
 def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: float = 0.01) -> list[GraspCase]:
     """A seeded set of grasps: approaches along the six axes of each object's OBB (in turn),
-    tilted by up to 10 deg, the hand's closing direction along one of the other two axes
-    turned by up to 10 deg, spread 0 or 30 deg plus up to 10, force in [5, 15] N. Some hold,
-    some do not: the set tests agreement on both verdicts."""
+    tilted by up to 10 deg, the fingers closing across the shorter of the other two axes
+    (turned by up to 10 deg), spread 0 or 30 deg plus up to 10, force in [1, 12] N: weak
+    forces and tilts make some grasps fail, so the set tests agreement on both verdicts."""
     rng = np.random.default_rng(seed)
     cases = []
     for obj in objects:
@@ -58,15 +58,17 @@ def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: fl
             tilt -= tilt @ a * a
             a = a + np.tan(np.deg2rad(rng.uniform(0, 10))) * tilt / max(np.linalg.norm(tilt), 1e-12)
             a /= np.linalg.norm(a)
-            # roll: the hand's x axis (across the fingers) along one of the other OBB axes
-            other = axes[:, [j for j in range(3) if j != i][int(rng.integers(2))]]
+            # roll: the fingers close across the shorter of the other two OBB axes, so the
+            # hand's x axis lies along the longer one
+            j_long = min(j for j in range(3) if j != i)  # OBB axes are sorted longest first
+            other = axes[:, j_long]
             X0 = standoff_pose(obj.mesh.vertices, a, clearance, 0.0, through_O=obj.obb.center)
             x0 = X0[:3, 0]
             roll = float(np.arctan2(np.dot(np.cross(x0, other), a), np.dot(x0, other)))
             roll += np.deg2rad(rng.uniform(-10, 10))
             X_OH = standoff_pose(obj.mesh.vertices, a, clearance, roll, through_O=obj.obb.center)
             spread = np.deg2rad(float(rng.choice([0.0, 30.0])) + rng.uniform(0, 10))
-            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, float(spread), float(rng.uniform(5, 15))))
+            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, float(spread), float(rng.uniform(1, 12))))
     return cases
 
 
