@@ -120,7 +120,7 @@ def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig,
     object, whose least forces are alike) the search starts there and gallops away from it
     (steps of 1, 2, 4, ...: down while the force holds, up while it does not) until the
     answer is bracketed, then bisects the bracket: two tests when the hint is right, about as
-    many as plain bisection when it is far off. On the training set this runs 30 % fewer
+    many as plain bisection when it is far off. On the training set this runs a third fewer
     hold tests than bisection from the largest force (benchmarks/README.md, Training).
     """
     n = len(sim.hand.fingers)

@@ -7,7 +7,9 @@
 # Your own objects: a YAML file with an `objects:` list (format: gkb/train.py docstring):
 #   gkb task=train train.file=my_objects.yaml
 #
-# Dimensions are metres, weights kilograms. Table II gives inches (converted at 25.4 mm);
+# Dimensions are metres, weights kilograms; the boxes' and cylinders' meshes are generated at
+# run time (gkb.objects.box_mesh, cylinder_mesh; 32-sided cylinders). Table II gives inches
+# (converted at 25.4 mm);
 # shapes follow Fig. 3 by material: the plastic type is a flat bar (box), the wood and glass
 # types are blocks (boxes), the metal type is a can (cylinder, diameter x diameter x height).
 # Every object fits the open Barrett hand: its two smaller sides are under the 94 mm opening
