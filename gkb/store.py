@@ -49,6 +49,7 @@ import os
 import socket
 import sqlite3
 import tempfile
+import time
 import urllib.parse
 from contextlib import contextmanager
 from pathlib import Path
@@ -300,10 +301,21 @@ class GraspStore:
         return con
 
     def _wal(self) -> None:
-        try:
-            mode = self._con.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-        except sqlite3.Error as exc:
-            raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
+        # Switching to WAL needs an exclusive lock, and SQLite does not wait for it (no busy
+        # handler): the jobs of a sweep that create one store at once retry here.
+        deadline = time.monotonic() + self.timeout
+        delay = 0.02
+        while True:
+            try:
+                mode = self._con.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+                break
+            except sqlite3.OperationalError as exc:
+                if ("locked" not in str(exc) and "busy" not in str(exc)) or time.monotonic() > deadline:
+                    raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
+                time.sleep(delay)
+                delay = min(2 * delay, 0.5)
+            except sqlite3.Error as exc:
+                raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
         if str(mode).lower() != "wal":
             raise self._error(f"cannot switch to WAL mode (journal mode is {mode})")
 

@@ -538,22 +538,11 @@ class TrainSetResult:
 
 
 def open_store(path, timeout: float = 60.0):
-    """A :class:`gkb.store.GraspStore` at ``path``, retried while another process holds the
-    lock SQLite needs to create the store or to switch it to WAL mode (the jobs of a sweep
-    start at once and race to create one store: SQLite does not wait for that lock, it
-    answers "database is locked" at once). Any other problem raises at once."""
-    from gkb.store import GraspStore, StoreError
+    """The :class:`gkb.store.GraspStore` at ``path`` (created when missing); processes that
+    create one store at once wait for each other (see ``GraspStore``)."""
+    from gkb.store import GraspStore
 
-    deadline = time.monotonic() + float(timeout)
-    delay = 0.02
-    while True:
-        try:
-            return GraspStore(path, timeout=timeout)
-        except StoreError as exc:
-            if "locked" not in str(exc) and "busy" not in str(exc) or time.monotonic() > deadline:
-                raise
-        time.sleep(delay)
-        delay = min(2 * delay, 0.5)
+    return GraspStore(path, timeout=timeout)
 
 
 class _Run:
