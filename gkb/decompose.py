@@ -36,7 +36,6 @@ import inspect
 import json
 import logging
 import os
-import tempfile
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ import numpy as np
 import trimesh
 
 from gkb.errors import DecompositionError, MeshError
+from gkb.fileio import atomic_write
 
 __all__ = [
     "CoacdParams",
@@ -358,7 +358,6 @@ def _cache_path(cache_dir: Path, key: str) -> Path:
 
 def _save_pieces(path: Path, key: str, pieces: list[trimesh.Trimesh]) -> None:
     """Write ``pieces`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     vertex_counts = np.array([len(p.vertices) for p in pieces], dtype=np.int64)
     face_counts = np.array([len(p.faces) for p in pieces], dtype=np.int64)
     vertices = (
@@ -369,24 +368,15 @@ def _save_pieces(path: Path, key: str, pieces: list[trimesh.Trimesh]) -> None:
     faces = (
         np.vstack([p.faces for p in pieces]).astype("<i8") if pieces else np.zeros((0, 3), "<i8")
     )
-    fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(
-                f,
-                key=np.array(key),
-                vertices=vertices,
-                faces=faces,
-                vertex_counts=vertex_counts,
-                face_counts=face_counts,
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_write(path, "wb") as f:
+        np.savez(
+            f,
+            key=np.array(key),
+            vertices=vertices,
+            faces=faces,
+            vertex_counts=vertex_counts,
+            face_counts=face_counts,
+        )
 
 
 def _load_pieces(path: Path, key: str) -> list[trimesh.Trimesh]:

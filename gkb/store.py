@@ -48,7 +48,6 @@ import math
 import os
 import socket
 import sqlite3
-import tempfile
 import time
 import urllib.parse
 from contextlib import contextmanager
@@ -59,6 +58,7 @@ import numpy as np
 
 from gkb import __version__
 from gkb.errors import GkbError
+from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 
 __all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError"]
@@ -724,21 +724,9 @@ class GraspStore:
             text = json.dumps(doc, allow_nan=False, indent=1)
         except ValueError as exc:
             raise self._error(f"cannot be exported: {_one_line(exc)}") from None
-        folder = target.parent if str(target.parent) else Path(".")
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.write("\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        with atomic_write(target, fsync=True) as f:
+            f.write(text)
+            f.write("\n")
         return target
 
     def _parse_export(self, source: str, doc) -> tuple[list, dict, ForceTable | None, list]:

@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from gkb.fileio import atomic_write
+
 
 def output_dir() -> Path:
     """The run's output directory (Hydra's), or the working directory outside Hydra."""
@@ -43,8 +45,6 @@ def _jsonable(x):
 
 def write_json(path: Path, data: dict) -> Path:
     """Write ``data`` as JSON atomically (a temp file renamed over the target)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
-    os.replace(tmp, path)
+    with atomic_write(path) as f:
+        f.write(json.dumps(data, indent=2, default=_jsonable) + "\n")
     return path
