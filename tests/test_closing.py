@@ -5,14 +5,13 @@ import pytest
 import trimesh
 
 from fakes import SphereSim
-from gkb.grasp import GraspOutcome
+
 from gkb.hold import HoldConfig, drive_targets, hold_test
 from gkb.objects import make_object
 from gkb.sim import CloseSettings
 from gkb.transforms import make_pose, rot_x
 
 R = 0.03
-
 
 @pytest.fixture()
 def sim(hand):
@@ -22,10 +21,8 @@ def sim(hand):
     s.load_object(obj)
     return s
 
-
 def top_down(clearance):
     return make_pose(rot_x(np.pi), (0.0, 0.0, R + clearance))
-
 
 def test_fingers_close_until_they_touch(sim, hand):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
@@ -41,7 +38,6 @@ def test_fingers_close_until_they_touch(sim, hand):
     assert out.epsilon > 0.0
     assert {c.link.split("_")[0] for c in out.contacts} >= {"f1", "f2", "f3"}
 
-
 def test_distal_follows_the_coupling_until_breakaway(sim, hand):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
     for f in hand.fingers:
@@ -53,11 +49,9 @@ def test_distal_follows_the_coupling_until_breakaway(sim, hand):
         else:
             assert qd == pytest.approx(f.coupling * qp, abs=1e-9)
 
-
 def test_spread_does_not_move_while_closing(sim, hand):
     out = sim.execute(top_down(0.02), 0.7, np.full(3, 10.0))
     assert hand.spread_of(out.joints) == pytest.approx(0.7)
-
 
 def test_nothing_to_touch_closes_to_the_limits(sim, hand):
     out = sim.execute(make_pose(p=(0, 0, -1.0)), 0.0, np.full(3, 10.0))
@@ -65,13 +59,11 @@ def test_nothing_to_touch_closes_to_the_limits(sim, hand):
     for f in hand.fingers:
         assert out.joints[hand.joint_index(f.distal_joint)] == pytest.approx(hand.joint(f.distal_joint).upper)
 
-
 def test_start_in_penetration_is_a_failed_grasp(sim):
     out = sim.execute(top_down(-0.01), 0.0, np.full(3, 10.0))
     assert out.failed and "penetration" in out.reason
     res = hold_test(sim, out, np.full(3, 10.0))
     assert not res.held and res.failed_phase == "execute"
-
 
 def test_drive_targets_push_at_the_grasp_force(sim, hand):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
@@ -86,10 +78,8 @@ def test_drive_targets_push_at_the_grasp_force(sim, hand):
     i = hand.joint_index("f3_proximal")
     assert limits2[i] == pytest.approx(2 * limits[i])
 
-
 def _scripted(sim, fn):
     sim.script = lambda t: fn(t)
-
 
 def test_hold_protocol_held_when_the_object_stays(sim):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
@@ -98,7 +88,6 @@ def test_hold_protocol_held_when_the_object_stays(sim):
     assert res.held and res.failed_phase == ""
     assert [p["phase"] for p in res.phases] == ["gravity"] + [f"force {d}" for d in cfg.directions]
     assert res.steps == cfg.settle_steps + cfg.gravity_steps + len(cfg.directions) * cfg.disturbance_steps
-
 
 def test_hold_protocol_ignores_settling_and_names_the_failed_phase(sim):
     cfg = HoldConfig()
@@ -114,7 +103,6 @@ def test_hold_protocol_ignores_settling_and_names_the_failed_phase(sim):
     res = hold_test(sim, out, np.full(3, 10.0), cfg)
     assert not res.held and res.failed_phase == "force +x"
     assert res.displacement > cfg.max_displacement
-
 
 def test_hold_protocol_reports_rotation_and_instability(sim):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))

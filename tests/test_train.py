@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import sqlite3
 import subprocess
@@ -25,7 +24,7 @@ from gkb.hold import HoldConfig
 from gkb.plugins import available_backends
 from gkb.resources import conf_dir
 from gkb.search import SearchConfig, least_holding_force, search
-from gkb.store import GraspStore, StoreError
+from gkb.store import GraspStore
 from gkb.train import ClusterConfig, TrainConfig, load_training_set, train_object, train_set, training_specs
 
 pytestmark = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
