@@ -92,21 +92,35 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
     records = []
     t0 = time.perf_counter()
     by_name = {o.name: o for o in objects}
+    def failed(c, reason, phase):
+        return {"id": c.id, "object": c.object, "failed": True, "reason": reason, "start": None, "held": False,
+                "joints": None, "epsilon": 0.0, "displacement": None, "rotation": None, "failed_phase": phase,
+                "centroids": {}}
+
     with sim:
         for name in dict.fromkeys(c.object for c in cases):
-            sim.load_object(by_name[name])
-            for c in (c for c in cases if c.object == name):
+            group = [c for c in cases if c.object == name]
+            try:
+                sim.load_object(by_name[name])
+            except Exception as exc:  # an object the engine cannot load fails its grasps, not the sweep
+                log.warning("%s cannot load %s: %s", sim_name, name, exc)
+                records += [failed(c, f"cannot load the object: {exc}", "load") for c in group]
+                continue
+            for c in group:
                 forces = np.full(len(hand.fingers), c.force)
                 try:  # the nearest start on a 5 mm grid where the open hand touches nothing
                     X_WH = back_off(sim, sim.X_WO @ c.X_OH, c.spread, step=0.005)
                 except ConfigError as exc:
-                    records.append({"id": c.id, "object": c.object, "failed": True, "reason": str(exc),
-                                    "start": None, "held": False, "joints": None, "epsilon": 0.0,
-                                    "displacement": None, "rotation": None, "failed_phase": "start",
-                                    "centroids": {}})
+                    records.append(failed(c, str(exc), "start"))
                     continue
-                out = sim.execute(X_WH, c.spread, forces)
-                res = sim.hold(out, forces, hold)
+                try:
+                    out = sim.execute(X_WH, c.spread, forces)
+                    res = sim.hold(out, forces, hold)
+                except Exception as exc:  # an engine error is this grasp's failure, never held
+                    log.warning("%s failed on grasp %s: %s", sim_name, c.id, exc)
+                    records.append(failed(c, f"{type(exc).__name__}: {exc}", "simulate"))
+                    sim.reset()
+                    continue
                 records.append({
                     "id": c.id, "object": c.object, "start": (np.linalg.inv(sim.X_WO) @ X_WH).tolist(),
                     "failed": out.failed, "reason": out.reason or res.reason,

@@ -50,3 +50,29 @@ def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path,
     report = json.loads((tmp_path / "run" / "crossval.json").read_text())
     assert "no_such_engine" in report["unavailable"] and "unknown backend" in report["unavailable"]["no_such_engine"]
     assert "no_such_engine" in r.stdout
+
+
+def test_an_engine_error_fails_the_grasp_not_the_run(two, monkeypatch):
+    """A backend that raises while simulating one grasp reports that grasp as failed, not held."""
+    from gkb.hands import get_hand
+    from gkb.hold import HoldConfig
+    from gkb.sim import Simulator
+    from gkb.validation import DEFAULT_OBJECTS, build_objects, default_grasp_set, run_grasp_set
+
+    hand = get_hand("barrett")
+    objects = build_objects(DEFAULT_OBJECTS[:1], hand)
+    cases = default_grasp_set(objects, per_object=3)
+    calls = {"n": 0}
+    real = Simulator.execute
+
+    def flaky(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("solver diverged")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Simulator, "execute", flaky)
+    run = run_grasp_set(two[0], hand, objects, cases, HoldConfig())
+    bad = [g for g in run["grasps"] if g["failed_phase"] == "simulate"]
+    assert len(run["grasps"]) == 3 and len(bad) == 1
+    assert not bad[0]["held"] and "solver diverged" in bad[0]["reason"]
