@@ -20,7 +20,7 @@ from gkb.hand import HandModel
 class ObjectSpec:
     """What object to grasp. ``shape`` is 'box', 'cylinder', 'mug' (pybullet_data's) or 'mesh'."""
 
-    name: str = "box"
+    name: str | None = "box"  # None: the mesh file's name
     shape: str = "box"
     extents: list[float] = field(default_factory=lambda: [0.06, 0.06, 0.15])  # box, m
     radius: float = 0.03  # cylinder, m
@@ -64,7 +64,7 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
         if not spec.mesh:
             raise ConfigError(f"object '{spec.name}': shape 'mesh' needs object.mesh=PATH")
         source = os.path.expanduser(str(spec.mesh))
-    obj = objects.make_object(source, name=spec.name, weight=spec.weight, material=spec.material, com=spec.com,
+    obj = objects.make_object(source, name=spec.name or None, weight=spec.weight, material=spec.material, com=spec.com,
                               scale=spec.scale, max_volume=hand.max_graspable_volume)
     if decompose:
         obj.pieces = convex_pieces(obj.mesh, cache_dir=cache_dir, name=obj.name)

@@ -71,6 +71,9 @@ def run(cfg: DictConfig) -> dict:
 def _summary(r: dict, path) -> None:
     lines = [f"gkb execute: {r['object']['name']} ({r['object']['material']}, {r['object']['weight']:.3f} kg, "
              f"size {r['object']['size']:.2f}) on {r['sim']}"]
+    if r["object"]["size"] > 1.0:
+        lines.append(f"  note: size {r['object']['size']:.3g} > 1: larger than the hand can grasp "
+                     f"(a mesh in other units? object.scale=0.01 for cm, 0.001 for mm)")
     if r["failed"]:
         lines.append(f"  grasp failed: {r['reason']}")
     else:
