@@ -43,7 +43,7 @@ class GraspCase:
 
 
 def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: float = 0.01) -> list[GraspCase]:
-    """A seeded set of grasps: approaches along the six axes of each object's OBB (in turn),
+    """A seeded set of grasps: approaches along the four OBB axes across the object's length,
     tilted by up to 10 deg, the fingers closing across the shorter of the other two axes
     (turned by up to 10 deg), spread 0 or 30 deg plus up to 10, force in [1, 12] N: weak
     forces and tilts make some grasps fail, so the set tests agreement on both verdicts."""
@@ -51,9 +51,11 @@ def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: fl
     cases = []
     for obj in objects:
         axes = obj.obb.X_OB[:3, :3]
+        # approach across the object's length (along its width or height axis): the fingers
+        # then wrap its cross-section, as most of the search's good grasps do
         for k in range(per_object):
-            i = k % 3
-            a = -axes[:, i] * (1 if (k // 3) % 2 == 0 else -1)
+            i = 1 + k % 2
+            a = -axes[:, i] * (1 if (k // 2) % 2 == 0 else -1)
             tilt = rng.normal(size=3)
             tilt -= tilt @ a * a
             a = a + np.tan(np.deg2rad(rng.uniform(0, 10))) * tilt / max(np.linalg.norm(tilt), 1e-12)
