@@ -15,6 +15,7 @@ how many grasps are force closure and how many held.
     python plugins/sim_mujoco/bench_mujoco.py
     python plugins/sim_mujoco/bench_mujoco.py --breakdown     # where an execute's time goes
     python plugins/sim_mujoco/bench_mujoco.py --profile mug   # cProfile of the executes
+    python plugins/sim_mujoco/bench_mujoco.py --batched       # hold_many: ms per grasp, 1 and 2 threads
 """
 
 from __future__ import annotations
@@ -217,6 +218,31 @@ def profile(obj, n: int, repeat: int, forces, hold: bool) -> None:
     pstats.Stats(pr, stream=sys.stdout).sort_stats("tottime").print_stats(18)
 
 
+def batched(obj, n: int, repeat: int, forces, options=None, threads=(1, 2)) -> dict:
+    """Throughput of :meth:`MujocoSimulator.hold_many` on the object's grasp set: the best and the
+    median over ``repeat`` batches of the wall-clock time per grasp, per thread count; the
+    sequential hold() per grasp for comparison; how many verdicts agree with hold()."""
+    hand = get_hand("barrett")
+    cfg = HoldConfig()
+    with create_simulator("mujoco", hand, options) as sim:
+        sim.load_object(obj)
+        grasps = grasp_set(sim, obj, n)
+        outs = [sim.execute(X, s, forces) for X, s in grasps]
+        fl = [forces] * len(outs)
+        ref = [sim.hold(o, forces, cfg) for o in outs]
+        seq = [_timed(lambda: [sim.hold(o, forces, cfg) for o in outs])[1] / len(outs) for _ in range(repeat)]
+        out = {"grasps": len(outs), "held": sum(r.held for r in ref), "hold_ms": statistics.median(seq)}
+        for t in threads:
+            sim.hold_many(outs, fl, cfg, threads=t)  # warm: model copies, thread pool
+            ws = []
+            for _ in range(repeat):
+                res, w, _c = _timed(lambda: sim.hold_many(outs, fl, cfg, threads=t))
+                ws.append(w / len(outs))
+            out[f"best_{t}"], out[f"median_{t}"] = min(ws), statistics.median(ws)
+            out[f"agree_{t}"] = sum((a.held, a.failed_phase) == (b.held, b.failed_phase) for a, b in zip(res, ref))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--objects", default=",".join(OBJECTS))
@@ -227,6 +253,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, metavar="OBJECT", help="cProfile the executes on OBJECT")
     ap.add_argument("--profile-hold", action="store_true", help="with --profile: the hold tests instead")
     ap.add_argument("--breakdown", action="store_true", help="where an execute's CPU time goes (means), per object")
+    ap.add_argument("--batched", action="store_true",
+                    help="hold_many throughput (ms per grasp) on 1 and 2 threads, --grasps grasps a batch")
     ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                     help="a backend option (YAML value), e.g. --set multiccd=false")
     args = ap.parse_args(argv)
@@ -237,6 +265,16 @@ def main(argv=None) -> int:
     forces = np.full(3, args.force)
     if args.profile:
         profile(build_object(OBJECTS[args.profile], hand), args.grasps, args.repeat, forces, args.profile_hold)
+        return 0
+    if args.batched:
+        print("| object | grasps | held | hold() ms/grasp | hold_many 1 thread ms/grasp: best | median "
+              "| 2 threads: best | median | verdicts as hold() (1 / 2 threads) |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for name in args.objects.split(","):
+            r = batched(build_object(OBJECTS[name], hand), args.grasps, args.hold_repeat, forces, options)
+            print(f"| {name} | {r['grasps']} | {r['held']} | {r['hold_ms']:.2f} | {r['best_1']:.2f} | {r['median_1']:.2f} "
+                  f"| {r['best_2']:.2f} | {r['median_2']:.2f} | {r['agree_1']}/{r['grasps']} / {r['agree_2']}/{r['grasps']} |",
+                  flush=True)
         return 0
     if args.breakdown:
         print("| object | execute (cpu ms) | link_distances | queries | set_hand | contacts | quality "

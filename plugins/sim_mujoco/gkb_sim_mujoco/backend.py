@@ -32,6 +32,7 @@ and inertia go in the body's explicit inertial. MuJoCo quaternions are (w, x, y,
 
 from __future__ import annotations
 
+import copy
 import math
 from bisect import bisect_left
 from collections.abc import Sequence
@@ -87,6 +88,7 @@ _OBJECT_BODY = "gkb_object"
 _DIRECT_PAIRS = 12  # queries with at most this many pairs skip the bounds (calling is cheaper)
 _DISTMAX = 0.05  # m: bounds are kept for queries this far at least (gkb.closing's cut-off)
 _SKIN = 0.02  # m: a link moving more than this since the cached distance bounds refreshes them
+_PENDING = object()  # MujocoSimulator._judge: no verdict yet, the rollout goes on
 _ZERO_SEGMENT = 1e-7  # m: closest points closer than this give no direction: use the face normal
 
 
@@ -305,6 +307,10 @@ class MujocoSimulator(Simulator):
 
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
+        for r in getattr(self, "_pools", {}).values():
+            r.close()
+        self._pools = {}
+        self._batch_models, self._batch_data = [], []
         # the views into MjData keep its buffers alive: drop them with the model and the data
         self._qpos = self._qpos_hand = self._obj_qpos = None
         self._mocap_pos = self._mocap_quat = self._gxpos = self._gxmat = None
@@ -454,6 +460,8 @@ class MujocoSimulator(Simulator):
         self._forcerange0 = m.actuator_forcerange.copy()
         self._timestep0 = float(m.opt.timestep)
         self._plans: dict = {}
+        self._batch_models: list[mujoco.MjModel] = []  # copies of m for hold_many, one per rollout
+        self._batch_data: list[mujoco.MjData] = []
         self._pieces = np.zeros(0, dtype=np.intp)
         self._obj_body = -1
         self._obj_qadr = -1
@@ -858,6 +866,252 @@ class MujocoSimulator(Simulator):
             return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
         finally:
             self.dynamics_end()
+
+    # -- batched hold tests -----------------------------------------------------------------
+    def _pool(self, threads: int):
+        """A cached ``mujoco.rollout.Rollout`` thread pool (none for one thread: the caller's)."""
+        from mujoco import rollout
+
+        pools = self.__dict__.setdefault("_pools", {})
+        if threads not in pools:
+            pools[threads] = rollout.Rollout(nthread=threads if threads > 1 else 0)
+        return pools[threads]
+
+    def hold_many(self, outcomes: Sequence[GraspOutcome], forces_list, config: HoldConfig | None = None,
+                  threads: int = 2) -> list[HoldResult]:
+        """The hold tests of several executed grasps on the loaded object as batched rollouts.
+
+        Every grasp is one rollout of ``mujoco.rollout`` (``threads`` threads) from its closed
+        state (hand joints, object pose, no velocities, no warm start, as :meth:`hold` starts):
+        constant per-step controls (the servo targets of :func:`gkb.hold.drive_targets`, the
+        hand's mocap pose) and the external force of each phase on the object
+        (``xfrc_applied``). Torque limits are model parameters, so each rollout gets its own
+        copy of the model (kept between calls) with its grasp's actuator force ranges. Gravity
+        is a model option too: the settling runs as one batched rollout on the copies without
+        gravity, then every load phase as one more with gravity, each started from the full
+        physics state (``mjSTATE_FULLPHYSICS``, warm start included) where the last ended, so
+        the steps are those of :meth:`hold` (the figures agree to ~1e-5 m, not bitwise). After
+        each phase the grasps whose samples come near a threshold are judged, and those that
+        failed are not simulated further. The judging is :meth:`hold`'s on the object poses
+        every ``sample_every`` steps (same phases, thresholds, failed phase, figures; a failed
+        grasp is judged on the samples up to its failure). A rollout that
+        stopped on a MuJoCo warning (its time stalls; an unstable step among them) and any
+        grasp :meth:`hold` would not simulate (failed execution, no object) are run by
+        :meth:`hold` instead, so their verdicts are the sequential ones by construction.
+        """
+        cfg = config or HoldConfig()
+        outcomes = list(outcomes)
+        forces_list = list(forces_list)
+        if len(forces_list) != len(outcomes):
+            raise ConfigError(f"mujoco: hold_many needs one set of forces per grasp ({len(outcomes)}), "
+                              f"got {len(forces_list)}")
+        threads = max(1, int(threads))
+        results: list[HoldResult | None] = [None] * len(outcomes)
+        if self.obj is None or self._m is None:
+            return [self.hold(o, f, cfg) for o, f in zip(outcomes, forces_list)]
+        batch = [i for i, o in enumerate(outcomes) if not o.failed]
+        for i, o in enumerate(outcomes):
+            if o.failed:
+                results[i] = self.hold(o, forces_list[i], cfg)
+        if not batch:
+            return results  # type: ignore[return-value]
+        timestep = float(cfg.timestep)
+        if not (timestep > 0 and math.isfinite(timestep)):
+            raise ConfigError(f"mujoco: the timestep must be > 0 s, not {timestep!r}")
+        m = self._m
+        n_b = len(batch)
+        nj = self.hand.n_joints
+        lo, hi = m.actuator_ctrlrange[self._act, 0], m.actuator_ctrlrange[self._act, 1]
+        while len(self._batch_models) < n_b:
+            self._batch_models.append(copy.copy(m))
+        models = self._batch_models[:n_b]
+        while len(self._batch_data) < threads:
+            self._batch_data.append(mujoco.MjData(m))
+        datas = self._batch_data[:threads]
+
+        spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        n_state = mujoco.mj_stateSize(m, full)
+        n_ctrl = mujoco.mj_stateSize(m, spec_ctrl)
+        # offsets in the state vectors (mj_getState's order: the spec's bits, lowest first:
+        # time, qpos, ... and ctrl, xfrc_applied, mocap_pos, mocap_quat)
+        o_qpos = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME)) + self._obj_qadr
+        o_xfrc = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_CTRL)) + 6 * self._obj_body
+
+        d0 = mujoco.MjData(m)
+        mujoco.mj_resetData(m, d0)
+        x0 = np.empty((n_b, n_state))
+        ctrl = np.zeros((n_b, n_ctrl))
+        for r, i in enumerate(batch):
+            o = outcomes[i]
+            target, limits = drive_targets(self, o, forces_list[i], cfg.squeeze)
+            target = np.broadcast_to(np.asarray(target, dtype=float), (nj,))
+            limits = np.broadcast_to(np.asarray(limits, dtype=float), (nj,))
+            if not (np.all(np.isfinite(target)) and np.all(np.isfinite(limits)) and np.all(limits >= 0)):
+                raise ConfigError("mujoco: joint targets must be finite and torque limits finite and >= 0")
+            mr = models[r]
+            mr.actuator_forcerange[:] = self._forcerange0
+            mr.actuator_forcerange[self._act, 0] = -limits
+            mr.actuator_forcerange[self._act, 1] = limits
+            mr.opt.timestep = timestep
+            mujoco.mj_resetData(m, d0)
+            X_WH = np.asarray(o.X_WH, dtype=float)
+            d0.qpos[self._qadr] = np.asarray(o.joints, dtype=float)
+            qp = d0.qpos[self._obj_qadr:self._obj_qadr + 7]
+            qp[:3] = self.X_WO[:3, 3]
+            mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
+            d0.ctrl[self._act] = np.clip(target, lo, hi)
+            d0.mocap_pos[0] = X_WH[:3, 3]
+            mujoco.mju_mat2Quat(d0.mocap_quat[0], np.ascontiguousarray(X_WH[:3, :3]).ravel())
+            mujoco.mj_getState(m, d0, x0[r], full)
+            mujoco.mj_getState(m, d0, ctrl[r], spec_ctrl)
+
+        phases = cfg.phases()
+        weight_N = self.obj.weight * G
+        pool = self._pool(threads)
+        t_settle = cfg.settle_steps * timestep
+        pending = list(range(n_b))  # rollouts not judged yet
+        loads: list[list[np.ndarray]] = [[] for _ in range(n_b)]  # their load states, phase by phase
+        try:
+            for mr in models:
+                mr.opt.gravity[:] = 0.0
+            if cfg.settle_steps > 0:
+                settle = pool.rollout(models, datas, x0, ctrl[:, None, :], control_spec=spec_ctrl,
+                                      nstep=cfg.settle_steps)[0]
+                x1 = settle[:, -1, :].copy()
+            else:
+                x1 = x0
+            for mr in models:
+                mr.opt.gravity[:] = (0.0, 0.0, -G)
+            cur = x1
+            phase_list = [(n, direction) for _, n, direction in phases if n > 0]
+            ref = self._com_quat(x1, o_qpos)  # settled com and orientation of every rollout
+            steps_done = cfg.settle_steps
+            suspect = np.ones(n_b, dtype=bool)  # the settled pose may already be non-finite
+            for p, (n, direction) in enumerate(phase_list + [(0, None)]):
+                # judge the grasps whose last phase may have ended them (a cheap vectorised test
+                # over the phase's samples: non-finite, moved or turned too far, time stalled) or
+                # all of them at the end; the failed ones are not simulated further
+                still = []
+                for r in pending:
+                    if not (suspect[r] or direction is None):
+                        still.append(r)
+                        continue
+                    load = np.concatenate(loads[r]) if loads[r] else np.zeros((0, n_state))
+                    res = self._judge(cfg, x1[r], load, o_qpos, t_settle, timestep, partial=direction is not None)
+                    if res is _PENDING:
+                        still.append(r)
+                    else:
+                        i = batch[r]
+                        results[i] = res if res is not None else self.hold(outcomes[i], forces_list[i], cfg)
+                pending = still
+                if not pending or direction is None:
+                    break
+                rows = np.asarray(pending)
+                c = np.repeat(ctrl[rows][:, None, :], n, axis=1)
+                c[:, :, o_xfrc:o_xfrc + 3] = direction * cfg.disturbance * weight_N
+                states = pool.rollout([models[r] for r in pending], datas, cur[rows],
+                                      c, control_spec=spec_ctrl, nstep=n)[0]
+                for k, r in enumerate(pending):
+                    loads[r].append(states[k])
+                at = np.minimum(np.arange(cfg.sample_every, n + cfg.sample_every, cfg.sample_every), n) - 1
+                smp = states[:, at, :]  # (rollouts, samples, state)
+                com, quat = self._com_quat(smp, o_qpos)
+                dist = np.linalg.norm(com - ref[0][rows][:, None, :], axis=-1)
+                dot = np.abs(np.einsum("rsk,rk->rs", quat, ref[1][rows]))
+                rot = 2.0 * np.arccos(np.minimum(1.0, dot))
+                t_want = (steps_done + at + 1) * timestep
+                stall = ~(np.abs(smp[:, :, 0] - t_want) <= 1e-9 * np.maximum(1.0, t_want))
+                with np.errstate(invalid="ignore"):
+                    bad = ~np.isfinite(dist) | ~np.isfinite(rot) | (dist > 0.5 * cfg.max_displacement) \
+                        | (rot > 0.5 * np.deg2rad(cfg.max_rotation_deg)) | stall
+                suspect[:] = False
+                suspect[rows] = bad.any(axis=1)
+                steps_done += n
+                nxt = np.empty_like(x1)
+                nxt[rows] = states[:, -1, :]
+                cur = nxt
+        finally:
+            for mr in models:
+                mr.opt.gravity[:] = 0.0
+        return results  # type: ignore[return-value]
+
+    def _com_quat(self, x: np.ndarray, o_qpos: int) -> tuple[np.ndarray, np.ndarray]:
+        """The object's com in W and unit quaternion from states (..., nstate), vectorised."""
+        q = x[..., o_qpos:o_qpos + 7]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = q[..., 3:7] / np.linalg.norm(q[..., 3:7], axis=-1, keepdims=True)
+        c = np.asarray(self.obj.com, float)
+        v = u[..., 1:4]
+        t = 2.0 * np.cross(v, np.broadcast_to(c, v.shape))
+        com = q[..., :3] + c + u[..., :1] * t + np.cross(v, t)
+        return com, u
+
+    def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, t_settle: float,
+               dt: float, partial: bool = False):
+        """:meth:`hold`'s verdict on one rollout's states (the settled one, then one per load
+        step); None when the rollout stopped early on a MuJoCo warning (its time stalls);
+        ``_PENDING`` when ``partial`` and the states end before a verdict."""
+        cx, cy, cz = (float(v) for v in self.obj.com)
+        max_d, max_r = cfg.max_displacement, np.deg2rad(cfg.max_rotation_deg)
+
+        def pose(x):
+            x, y, z, w, a, b, c = x[o_qpos:o_qpos + 7].tolist()
+            if not math.isfinite(x + y + z + w + a + b + c):
+                return None
+            n = math.sqrt(w * w + a * a + b * b + c * c)
+            w, a, b, c = w / n, a / n, b / n, c / n
+            tx, ty, tz = 2.0 * (b * cz - c * cy), 2.0 * (c * cx - a * cz), 2.0 * (a * cy - b * cx)
+            return ((x + cx + w * tx + (b * tz - c * ty), y + cy + w * ty + (c * tx - a * tz),
+                     z + cz + w * tz + (a * ty - b * tx)), (w, a, b, c))
+
+        def stalled(x, steps_done):
+            return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
+
+        steps = cfg.settle_steps
+        if cfg.settle_steps > 0 and stalled(x_settled, steps):
+            return None
+        P0 = pose(x_settled)
+        if P0 is None:
+            return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
+                              steps=steps)
+        (p0x, p0y, p0z), (w0, a0, b0, c0) = P0
+        phases: list[dict] = []
+        worst_d = worst_r = 0.0
+        k0 = 0  # load steps before the phase
+        for name, n, _direction in cfg.phases():
+            d_max = r_max = 0.0
+            done = 0
+            if partial and k0 + n > len(load):
+                return _PENDING
+            while done < n:
+                done += min(cfg.sample_every, n - done)
+                x = load[k0 + done - 1]
+                if stalled(x, steps + done):
+                    return None
+                P = pose(x)
+                if P is None:
+                    return HoldResult(False, float("inf"), float("inf"), name,
+                                      "simulation unstable (non-finite pose)", phases, steps + done)
+                (px, py, pz), (w, a, b, c) = P
+                dist = math.sqrt((px - p0x) ** 2 + (py - p0y) ** 2 + (pz - p0z) ** 2)
+                rot = 2.0 * math.acos(min(1.0, abs(w0 * w + a0 * a + b0 * b + c0 * c)))
+                d_max, r_max = max(d_max, dist), max(r_max, rot)
+                if dist > cfg.unstable_distance:
+                    phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
+                    return HoldResult(False, d_max, r_max, name, "object thrown or simulation unstable", phases,
+                                      steps + done)
+                if dist > max_d or rot > max_r:
+                    break
+            steps += done
+            k0 += n
+            phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
+            worst_d, worst_r = max(worst_d, d_max), max(worst_r, r_max)
+            if d_max > max_d or r_max > max_r:
+                what = "moved" if d_max > max_d else "turned"
+                return HoldResult(False, worst_d, worst_r, name, f"object {what} too far", phases, steps)
+        return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
 
     # -- introspection (tests, debugging) --------------------------------------------------
     def link_poses(self) -> dict[str, np.ndarray]:

@@ -300,3 +300,61 @@ def test_the_shipped_config_holds_the_defaults():
     assert cfg.keys() == DEFAULT_OPTIONS.keys()
     for k, v in DEFAULT_OPTIONS.items():
         assert cfg[k] == (pytest.approx(v) if not isinstance(v, (str, bool)) else v), k
+
+
+def _grasp_set(sim, kind):
+    """Executed grasps (and the finger forces to hold them with) of varied poses and forces."""
+    out = []
+    if kind == "box":
+        for dz, spread, f in ((0.0, 0.3, 10.0), (0.01, 0.3, 0.3), (-0.01, 0.0, 10.0), (0.02, 0.5, 0.02),
+                              (0.0, 0.0, 3.0), (0.015, 1.0, 10.0), (-0.02, 0.3, 1.0)):
+            X = side_pose(0.025, 0.02)
+            X[2, 3] += dz
+            out.append((sim.execute(X, spread, np.full(3, 10.0)), np.full(3, f)))
+        out.append((sim.execute(make_pose(p=(0.0, 0.0, -0.4)), 0.0, np.full(3, 10.0)), np.full(3, 10.0)))
+    else:
+        for dx, dy, f in ((0.0, 0.0, 10.0), (0.0, 0.0, 0.02), (0.004, 0.0, 10.0), (0.0, -0.004, 5.0),
+                          (-0.004, 0.003, 10.0), (0.0, 0.0, 1.0)):
+            X_WH = make_pose(np.diag([1.0, -1.0, -1.0]), (dx, -0.04 + dy, 0.145))
+            out.append((sim.execute(X_WH, 0.0, np.full(3, 10.0)), np.array([f, f, 0.8 * f])))
+    return out
+
+
+def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
+    """hold_many (batched rollouts on 1 and 2 threads) judges every grasp as hold() does."""
+    cfgs = (HoldConfig(), HoldConfig(settle_steps=0, sample_every=3, directions=["+z", "-y"], disturbance=2.0))
+    n = 0
+    for obj, kind in ((box, "box"), (mug, "mug")):
+        with create_simulator("mujoco", hand) as sim:
+            sim.load_object(obj)
+            cases = _grasp_set(sim, kind)
+            outs, forces = [o for o, _ in cases], [f for _, f in cases]
+            held: list[bool] = []
+            for cfg in cfgs:
+                ref = [sim.hold(o, f, cfg) for o, f in cases]
+                held = held or [r.held for r in ref]  # under the default config
+                for threads in (1, 2):
+                    got = sim.hold_many(outs, forces, cfg, threads=threads)
+                    assert len(got) == len(ref)
+                    for g, r in zip(got, ref):
+                        assert (g.held, g.failed_phase, g.reason, g.steps) == (r.held, r.failed_phase, r.reason, r.steps)
+                        assert g.displacement == pytest.approx(r.displacement, rel=1e-3, abs=1e-5, nan_ok=True)
+                        assert g.rotation == pytest.approx(r.rotation, rel=1e-3, abs=1e-4, nan_ok=True)
+                        assert [p["phase"] for p in g.phases] == [p["phase"] for p in r.phases]
+                np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)  # nothing moved
+            n += len(cases)
+            assert any(held) and not all(held), (kind, held)
+    assert n >= 12
+
+
+def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
+    opts = {"kp": 1e6, "kv": 0.0, "armature": 0.0, "damping": 0.0, "integrator": "euler"}
+    with create_simulator("mujoco", hand, opts) as sim:
+        sim.load_object(box)
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+        cfg = HoldConfig(timestep=0.05)
+        got, = sim.hold_many([out], [np.full(3, 1e4)], cfg)
+        ref = sim.hold(out, np.full(3, 1e4), cfg)
+        assert not got.held and "unstable" in got.reason
+        assert (got.failed_phase, got.reason, got.steps) == (ref.failed_phase, ref.reason, ref.steps)
