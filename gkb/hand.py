@@ -120,6 +120,7 @@ class HandModel:
         self.max_graspable_extents = tuple(max_graspable_extents)
         self.description = description
         self._joint_index = {n: i for i, n in enumerate(self.joint_names)}
+        self._joints = {j.name: j for j in joints}
         self._by_child = {j.child: j for j in joints}
         # topological order of joints from the base
         order: list[Joint] = []
@@ -144,7 +145,7 @@ class HandModel:
         return self._joint_index[name]
 
     def joint(self, name: str) -> Joint:
-        return next(j for j in self.joints if j.name == name)
+        return self._joints[name]
 
     def lower(self) -> np.ndarray:
         return np.array([self.joint(n).lower for n in self.joint_names])

@@ -78,13 +78,16 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
     limits = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
     poses = hand.fk(q)
     X_HW = np.linalg.inv(outcome.X_WH)
+    links = [c.link for c in outcome.contacts]
+    pts_H = (np.array([c.point for c in outcome.contacts]).reshape(-1, 3) @ X_HW[:3, :3].T) + X_HW[:3, 3]
     for k, f in enumerate(hand.fingers):
         for jname, moved in ((f.proximal_joint, f.proximal_links + f.distal_links), (f.distal_joint, f.distal_links)):
             j, i = hand.joint(jname), hand.joint_index(jname)
-            p, a = hand.joint_axis_H(q, jname, poses)
-            pts_H = [X_HW[:3, :3] @ c.point + X_HW[:3, 3] for c in outcome.contacts if c.link in moved]
-            if pts_H:
-                lever = float(np.mean([np.linalg.norm(np.cross(pt - p, a)) for pt in pts_H]))
+            mine = np.fromiter((l in moved for l in links), bool, len(links))
+            if mine.any():
+                p, a = hand.joint_axis_H(q, jname, poses)
+                v = pts_H[mine] - p  # distance to the axis: |v - (v.a) a|
+                lever = float(np.mean(np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - (v @ a) ** 2, 0.0))))
             else:
                 lever = 0.5 * max(hand.origin_reach(l) for l in moved)
             limits[i] = min(j.effort, max(float(forces[k]), 0.0) * max(lever, 0.01))
