@@ -16,12 +16,13 @@ non-finite poses or throws the object far is reported as unstable, never as held
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gkb.grasp import GraspOutcome, HoldResult
-from gkb.transforms import rotation_angle
+from gkb.transforms import quat_wxyz
 
 G = 9.81
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -95,6 +96,75 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
     return target, limits
 
 
+class HoldJudge:
+    """The hold test's verdict over sampled object poses, phase by phase.
+
+    Shared by :func:`hold_test` and by backends that run the protocol their own way (batched
+    rollouts), so every implementation judges alike. A pose is the object's centre of mass
+    in W and its orientation as a unit quaternion (w, x, y, z), or None when the simulation
+    gave non-finite values. Usage: ``judge = HoldJudge(cfg, p0, q0, settle_steps)``; for
+    every phase ``judge.begin(name)``, then ``judge.sample(steps_done, pose)`` after each
+    block of steps (it returns a final :class:`HoldResult` when the test is over, True when
+    the phase may stop early, False to go on), then ``judge.end_phase()`` (a final result,
+    or None to go on); at the end ``judge.held()``.
+    """
+
+    def __init__(self, cfg: HoldConfig, p0, q0, steps: int):
+        self.cfg = cfg
+        self.p0 = tuple(float(v) for v in p0)
+        self.q0 = tuple(float(v) for v in q0)
+        self.max_d = cfg.max_displacement
+        self.max_r = float(np.deg2rad(cfg.max_rotation_deg))
+        self.steps = steps
+        self.phases: list[dict] = []
+        self.worst_d = self.worst_r = 0.0
+        self.name, self.d, self.r, self.done = "", 0.0, 0.0, 0
+
+    @staticmethod
+    def unstable_at_settle(steps: int) -> HoldResult:
+        return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
+                          steps=steps)
+
+    def begin(self, name: str) -> None:
+        self.name, self.d, self.r, self.done = name, 0.0, 0.0, 0
+
+    def sample(self, done: int, pose) -> HoldResult | bool:
+        self.done = done
+        if pose is None:
+            return HoldResult(False, float("inf"), float("inf"), self.name, "simulation unstable (non-finite pose)",
+                              self.phases, self.steps + done)
+        (px, py, pz), (w, a, b, c) = pose
+        x0, y0, z0 = self.p0
+        w0, a0, b0, c0 = self.q0
+        dist = math.sqrt((px - x0) ** 2 + (py - y0) ** 2 + (pz - z0) ** 2)
+        rot = 2.0 * math.acos(min(1.0, abs(w0 * w + a0 * a + b0 * b + c0 * c)))
+        self.d, self.r = max(self.d, dist), max(self.r, rot)
+        if dist > self.cfg.unstable_distance:
+            self.phases.append({"phase": self.name, "displacement": self.d, "rotation": self.r})
+            return HoldResult(False, self.d, self.r, self.name, "object thrown or simulation unstable", self.phases,
+                              self.steps + done)
+        return dist > self.max_d or rot > self.max_r
+
+    def end_phase(self) -> HoldResult | None:
+        self.steps += self.done
+        self.phases.append({"phase": self.name, "displacement": self.d, "rotation": self.r})
+        self.worst_d, self.worst_r = max(self.worst_d, self.d), max(self.worst_r, self.r)
+        if self.d > self.max_d or self.r > self.max_r:
+            what = "moved" if self.d > self.max_d else "turned"
+            return HoldResult(False, self.worst_d, self.worst_r, self.name, f"object {what} too far", self.phases,
+                              self.steps)
+        return None
+
+    def held(self) -> HoldResult:
+        return HoldResult(True, self.worst_d, self.worst_r, "", "", self.phases, self.steps)
+
+
+def _com_pose(X: np.ndarray, com_O: np.ndarray):
+    if not np.all(np.isfinite(X)):
+        return None
+    return tuple(X[:3, :3] @ com_O + X[:3, 3]), tuple(quat_wxyz(X[:3, :3]))
+
+
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
     """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
     cfg = config or HoldConfig()
@@ -106,44 +176,28 @@ def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = No
     target, limits = drive_targets(sim, outcome, forces, cfg.squeeze)
     sim.set_hand(outcome.X_WH, outcome.joints)
     sim.dynamics_begin(target, limits, cfg.timestep)
-    steps = 0
-    phases: list[dict] = []
-    worst_d = worst_r = 0.0
     try:
         sim.dynamics_step(cfg.settle_steps, np.zeros(3), gravity=False)
-        steps += cfg.settle_steps
-        X0 = sim.object_pose()
-        if not np.all(np.isfinite(X0)):
-            return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
-                              steps=steps)
-        p0 = X0[:3, :3] @ com_O + X0[:3, 3]
+        P0 = _com_pose(sim.object_pose(), com_O)
+        if P0 is None:
+            return HoldJudge.unstable_at_settle(cfg.settle_steps)
+        judge = HoldJudge(cfg, *P0, cfg.settle_steps)
         for name, n, direction in cfg.phases():
             force = direction * cfg.disturbance * weight_N
-            d_max = r_max = 0.0
+            judge.begin(name)
             done = 0
             while done < n:
                 k = min(cfg.sample_every, n - done)
                 sim.dynamics_step(k, force, gravity=True)
                 done += k
-                X = sim.object_pose()
-                if not np.all(np.isfinite(X)):
-                    return HoldResult(False, float("inf"), float("inf"), name, "simulation unstable (non-finite pose)",
-                                      phases, steps + done)
-                d = float(np.linalg.norm(X[:3, :3] @ com_O + X[:3, 3] - p0))
-                r = rotation_angle(X0[:3, :3].T @ X[:3, :3])
-                d_max, r_max = max(d_max, d), max(r_max, r)
-                if d > cfg.unstable_distance:
-                    phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-                    return HoldResult(False, d_max, r_max, name, "object thrown or simulation unstable", phases,
-                                      steps + done)
-                if d > cfg.max_displacement or np.rad2deg(r) > cfg.max_rotation_deg:
+                verdict = judge.sample(done, _com_pose(sim.object_pose(), com_O))
+                if isinstance(verdict, HoldResult):
+                    return verdict
+                if verdict:
                     break
-            steps += done
-            phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-            worst_d, worst_r = max(worst_d, d_max), max(worst_r, r_max)
-            if d_max > cfg.max_displacement or np.rad2deg(r_max) > cfg.max_rotation_deg:
-                what = "moved" if d_max > cfg.max_displacement else "turned"
-                return HoldResult(False, worst_d, worst_r, name, f"object {what} too far", phases, steps)
-        return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
+            failed = judge.end_phase()
+            if failed is not None:
+                return failed
+        return judge.held()
     finally:
         sim.dynamics_end()

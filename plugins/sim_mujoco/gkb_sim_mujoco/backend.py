@@ -45,7 +45,7 @@ import numpy as np
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
-from gkb.hold import G, HoldConfig, drive_targets, hold_test
+from gkb.hold import G, HoldConfig, HoldJudge, drive_targets, hold_test
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator
 
@@ -805,7 +805,6 @@ class MujocoSimulator(Simulator):
         qp, xfrc, gravity = self._obj_qpos, d.xfrc_applied[self._obj_body], m.opt.gravity
         warn = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         bad0 = self._badqacc0
-        max_d, max_r = cfg.max_displacement, np.deg2rad(cfg.max_rotation_deg)
 
         def pose():
             """(com in W, unit quaternion) of the object, or None when the step went unstable."""
@@ -820,8 +819,6 @@ class MujocoSimulator(Simulator):
                      z + cz + w * tz + (a * ty - b * tx)), (w, a, b, c))
 
         steps = 0
-        phases: list[dict] = []
-        worst_d = worst_r = 0.0
         try:
             gravity[:] = 0.0
             xfrc[:] = 0.0
@@ -831,39 +828,26 @@ class MujocoSimulator(Simulator):
             steps += cfg.settle_steps
             P0 = pose()
             if P0 is None:
-                return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
-                                  steps=steps)
-            (p0x, p0y, p0z), (w0, a0, b0, c0) = P0
+                return HoldJudge.unstable_at_settle(steps)
+            judge = HoldJudge(cfg, *P0, steps)
             gravity[2] = -G
             for name, n, direction in cfg.phases():
                 xfrc[:3] = direction * cfg.disturbance * weight_N
-                d_max = r_max = 0.0
+                judge.begin(name)
                 done = 0
                 while done < n:
                     k = min(cfg.sample_every, n - done)
                     mujoco.mj_step(m, d, k)
                     done += k
-                    P = pose()
-                    if P is None:
-                        return HoldResult(False, float("inf"), float("inf"), name,
-                                          "simulation unstable (non-finite pose)", phases, steps + done)
-                    (px, py, pz), (w, a, b, c) = P
-                    dist = math.sqrt((px - p0x) ** 2 + (py - p0y) ** 2 + (pz - p0z) ** 2)
-                    rot = 2.0 * math.acos(min(1.0, abs(w0 * w + a0 * a + b0 * b + c0 * c)))
-                    d_max, r_max = max(d_max, dist), max(r_max, rot)
-                    if dist > cfg.unstable_distance:
-                        phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-                        return HoldResult(False, d_max, r_max, name, "object thrown or simulation unstable", phases,
-                                          steps + done)
-                    if dist > max_d or rot > max_r:
+                    verdict = judge.sample(done, pose())
+                    if isinstance(verdict, HoldResult):
+                        return verdict
+                    if verdict:
                         break
-                steps += done
-                phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-                worst_d, worst_r = max(worst_d, d_max), max(worst_r, r_max)
-                if d_max > max_d or r_max > max_r:
-                    what = "moved" if d_max > max_d else "turned"
-                    return HoldResult(False, worst_d, worst_r, name, f"object {what} too far", phases, steps)
-            return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
+                failed = judge.end_phase()
+                if failed is not None:
+                    return failed
+            return judge.held()
         finally:
             self.dynamics_end()
 
@@ -1054,7 +1038,6 @@ class MujocoSimulator(Simulator):
         step); None when the rollout stopped early on a MuJoCo warning (its time stalls);
         ``_PENDING`` when ``partial`` and the states end before a verdict."""
         cx, cy, cz = (float(v) for v in self.obj.com)
-        max_d, max_r = cfg.max_displacement, np.deg2rad(cfg.max_rotation_deg)
 
         def pose(x):
             x, y, z, w, a, b, c = x[o_qpos:o_qpos + 7].tolist()
@@ -1074,44 +1057,29 @@ class MujocoSimulator(Simulator):
             return None
         P0 = pose(x_settled)
         if P0 is None:
-            return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
-                              steps=steps)
-        (p0x, p0y, p0z), (w0, a0, b0, c0) = P0
-        phases: list[dict] = []
-        worst_d = worst_r = 0.0
+            return HoldJudge.unstable_at_settle(steps)
+        judge = HoldJudge(cfg, *P0, steps)
         k0 = 0  # load steps before the phase
         for name, n, _direction in cfg.phases():
-            d_max = r_max = 0.0
+            judge.begin(name)
             done = 0
             if partial and k0 + n > len(load):
                 return _PENDING
             while done < n:
                 done += min(cfg.sample_every, n - done)
                 x = load[k0 + done - 1]
-                if stalled(x, steps + done):
+                if stalled(x, judge.steps + done):
                     return None
-                P = pose(x)
-                if P is None:
-                    return HoldResult(False, float("inf"), float("inf"), name,
-                                      "simulation unstable (non-finite pose)", phases, steps + done)
-                (px, py, pz), (w, a, b, c) = P
-                dist = math.sqrt((px - p0x) ** 2 + (py - p0y) ** 2 + (pz - p0z) ** 2)
-                rot = 2.0 * math.acos(min(1.0, abs(w0 * w + a0 * a + b0 * b + c0 * c)))
-                d_max, r_max = max(d_max, dist), max(r_max, rot)
-                if dist > cfg.unstable_distance:
-                    phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-                    return HoldResult(False, d_max, r_max, name, "object thrown or simulation unstable", phases,
-                                      steps + done)
-                if dist > max_d or rot > max_r:
+                verdict = judge.sample(done, pose(x))
+                if isinstance(verdict, HoldResult):
+                    return verdict
+                if verdict:
                     break
-            steps += done
             k0 += n
-            phases.append({"phase": name, "displacement": d_max, "rotation": r_max})
-            worst_d, worst_r = max(worst_d, d_max), max(worst_r, r_max)
-            if d_max > max_d or r_max > max_r:
-                what = "moved" if d_max > max_d else "turned"
-                return HoldResult(False, worst_d, worst_r, name, f"object {what} too far", phases, steps)
-        return HoldResult(True, worst_d, worst_r, "", "", phases, steps)
+            failed = judge.end_phase()
+            if failed is not None:
+                return failed
+        return judge.held()
 
     # -- introspection (tests, debugging) --------------------------------------------------
     def link_poses(self) -> dict[str, np.ndarray]:
