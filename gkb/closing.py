@@ -135,14 +135,19 @@ def finish_grasp(sim: Simulator, X_WH, spread, q, forces, settings: CloseSetting
         c.force = float(forces[k] / counts[k]) if k is not None else 0.0
     out = GraspOutcome(np.array(X_WH, dtype=float), float(spread), q.copy(), contacts, iterations=iterations,
                        stopped_links=list(stopped))
-    obj = sim.obj
-    if contacts and obj is not None:
-        pts = np.array([c.point for c in contacts])
-        nrm = np.array([c.normal for c in contacts])
-        mu = np.array([c.mu for c in contacts])
-        com_W = sim.X_WO[:3, :3] @ np.asarray(obj.com) + sim.X_WO[:3, 3]
-        out.epsilon = float(ferrari_canny(pts, nrm, mu, com_W, obj.max_radius))
+    if contacts and sim.obj is not None:
+        out.epsilon = float(ferrari_canny(*_wrench_inputs(sim, contacts)))
     return out
+
+
+def _wrench_inputs(sim: Simulator, contacts) -> tuple:
+    """(points, normals, mu, centre of mass, max radius) of contacts in W, for gkb.quality."""
+    obj = sim.obj
+    pts = np.array([c.point for c in contacts])
+    nrm = np.array([c.normal for c in contacts])
+    mu = np.array([c.mu for c in contacts])
+    com_W = sim.X_WO[:3, :3] @ np.asarray(obj.com) + sim.X_WO[:3, 3]
+    return pts, nrm, mu, com_W, obj.max_radius
 
 
 def grasp_volume(sim: Simulator, outcome: GraspOutcome) -> float:
@@ -151,8 +156,4 @@ def grasp_volume(sim: Simulator, outcome: GraspOutcome) -> float:
 
     if not outcome.contacts or outcome.epsilon <= 0.0 or sim.obj is None:
         return 0.0
-    pts = np.array([c.point for c in outcome.contacts])
-    nrm = np.array([c.normal for c in outcome.contacts])
-    mu = np.array([c.mu for c in outcome.contacts])
-    com_W = sim.X_WO[:3, :3] @ np.asarray(sim.obj.com) + sim.X_WO[:3, 3]
-    return float(gws_volume(pts, nrm, mu, com_W, sim.obj.max_radius))
+    return float(gws_volume(*_wrench_inputs(sim, outcome.contacts)))

@@ -145,6 +145,22 @@ class HoldJudge:
                               self.steps + done)
         return dist > self.max_d or rot > self.max_r
 
+    def run_phase(self, name: str, n: int, advance, pose) -> HoldResult | None:
+        """Judge one phase of ``n`` steps: ``advance(k)`` steps the simulation k steps and
+        ``pose()`` samples the object; a final result, or None when the test goes on."""
+        self.begin(name)
+        done = 0
+        while done < n:
+            k = min(self.cfg.sample_every, n - done)
+            advance(k)
+            done += k
+            verdict = self.sample(done, pose())
+            if isinstance(verdict, HoldResult):
+                return verdict
+            if verdict:
+                break
+        return self.end_phase()
+
     def end_phase(self) -> HoldResult | None:
         self.steps += self.done
         self.phases.append({"phase": self.name, "displacement": self.d, "rotation": self.r})
@@ -184,18 +200,8 @@ def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = No
         judge = HoldJudge(cfg, *P0, cfg.settle_steps)
         for name, n, direction in cfg.phases():
             force = direction * cfg.disturbance * weight_N
-            judge.begin(name)
-            done = 0
-            while done < n:
-                k = min(cfg.sample_every, n - done)
-                sim.dynamics_step(k, force, gravity=True)
-                done += k
-                verdict = judge.sample(done, _com_pose(sim.object_pose(), com_O))
-                if isinstance(verdict, HoldResult):
-                    return verdict
-                if verdict:
-                    break
-            failed = judge.end_phase()
+            failed = judge.run_phase(name, n, lambda k: sim.dynamics_step(k, force, gravity=True),
+                                     lambda: _com_pose(sim.object_pose(), com_O))
             if failed is not None:
                 return failed
         return judge.held()

@@ -286,6 +286,20 @@ class _Plan:
         self.pairs = [(r, row_link[i], t) for i, r in enumerate(rows) for t in targets]
 
 
+def _com_pose(qpos7, cx: float, cy: float, cz: float):
+    """(centre of mass in W, unit quaternion wxyz) of a free body from its qpos (position,
+    quaternion) and its com (cx, cy, cz) in the body frame; None when not finite."""
+    x, y, z, w, a, b, c = qpos7
+    if not math.isfinite(x + y + z + w + a + b + c):
+        return None
+    n = math.sqrt(w * w + a * a + b * b + c * c)
+    w, a, b, c = w / n, a / n, b / n, c / n
+    # com rotated by the quaternion (w, a, b, c): v + 2 w (u x v) + 2 u x (u x v)
+    tx, ty, tz = 2.0 * (b * cz - c * cy), 2.0 * (c * cx - a * cz), 2.0 * (a * cy - b * cx)
+    return ((x + cx + w * tx + (b * tz - c * ty), y + cy + w * ty + (c * tx - a * tz),
+             z + cz + w * tz + (a * ty - b * tx)), (w, a, b, c))
+
+
 class MujocoSimulator(Simulator):
     """gkb's :class:`~gkb.sim.Simulator` on MuJoCo (headless; see the module docstring)."""
 
@@ -808,15 +822,7 @@ class MujocoSimulator(Simulator):
 
         def pose():
             """(com in W, unit quaternion) of the object, or None when the step went unstable."""
-            x, y, z, w, a, b, c = qp.tolist()
-            if not math.isfinite(x + y + z + w + a + b + c) or warn.number > bad0:
-                return None
-            n = math.sqrt(w * w + a * a + b * b + c * c)
-            w, a, b, c = w / n, a / n, b / n, c / n
-            # com rotated by the quaternion (w, a, b, c): v + 2 w (u x v) + 2 u x (u x v)
-            tx, ty, tz = 2.0 * (b * cz - c * cy), 2.0 * (c * cx - a * cz), 2.0 * (a * cy - b * cx)
-            return ((x + cx + w * tx + (b * tz - c * ty), y + cy + w * ty + (c * tx - a * tz),
-                     z + cz + w * tz + (a * ty - b * tx)), (w, a, b, c))
+            return None if warn.number > bad0 else _com_pose(qp.tolist(), cx, cy, cz)
 
         steps = 0
         try:
@@ -833,18 +839,7 @@ class MujocoSimulator(Simulator):
             gravity[2] = -G
             for name, n, direction in cfg.phases():
                 xfrc[:3] = direction * cfg.disturbance * weight_N
-                judge.begin(name)
-                done = 0
-                while done < n:
-                    k = min(cfg.sample_every, n - done)
-                    mujoco.mj_step(m, d, k)
-                    done += k
-                    verdict = judge.sample(done, pose())
-                    if isinstance(verdict, HoldResult):
-                        return verdict
-                    if verdict:
-                        break
-                failed = judge.end_phase()
+                failed = judge.run_phase(name, n, lambda k: mujoco.mj_step(m, d, k), pose)
                 if failed is not None:
                     return failed
             return judge.held()
@@ -1040,14 +1035,7 @@ class MujocoSimulator(Simulator):
         cx, cy, cz = (float(v) for v in self.obj.com)
 
         def pose(x):
-            x, y, z, w, a, b, c = x[o_qpos:o_qpos + 7].tolist()
-            if not math.isfinite(x + y + z + w + a + b + c):
-                return None
-            n = math.sqrt(w * w + a * a + b * b + c * c)
-            w, a, b, c = w / n, a / n, b / n, c / n
-            tx, ty, tz = 2.0 * (b * cz - c * cy), 2.0 * (c * cx - a * cz), 2.0 * (a * cy - b * cx)
-            return ((x + cx + w * tx + (b * tz - c * ty), y + cy + w * ty + (c * tx - a * tz),
-                     z + cz + w * tz + (a * ty - b * tx)), (w, a, b, c))
+            return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
 
         def stalled(x, steps_done):
             return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
