@@ -8,7 +8,12 @@ features and holds the class's pregrasp set:
 - size: the OBB volume over the hand's largest graspable volume, a normal (mean, std);
 - weight: kg, a normal (mean, std); unknown weights (NaN) are left out of it;
 - material: a name of :data:`gkb.materials.MATERIALS`;
-- pregrasps: the condensed representative grasps (:mod:`gkb.cluster`), in the object frame.
+- pregrasps: the condensed representative grasps (:mod:`gkb.cluster`), in the type's box
+  frame B (``Grasp.X_OH`` holds ``X_BH``): the training object's OBB frame, its origin at
+  the box's centre and its x, y, z axes along the length, width and height
+  (:class:`gkb.objects.OBB`). A rough shape is all a type knows of its objects, so its
+  grasps are kept relative to it and carried to a new object through the new object's box
+  (:func:`gkb.novel.transfer_grasp`).
 
 Means and deviations (paper IV.A, VI, VII.A)
 --------------------------------------------
@@ -296,11 +301,13 @@ class ObjectType:
         shape_cov: (3, 3) covariance of the shape, m^2.
         size_mean, size_std: the size's normal.
         weight_mean, weight_std: the weight's normal, kg.
-        pregrasps: the representative grasps, best first or in condensing order.
+        pregrasps: the representative grasps in the box frame B, best first or in condensing order.
         n_objects: how many objects the type has absorbed (its training object included).
         n_good_grasps: how many good grasps the search found before condensing (Table III).
         samples: (n, 5) rows the deviations are computed from (seed draws, absorbed objects).
         objects: (n_objects, 5) features of the absorbed objects (the means are theirs).
+        stats: JSON-safe notes on how the type was made (training time, time to its first
+            good grasp, grasps executed, backend; the objects it absorbed).
     """
 
     id: int | None = None
@@ -317,6 +324,7 @@ class ObjectType:
     n_good_grasps: int = 0
     samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     objects: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    stats: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.size_mean, self.size_std = float(self.size_mean), float(self.size_std)
@@ -416,6 +424,7 @@ class ObjectType:
             "samples": [[num(v) for v in row] for row in self.samples],
             "objects": [[num(v) for v in row] for row in self.objects],
             "pregrasps": [grasp_to_dict(g) for g in self.pregrasps],
+            "stats": dict(self.stats),
         }
 
     @classmethod
@@ -474,11 +483,23 @@ class ObjectType:
             n_good_grasps=n_good,
             samples=_as_rows(d.get("samples", []), "samples"),
             objects=_as_rows(d.get("objects", []), "objects"),
+            stats=_stats(d.get("stats", {})),
         )
 
 
 # ----------------------------------------------------------------------------------------
 # Classification (paper V.A)
+
+
+def _stats(value) -> dict:
+    import json
+
+    if not isinstance(value, Mapping):
+        raise ValueError(f"an object type's stats must be an object, not {type(value).__name__}")
+    try:
+        return json.loads(json.dumps(dict(value), allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"an object type's stats must be JSON numbers and strings: {exc}") from None
 
 
 def _spd_solve(C: np.ndarray, v: np.ndarray) -> float:

@@ -15,10 +15,10 @@ database that is not a gkb store, a store written by a newer gkb, or a damaged f
 :class:`StoreError` naming the file and the problem, and the file is left as it was (gkb
 never creates its tables in someone else's database).
 
-Schema, version 1 (``PRAGMA user_version`` = 1, and ``meta``)::
+Schema, version 2 (``PRAGMA user_version`` = 2, and ``meta``)::
 
     meta(key TEXT PRIMARY KEY, value TEXT)
-        application = 'gkb', schema_version = '1', created (UTC ISO 8601), gkb_version,
+        application = 'gkb', schema_version = '2', created (UTC ISO 8601), gkb_version,
         force_edges (JSON, the force table's bin edges in kg, null for +inf),
         force_default (N)
     runs(id INTEGER PRIMARY KEY AUTOINCREMENT, started, finished, task, backend, hand,
@@ -26,9 +26,11 @@ Schema, version 1 (``PRAGMA user_version`` = 1, and ``meta``)::
     types(id INTEGER PRIMARY KEY AUTOINCREMENT, name, material,
           length_mean, width_mean, height_mean REAL, shape_cov JSON (9 numbers, row-major),
           size_mean, size_std REAL, weight_mean, weight_std REAL (NULL: unknown),
-          n_objects, n_good_grasps INTEGER, run_id -> runs(id), created, updated)
+          n_objects, n_good_grasps INTEGER, run_id -> runs(id), created, updated,
+          stats JSON (how the type was made: training times, grasps executed, backend))
     pregrasps(type_id -> types(id) ON DELETE CASCADE, rank INTEGER, X_OH JSON (16 numbers,
-              row-major), spread REAL, joints JSON or NULL, forces JSON, epsilon, volume REAL,
+              row-major: the hand pose in the type's box frame B, see gkb.gkbtypes),
+              spread REAL, joints JSON or NULL, forces JSON, epsilon, volume REAL,
               PRIMARY KEY(type_id, rank))
     type_samples(type_id -> types(id) ON DELETE CASCADE, kind 'sample' | 'object', idx,
                  length, width, height, size REAL, weight REAL (NULL: unknown),
@@ -36,7 +38,9 @@ Schema, version 1 (``PRAGMA user_version`` = 1, and ``meta``)::
     force_table(material, bin INTEGER, lower REAL, upper REAL (NULL: +inf), force REAL (the
                 cell's median), n INTEGER, forces JSON, PRIMARY KEY(material, bin))
 
-Ids are never reused (AUTOINCREMENT). ``export_json`` writes the whole store as one JSON
+Version 1 kept pregrasps in the training object's mesh frame and had no ``stats``; such a
+store is refused with a message to train it again (the grasps cannot be moved to the box
+frame without the training meshes). Ids are never reused (AUTOINCREMENT). ``export_json`` writes the whole store as one JSON
 document (``format: gkb-store``) and ``import_json`` reads one back.
 """
 
@@ -64,7 +68,7 @@ from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 __all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError"]
 
 #: The schema version this gkb writes and reads (``PRAGMA user_version``).
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: The ``format`` of an exported store.
 EXPORT_FORMAT = "gkb-store"
@@ -107,7 +111,8 @@ CREATE TABLE types (
     n_good_grasps INTEGER NOT NULL DEFAULT 0,
     run_id INTEGER REFERENCES runs(id) ON DELETE SET NULL,
     created TEXT NOT NULL,
-    updated TEXT NOT NULL
+    updated TEXT NOT NULL,
+    stats TEXT NOT NULL DEFAULT '{}'
 );
 CREATE TABLE pregrasps (
     type_id INTEGER NOT NULL REFERENCES types(id) ON DELETE CASCADE,
@@ -279,6 +284,11 @@ class GraspStore:
             raise self._error(
                 f"has schema version {max(user_version, meta_version)}, newer than this gkb's "
                 f"{SCHEMA_VERSION}: upgrade gkb to use it"
+            )
+        if 1 <= user_version == meta_version < SCHEMA_VERSION:
+            raise self._error(
+                f"has schema version {user_version}, older than this gkb's {SCHEMA_VERSION} (its pregrasps are in "
+                "the training objects' frames): train a new store, e.g. gkb task=train store.path=NEW.sqlite"
             )
         if user_version != meta_version or user_version < 1:
             raise self._error(
@@ -495,14 +505,15 @@ class GraspStore:
             _real(t.weight_std),
             int(t.n_objects),
             int(t.n_good_grasps),
+            _json(t.stats),
         )
 
     def _insert_type(self, con, t: ObjectType, run_id, tid=None, created=None) -> int:
         now = _now()
         cur = con.execute(
             "INSERT INTO types (id, name, material, length_mean, width_mean, height_mean, shape_cov, "
-            "size_mean, size_std, weight_mean, weight_std, n_objects, n_good_grasps, run_id, created, updated) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "size_mean, size_std, weight_mean, weight_std, n_objects, n_good_grasps, stats, run_id, created, updated) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (tid, *self._type_values(t), run_id, created or now, now),
         )
         new_id = int(cur.lastrowid)
@@ -526,24 +537,48 @@ class GraspStore:
         transaction. ``run_id`` None keeps the type's run."""
         if t.id is None:
             raise self._error(f"object type '{t.name}' has no id: add it first")
+        self.save_type(t, run_id=run_id)
+
+    def save_type(self, t: ObjectType, *, force_sample: tuple | None = None, run_id: int | None = None,
+                  unless_named: bool = False) -> int | None:
+        """Store what one object taught the base, in one transaction; return the type's id.
+
+        ``t`` is added as a new type when ``t.id`` is None and overwrites type ``t.id``
+        otherwise. ``force_sample`` ``(weight kg, material, force N)`` is added to the force
+        look-up table in the same transaction. With ``unless_named`` nothing is written and
+        None returned when a type of ``t.name`` exists already (a sweep's jobs racing to
+        train one object). ``t`` is not modified.
+        """
         v = self._valid(t)
 
         def go():
             with self._write() as con:
-                row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
-                if row is None:
-                    raise self._error(f"has no object type {v.id}")
-                con.execute(
-                    "UPDATE types SET name = ?, material = ?, length_mean = ?, width_mean = ?, height_mean = ?, "
-                    "shape_cov = ?, size_mean = ?, size_std = ?, weight_mean = ?, weight_std = ?, n_objects = ?, "
-                    "n_good_grasps = ?, run_id = ?, updated = ? WHERE id = ?",
-                    (*self._type_values(v), row[0] if run_id is None else run_id, _now(), int(v.id)),
-                )
-                con.execute("DELETE FROM pregrasps WHERE type_id = ?", (int(v.id),))
-                con.execute("DELETE FROM type_samples WHERE type_id = ?", (int(v.id),))
-                self._insert_rows(con, int(v.id), v)
+                if unless_named and con.execute("SELECT 1 FROM types WHERE name = ?", (v.name,)).fetchone():
+                    return None
+                if v.id is None:
+                    tid = self._insert_type(con, v, run_id)
+                else:
+                    row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
+                    if row is None:
+                        raise self._error(f"has no object type {v.id}")
+                    tid = int(v.id)
+                    con.execute(
+                        "UPDATE types SET name = ?, material = ?, length_mean = ?, width_mean = ?, height_mean = ?, "
+                        "shape_cov = ?, size_mean = ?, size_std = ?, weight_mean = ?, weight_std = ?, n_objects = ?, "
+                        "n_good_grasps = ?, stats = ?, run_id = ?, updated = ? WHERE id = ?",
+                        (*self._type_values(v), row[0] if run_id is None else run_id, _now(), tid),
+                    )
+                    con.execute("DELETE FROM pregrasps WHERE type_id = ?", (tid,))
+                    con.execute("DELETE FROM type_samples WHERE type_id = ?", (tid,))
+                    self._insert_rows(con, tid, v)
+                if force_sample is not None:
+                    weight, material, force = force_sample
+                    ft = self._load_force_table(con)
+                    ft.add(float(weight), str(material), float(force))
+                    self._write_force_table(con, ft)
+                return tid
 
-        self._sql(go)
+        return self._sql(go)
 
     def delete_type(self, type_id: int) -> None:
         """Remove a type with its pregrasps and samples."""
@@ -558,7 +593,7 @@ class GraspStore:
     def _load_types(self, con, where: str = "", args: tuple = ()) -> list[ObjectType]:
         rows = con.execute(
             "SELECT id, name, material, length_mean, width_mean, height_mean, shape_cov, size_mean, size_std, "
-            f"weight_mean, weight_std, n_objects, n_good_grasps FROM types {where} ORDER BY id",
+            f"weight_mean, weight_std, n_objects, n_good_grasps, stats FROM types {where} ORDER BY id",
             args,
         ).fetchall()
         out = []
@@ -602,6 +637,7 @@ class GraspStore:
                     pregrasps=grasps,
                     n_objects=int(r[11]),
                     n_good_grasps=int(r[12]),
+                    stats=json.loads(r[13]),
                     samples=np.array(samples["sample"], dtype=np.float64).reshape(-1, 5),
                     objects=np.array(samples["object"], dtype=np.float64).reshape(-1, 5),
                 )
@@ -740,6 +776,9 @@ class GraspStore:
             raise bad(f"schema_version must be an integer >= 1, not {version!r}")
         if version > SCHEMA_VERSION:
             raise bad(f"has schema version {version}, newer than this gkb's {SCHEMA_VERSION}")
+        if version < SCHEMA_VERSION:
+            raise bad(f"has schema version {version}, older than this gkb's {SCHEMA_VERSION} (its pregrasps are in the "
+                      "training objects' frames): export it again from a store trained by this gkb")
         types_doc = doc.get("types")
         if not isinstance(types_doc, list):
             raise bad("'types' must be a list")

@@ -472,6 +472,16 @@ class TrainResult:
         }
 
 
+def to_box_frame(g, obj):
+    """The grasp ``g`` (hand pose in ``obj``'s mesh frame) with its pose in the object's box
+    frame B, as object types keep their pregrasps (:mod:`gkb.gkbtypes`)."""
+    from dataclasses import replace
+
+    from gkb.transforms import inv
+
+    return replace(g, X_OH=inv(np.asarray(obj.obb.X_OB)) @ np.asarray(g.X_OH))
+
+
 def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfig | None = None, rng=None, *,
                  ranges: Mapping | None = None, progress: Progress | None = None) -> TrainResult:
     """Train one object: search, condense, seed its type (no store involved).
@@ -511,10 +521,13 @@ def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfi
         target=(int(cluster.target[0]), int(cluster.target[1])), seed=int(cluster.seed), method=cluster.method,
         weights=_plain(cluster.weights),
     )
-    pregrasps = [r.grasps[int(i)] for i in indices]
+    pregrasps = [to_box_frame(r.grasps[int(i)], obj) for i in indices]
     t = ObjectType.from_training_object(obj, pregrasps=pregrasps, ranges=_plain(ranges), rng=rng, name=obj.name,
                                         n_good_grasps=len(r.grasps))
     t2 = time.perf_counter()
+    t.stats = {"backend": getattr(sim, "name", ""), "train_s": t2 - t0, "search_s": r.time_s,
+               "first_good_s": r.time_to_first_good_s, "evaluations_to_first_good": r.evaluations_to_first_good,
+               "executed": r.executed, "hold_tests": r.hold_tests, "absorbed": []}
     least = [float(g.forces[0]) for g in r.grasps]
     return TrainResult(type=t, condense_s=t2 - t1, train_s=t2 - t0, force=float(np.median(least)), condense=report,
                        least_forces=least, **common)

@@ -196,7 +196,7 @@ def test_export_import_round_trip(tmp_path):
         ("not json {", "not JSON"),
         ('{"format": "something else"}', "not a gkb store export"),
         ('{"format": "gkb-store", "schema_version": 99, "types": []}', "newer"),
-        ('{"format": "gkb-store", "schema_version": 1, "types": {}}', "'types' must be a list"),
+        ('{"format": "gkb-store", "schema_version": 2, "types": {}}', "'types' must be a list"),
         ("BAD_GRASP", "type 1"),
         ("BAD_RUN", "run_id"),
     ],

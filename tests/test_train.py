@@ -24,7 +24,7 @@ from gkb.hold import HoldConfig
 from gkb.plugins import available_backends
 from gkb.resources import conf_dir
 from gkb.search import SearchConfig, least_holding_force, search
-from gkb.store import GraspStore
+from gkb.store import SCHEMA_VERSION, GraspStore
 from gkb.train import ClusterConfig, TrainConfig, load_training_set, train_object, train_set, training_specs
 
 pytestmark = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
@@ -203,10 +203,10 @@ def test_train_object_gives_a_type(mujoco, cube):
     assert res.executed > 0 and res.throughput > 0 and 0 < res.first_good_s < res.search_s <= res.train_s
     assert t.material == "wood" and math.isclose(t.weight_mean, 0.3) and np.allclose(t.shape_mean, 0.07, atol=1e-6)
     assert t.samples.shape == (10, 5) and np.all(t.stds() > 0)
-    # every pregrasp holds with its recorded (least) force, and one newton less does not
+    # every pregrasp (kept in the box frame B) holds with its recorded (least) force, and one newton less does not
     hold = HoldConfig()
     for g in t.pregrasps[:3]:
-        out = mujoco.execute(mujoco.X_WO @ g.X_OH, g.spread, np.full(3, 20.0))
+        out = mujoco.execute(mujoco.X_WO @ cube.obb.X_OB @ g.X_OH, g.spread, np.full(3, 20.0))
         assert out.epsilon >= SearchConfig().epsilon_threshold
         assert mujoco.hold(out, g.forces, hold).held
         if g.forces[0] > 1.0:
@@ -431,4 +431,4 @@ def test_sweep_jobs_racing_to_create_one_store_all_open_it(tmp_path):
             p.join(60)
         assert [q.get(timeout=10) for _ in procs] == ["ok"] * 3
         with GraspStore(path, readonly=True) as s:
-            assert s.schema_version == 1
+            assert s.schema_version == SCHEMA_VERSION
