@@ -9,6 +9,12 @@ test's protocol are defined once in the core over these primitives, so every eng
 the hand and judges a grasp the same way; a backend may override :meth:`execute` or
 :meth:`hold` with a faster engine-specific path that keeps their meaning.
 
+Obstacles (a support, a cube beside the object) are static and have one meaning in every
+backend: the hand must not touch them, so the kinematic queries see them (the close stops a
+finger at an obstacle, :meth:`Simulator.hand_in_collision` rejects a hand pose inside one),
+but the object never touches them. The hold test judges the grasp by the hand alone, as if
+the object had been lifted off its support.
+
 A backend is a context manager: leaving it (or :meth:`close`) frees every engine resource,
 so a reused worker process (Hydra's joblib launcher) starts the next job clean.
 
@@ -83,7 +89,25 @@ class Simulator(abc.ABC):
 
     @abc.abstractmethod
     def add_obstacle(self, obstacle: Obstacle) -> None:
-        """Add a static obstacle that the hand must not touch."""
+        """Add a static obstacle (appended to :attr:`obstacles`) that the hand must not touch.
+
+        The kinematic queries see it: :meth:`link_distances` with ``obstacles=True`` and
+        :meth:`hand_in_collision` measure the hand against it, so the close stops a finger at
+        it; :meth:`contacts` never lists it (contacts are with the object only). The object
+        does not touch it: during a dynamic episode (:meth:`dynamics_begin`) the object passes
+        through every obstacle, so an object resting on a support is held by the hand alone or
+        falls. The hand's links do collide with it in the episode, as in the close (the hand's
+        base is fixed there anyway)."""
+
+    def clear_obstacles(self) -> None:
+        """Remove every obstacle (the object, the hand and their poses stay): the distances and
+        collisions are the object's alone again, and :attr:`obstacles` is empty.
+
+        Backends implement it: bodies cannot be taken out of an engine's scene in an
+        engine-independent way, so the default raises NotImplementedError (a backend that
+        lacks it keeps working for every scene it never has to clear)."""
+        raise NotImplementedError(f"the {self.name or type(self).__name__} backend ({type(self).__qualname__}) "
+                                  "does not implement Simulator.clear_obstacles()")
 
     def reset(self) -> None:
         """Back to the state after :meth:`load_object`: object at X_WO, hand open, at rest."""
@@ -124,9 +148,12 @@ class Simulator(abc.ABC):
     @abc.abstractmethod
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         """Start a dynamic episode from the current kinematic state: the object becomes a free
-        body (mass, centre of mass and friction from the object), the hand's base stays fixed,
-        every hand joint is driven towards ``q_target`` with at most ``torque_limits`` (N m,
-        one per joint); gravity off until :meth:`dynamics_step` asks for it."""
+        body (mass, centre of mass and friction from the object), the hand's base stays fixed
+        (kinematic, at X_WH), every hand joint is driven towards ``q_target`` with at most
+        ``torque_limits`` (N m, one per joint); gravity off until :meth:`dynamics_step` asks
+        for it. The object collides with the hand only, never with the obstacles: the hold
+        test judges the hand alone (as if the object were lifted off its support), while the
+        hand's links still meet the obstacles as they did in the close."""
 
     @abc.abstractmethod
     def dynamics_step(self, steps: int, force_W: np.ndarray, gravity: bool) -> None:

@@ -7,9 +7,10 @@ A backend plugin (first- or third-party) runs them on itself with one import::
     class TestMySimContract(BackendContract):
         backend = "mysim"
 
-The cases load the Barrett hand, a box, a cylinder and an obstacle; they check distances
+The cases load the Barrett hand, a box, a cylinder and obstacles; they check distances
 against geometry known by hand, closing, contacts, quality, the hold test's verdicts,
-reset, determinism, bad input and teardown. They take a few seconds on a fast engine.
+obstacles (seen by the hand, never by the object, removable), reset, determinism, bad input
+and teardown. They take a few seconds on a fast engine.
 """
 
 from __future__ import annotations
@@ -42,6 +43,24 @@ def side_pose(face_x: float, clearance: float) -> np.ndarray:
     at a clearance of 20 mm the knuckles (20 mm tall) touch the face.
     """
     return make_pose(np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), (face_x + clearance, 0.0, 0.0))
+
+
+def cube_behind_box() -> Obstacle:
+    """A 40 mm cube 15 mm behind the box (on the far side from :func:`side_pose`'s hand): the
+    open hand's distal links reach 6-9 mm into it at ``side_pose(0.025, 0.02)``."""
+    return Obstacle("cube", make_pose(p=(-0.06, 0.0, 0.0)), extents=(0.04, 0.04, 0.04))
+
+
+def plate_beside_box() -> Obstacle:
+    """A 10 mm plate 5 mm off the box's -y face, in the way of the finger that closes from -y
+    at ``side_pose(0.025, 0.02)`` (its proximal link meets it), clear of the open hand."""
+    return Obstacle("plate", make_pose(p=(0.005, -0.035, 0.0)), extents=(0.05, 0.01, 0.06))
+
+
+def support_under_box() -> Obstacle:
+    """A 400 x 400 x 20 mm table whose top touches the box's bottom face (z = -0.05); the palm
+    of a side grasp is 5 mm above it."""
+    return Obstacle("table", make_pose(p=(0.0, 0.0, -0.06)), extents=(0.4, 0.4, 0.02))
 
 
 class BackendContract:
@@ -107,6 +126,93 @@ class BackendContract:
         sim.add_obstacle(Obstacle("block", make_pose(p=(0.3, 0.0, -0.03)), extents=(0.1, 0.1, 0.04)))
         assert sim.hand_in_collision(free, q)
         assert not sim.hand_in_collision(free, q, obstacles=False)
+
+    def test_obstacle_in_an_open_hand_pose_collides(self, sim, hand):
+        X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
+        tips = [l for f in hand.fingers for l in f.distal_links]
+        assert not sim.hand_in_collision(X_WH, q), "the open hand beside the box touches nothing"
+        sim.add_obstacle(cube_behind_box())
+        assert sim.hand_in_collision(X_WH, q)
+        assert not sim.hand_in_collision(X_WH, q, obstacles=False)
+        sim.set_hand(X_WH, q)
+        assert np.all(sim.link_distances(tips, distmax=0.05) < -3e-3), "the fingertips are 6-9 mm inside the cube"
+        assert np.all(sim.link_distances(tips, distmax=0.05, obstacles=False) > 0.01)
+
+    def test_distances_see_an_obstacle_only_when_asked(self, sim, hand):
+        # the palm 30 mm under the box (as in test_palm_distance_matches_geometry), a plate
+        # between them whose bottom face is 10 mm above the palm
+        sim.add_obstacle(Obstacle("plate", make_pose(p=(0.0, 0.0, -0.065)), extents=(0.03, 0.03, 0.01)))
+        sim.set_hand(make_pose(p=(0.0, 0.0, -0.05 - 0.03)), hand.open_configuration(0.0))
+        assert sim.link_distances(["palm"], distmax=0.1)[0] == pytest.approx(0.01, abs=1e-3)
+        assert sim.link_distances(["palm"], distmax=0.1, obstacles=False)[0] == pytest.approx(0.03, abs=1e-3)
+
+    def test_close_stops_a_finger_at_an_obstacle(self, sim, hand):
+        free = self._grasp_box(sim)
+        sim.add_obstacle(plate_beside_box())
+        out = self._grasp_box(sim)
+        assert not out.failed, out.reason
+        f = next(f for f in hand.fingers if f.proximal_joint == "f3_proximal")  # the finger closing from -y
+        ip = hand.joint_index(f.proximal_joint)
+        assert out.joints[ip] < free.joints[ip] - 0.1, "the plate stops the proximal link early"
+        others = [hand.joint_index(g.proximal_joint) for g in hand.fingers if g is not f]
+        np.testing.assert_allclose(out.joints[others], free.joints[others], atol=1e-3)
+        sim.set_hand(out.X_WH, out.joints)
+        prox = list(f.proximal_links)
+        assert np.all(sim.link_distances(prox, distmax=0.05) < 5e-4), "stopped at the plate"
+        assert np.all(sim.link_distances(prox, distmax=0.05, obstacles=False) > 5e-3), "... short of the box"
+        assert sim.link_distances(hand.link_names, distmax=0.01).min() > -1e-3, "no link inside the plate"
+        # contacts are with the object only: none at the plate
+        assert not {c.link for c in out.contacts} & set(prox), out.links_in_contact()
+        for c in out.contacts:
+            assert np.max(np.abs(c.point) - np.array([0.025, 0.025, 0.05])) < 2e-3, c
+
+    def test_object_does_not_rest_on_an_obstacle_in_the_hold_test(self, sim, hand, box):
+        grasp = self._grasp_box(sim)
+        away = sim.execute(make_pose(p=(0.0, 0.0, -0.4)), 0.0, np.full(3, 10.0))  # no contact at all
+        cases = [(grasp, 15.0), (grasp, 0.05), (away, 10.0)]  # held; too weak; nothing holds it
+        alone = [sim.hold(out, np.full(3, f)) for out, f in cases]
+        assert [r.held for r in alone] == [True, False, False], alone
+        assert alone[2].failed_phase == "gravity", "without a hand the object falls at once"
+        sim.add_obstacle(support_under_box())
+        for out in (grasp, away):  # the table is no nearer than 4 mm to any link: it touches the object only
+            sim.set_hand(out.X_WH, out.joints)
+            np.testing.assert_allclose(np.minimum(sim.link_distances(hand.link_names, 4e-3), 4e-3),
+                                       np.minimum(sim.link_distances(hand.link_names, 4e-3, obstacles=False), 4e-3))
+
+        def same(got, want):
+            assert (got.held, got.failed_phase) == (want.held, want.failed_phase), (
+                f"the hand alone must hold the object: on the table held={got.held} "
+                f"(failed phase '{got.failed_phase}'), without it held={want.held} ('{want.failed_phase}')")
+            assert got.displacement == pytest.approx(want.displacement, abs=1e-3)
+            np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-9, err_msg="dynamics_end must restore")
+
+        for (out, f), want in zip(cases, alone):
+            same(sim.hold(out, np.full(3, f)), want)
+        sim.load_object(box)  # an object loaded after the obstacles ignores them too
+        same(sim.hold(away, np.full(3, 10.0)), alone[2])
+
+    def test_clear_obstacles(self, sim, hand):
+        X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
+        sim.clear_obstacles()  # none yet: nothing to do
+        sim.set_hand(X_WH, q)
+        d0 = sim.link_distances(hand.link_names, distmax=0.05)
+        free = self._grasp_box(sim)
+        sim.add_obstacle(cube_behind_box())
+        sim.add_obstacle(plate_beside_box())
+        assert len(sim.obstacles) == 2 and sim.hand_in_collision(X_WH, q)
+        sim.clear_obstacles()
+        assert sim.obstacles == []
+        assert not sim.hand_in_collision(X_WH, q)
+        sim.set_hand(X_WH, q)
+        np.testing.assert_allclose(sim.link_distances(hand.link_names, distmax=0.05), d0, atol=1e-7,
+                                   err_msg="without obstacles the distances are the object's again")
+        out = self._grasp_box(sim)  # the object stayed, where it was
+        np.testing.assert_allclose(out.joints, free.joints, atol=1e-7)
+        assert sim.hold(out, np.full(3, 15.0)).held
+        sim.add_obstacle(cube_behind_box())  # the scene takes obstacles again
+        assert len(sim.obstacles) == 1 and sim.hand_in_collision(X_WH, q)
+        sim.clear_obstacles()
+        assert not sim.hand_in_collision(X_WH, q)
 
     # -- executing a grasp -----------------------------------------------------------------
     def _grasp_box(self, sim, spread=0.0, forces=(10.0, 10.0, 10.0)):

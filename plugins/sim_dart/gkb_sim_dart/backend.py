@@ -9,7 +9,10 @@ collision shapes are its convex pieces, each simplified to at most ``max_hull_ve
 hull vertices (a box-shaped piece becomes a DART box); dartpy cannot build a MeshShape in
 Python, so the pieces go through a small URDF and STL files in a temporary directory. Its
 mass is the object's weight at its centre of mass, the friction of every shape pair is the
-object's. Obstacles are static skeletons (boxes, or their convex pieces).
+object's. Obstacles are static skeletons (boxes, or their convex pieces); every (object,
+obstacle) pair of body nodes is on the blacklist of the constraint solver's collision filter,
+so in the dynamics the object passes through the obstacles (the hold test judges the hand
+alone) while the hand's links still meet them.
 
 Kinematic queries (:meth:`link_distances`, :meth:`contacts`) measure the hand's link boxes,
 placed where DART's forward kinematics puts them, against the object's full convex pieces
@@ -142,6 +145,12 @@ class DartSimulator(Simulator):
         self.world.setTimeStep(0.004)
         self._detector = self._make_detector(self.opt["collision_detector"])
         self.world.setCollisionDetector(self._detector)  # before any skeleton is added
+        # getCollisionOption() returns a copy, but of the pointer to the solver's own filter
+        self._filter = self.world.getConstraintSolver().getCollisionOption().collisionFilter
+        if not hasattr(self._filter, "addBodyNodePairToBlackList"):
+            raise BackendError(f"sim dart: the constraint solver's collision filter is a "
+                               f"{type(self._filter).__name__}, not a BodyNodeCollisionFilter: the object "
+                               "could not ignore the obstacles")
         self._set_contact_solver(self.opt["contact_solver"])
         self._load_hand()
         self.targets = convex.Targets()
@@ -247,7 +256,7 @@ class DartSimulator(Simulator):
             self.object_skel = self.object_body = None
             self._obstacle_skels = []
             self._bodies = {}
-            self._detector = None
+            self._detector = self._filter = None
             shutil.rmtree(self._tmp, ignore_errors=True)
 
     # -- scene -----------------------------------------------------------------------------
@@ -320,6 +329,7 @@ class DartSimulator(Simulator):
         if not obj.pieces:
             raise BackendError(f"object '{obj.name}' has no convex pieces: build it with gkb.catalog.build_object")
         if self.object_skel is not None:
+            self._object_meets_obstacles(self._obstacle_skels, False)
             self.world.removeSkeleton(self.object_skel)
             self.object_skel = self.object_body = None
         self.targets.remove_kind(OBJECT)
@@ -341,6 +351,7 @@ class DartSimulator(Simulator):
         skel.setMobile(False)
         self.world.addSkeleton(skel)
         self.object_skel, self.object_body = skel, body
+        self._object_meets_obstacles(self._obstacle_skels, True)
         self.obj = obj
         X = np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=np.float64)
         for i, piece in enumerate(obj.pieces):
@@ -368,10 +379,37 @@ class DartSimulator(Simulator):
         skel.setMobile(False)
         self.world.addSkeleton(skel)
         self._obstacle_skels.append(skel)
+        self._object_meets_obstacles([skel], True)
         idx = len(self.obstacles)
         self.obstacles.append(obstacle)
         for piece in pieces:
             self.targets.add(np.asarray(piece.vertices, dtype=np.float64), obstacle.X_WB, OBSTACLE, idx)
+
+    def clear_obstacles(self) -> None:
+        """Remove every obstacle skeleton from the world, its blacklist pairs and its distance
+        targets."""
+        self._check_open()
+        self._object_meets_obstacles(self._obstacle_skels, False)
+        for skel in self._obstacle_skels:
+            self.world.removeSkeleton(skel)
+        self._obstacle_skels = []
+        self.targets.remove_kind(OBSTACLE)
+        self.obstacles = []
+
+    def _object_meets_obstacles(self, skels, ignore: bool) -> None:
+        """Put the (object, obstacle) body-node pairs on the collision filter's blacklist
+        (``ignore``) or take them off (before either skeleton leaves the world: the blacklist
+        keeps plain pointers)."""
+        if self.object_skel is None:
+            return
+        for skel in skels:
+            for i in range(skel.getNumBodyNodes()):
+                for k in range(self.object_skel.getNumBodyNodes()):
+                    a, b = self.object_skel.getBodyNode(k), skel.getBodyNode(i)
+                    if ignore:
+                        self._filter.addBodyNodePairToBlackList(a, b)
+                    else:
+                        self._filter.removeBodyNodePairFromBlackList(a, b)
 
     # -- kinematic queries -----------------------------------------------------------------
     def _positions(self, q: np.ndarray) -> np.ndarray:

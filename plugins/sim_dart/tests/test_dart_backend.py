@@ -167,6 +167,37 @@ def test_hold_leaves_the_kinematic_state(hand):
         np.testing.assert_allclose(again.joints, out.joints, atol=1e-12)
 
 
+def test_obstacles_in_the_dynamics(hand):
+    """The object never touches an obstacle in the dynamics (a box or convex pieces, added
+    before or after the object), the hand's links do; clear_obstacles removes the skeletons."""
+    import trimesh
+
+    from gkb.sim import Obstacle
+    from gkb.testing import BOX
+    from gkb_sim_dart.backend import OBJECT
+
+    box = build_object(BOX, hand)
+    disc = [trimesh.creation.cylinder(radius=0.15, height=0.02, sections=12)]  # not a box: a mesh
+    with _sim(hand) as sim:
+        n0 = sim.world.getNumSkeletons()
+        sim.add_obstacle(Obstacle("disc", make_pose(p=(0.0, 0.0, -0.06)), pieces=disc))  # before the object
+        sim.load_object(box)
+        sim.add_obstacle(Obstacle("cube", make_pose(p=(-0.06, 0.0, 0.0)), extents=(0.04, 0.04, 0.04)))
+        disc_skel, cube_skel = sim._obstacle_skels
+        # the box rests on the disc and the open fingertips reach into the cube
+        sim.set_hand(side_pose(0.025, 0.02), sim.hand.open_configuration(0.0))
+        sim.dynamics_begin(sim.q, np.zeros(hand.n_joints), 0.004)
+        sim.dynamics_step(5, np.zeros(3), gravity=True)
+        assert sim.object_pose()[2, 3] < -1e-3, "the box falls through the disc"
+        touching = {b.getSkeleton().getName() for b in sim.world.getLastCollisionResult().getCollidingBodyNodes()}
+        assert "object" not in touching and disc_skel.getName() not in touching
+        assert cube_skel.getName() in touching, "the hand meets the obstacles"
+        sim.dynamics_end()
+        sim.clear_obstacles()
+        assert sim.world.getNumSkeletons() == n0 + 1 and sim._obstacle_skels == []
+        assert sim.targets.kind == [OBJECT] * len(box.pieces)
+
+
 def test_close_is_idempotent_and_final(hand):
     sim = _sim(hand)
     sim.close()

@@ -4,8 +4,8 @@ The model is the hand's generated MJCF (``gkb.resources.hand_asset(hand, 'mjcf')
 its base link turned into a mocap body (placing the hand is setting a pose, not simulating
 an arm), plus the object as one free body with one mesh geom per convex piece (MuJoCo hulls
 every mesh, so a concave mesh must come as pieces) and the obstacles as static world geoms.
-It is compiled with ``mujoco.MjSpec`` and recompiled whenever the object or an obstacle
-changes.
+It is compiled with ``mujoco.MjSpec`` and recompiled whenever the object or the obstacles
+change.
 
 Kinematic path (closing, contacts): the hand is placed with ``mj_kinematics`` only and
 distances come from ``mj_geomDistance``, pair by pair. With many pairs (an object of many
@@ -557,6 +557,18 @@ class MujocoSimulator(Simulator):
             self.set_object_pose(self.X_WO)
         self.set_hand(self.X_WH, self.q)
 
+    def clear_obstacles(self) -> None:
+        """Remove every obstacle: the model is recompiled with the hand and the object alone."""
+        self._model()
+        if not self.obstacles:
+            return
+        self.obstacles = []
+        self._build()
+        self._in_dynamics = False  # the new data is at rest
+        if self.obj is not None:
+            self.set_object_pose(self.X_WO)
+        self.set_hand(self.X_WH, self.q)
+
     # -- kinematic queries -----------------------------------------------------------------
     def set_hand(self, X_WH: np.ndarray, q: np.ndarray) -> None:
         m = self._m
@@ -1084,7 +1096,7 @@ class MujocoSimulator(Simulator):
 
     @property
     def model(self) -> mujoco.MjModel:
-        """The compiled MjModel (recompiled by load_object and add_obstacle)."""
+        """The compiled MjModel (recompiled by load_object, add_obstacle and clear_obstacles)."""
         return self._model()[0]
 
     @property

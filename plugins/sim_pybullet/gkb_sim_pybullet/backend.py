@@ -23,6 +23,11 @@ Both worlds are built with the simulator, and the object and the obstacles go in
 when they are loaded (about 20 ms a world, 10-20 ms for the mug's 29 pieces): a hold test
 then costs what its steps cost.
 
+Obstacles are static bodies in both worlds. The kinematic world measures the hand against
+them; in the dynamic world the object's collisions with every obstacle are switched off
+(``setCollisionFilterPair``), so the hold test judges the hand alone (an object resting on a
+support falls unless the hand holds it), while the hand's links still meet the obstacles.
+
 Frames and pybullet's conventions
 ---------------------------------
 * Quaternions are ``xyzw`` in pybullet (gkb's transforms spell the order out).
@@ -274,11 +279,13 @@ class _Body:
 class _World:
     """One pybullet client with the hand, and the object and obstacles once they are added."""
 
-    def __init__(self, hand, opts: dict[str, Any], sat: bool, features: bool, anchor: bool = False):
+    def __init__(self, hand, opts: dict[str, Any], sat: bool, features: bool, anchor: bool = False,
+                 object_ignores_obstacles: bool = False):
         self.hand = hand
         self.opts = opts
         self.sat = sat
         self.anchor = anchor
+        self.object_ignores_obstacles = object_ignores_obstacles
         self.cid: int | None = None
         self.obj_id: int | None = None
         self.obstacles: list[tuple[int, float]] = []  # (body, hull margin)
@@ -447,6 +454,17 @@ class _World:
         if body is not None:
             self.obj_id, self.X_OI = self.load_pieces(body, dynamic)
             self.X_IO = _inv(self.X_OI)
+            for bid, _ in self.obstacles:
+                self._object_ignores(bid)
+
+    def _object_ignores(self, obstacle_id: int) -> None:
+        """No collision between the object and an obstacle, in a world that asks for it.
+
+        A pair filter outlives its bodies, and a removed body's id may be given to a new one;
+        but in such a world every body except the hand is the object or an obstacle, so a
+        stale filter can only ever keep apart two bodies that are meant to be apart."""
+        if self.object_ignores_obstacles and self.obj_id is not None:
+            p.setCollisionFilterPair(self.obj_id, obstacle_id, -1, -1, 0, physicsClientId=self.cid)
 
     def place_object(self, X_WO: np.ndarray) -> None:
         pos, orn = _pose(X_WO @ self.X_OI)
@@ -478,6 +496,12 @@ class _World:
         else:
             raise BackendError(f"pybullet: obstacle '{obstacle.name}' has neither extents nor pieces")
         self.obstacles.append((bid, margin))
+        self._object_ignores(bid)
+
+    def clear_obstacles(self) -> None:
+        for bid, _ in self.obstacles:
+            p.removeBody(bid, physicsClientId=self.cid)
+        self.obstacles = []
 
 
 def _piece_data(pieces, what: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -514,7 +538,7 @@ class PybulletSimulator(Simulator):
         self._body: _Body | None = None  # the object's pieces and mass properties
         self._in_dynamics = False
         self._gravity_on = False
-        self._version = 0  # bumped whenever the base, the object or an obstacle moves
+        self._version = 0  # bumped whenever the base, the object or the obstacles move
         self._raw_cache: dict[tuple[int, int], tuple] = {}
         self._correct = bool(self.opts["correct_margins"])
         self._qlist = self.q.tolist()
@@ -522,7 +546,7 @@ class PybulletSimulator(Simulator):
             self._kin = _World(hand, self.opts, sat=False, features=False)
             self._dyn = _World(hand, self.opts, sat=bool(self.opts["enable_sat"]),
                                features=bool(self.opts["polyhedral_features"]),
-                               anchor=bool(self.opts["friction_anchor"]))
+                               anchor=bool(self.opts["friction_anchor"]), object_ignores_obstacles=True)
             self._m_hull = self._measure_hull_margin() if self._correct else 0.0
             # Bullet reports distances of padded shapes: a box link looks up to (sqrt(3) - 1) m_h
             # farther than it is, a hull piece m_o nearer. Queries reach that much farther, so no
@@ -616,6 +640,16 @@ class PybulletSimulator(Simulator):
         w.add_obstacle(obstacle, self._m_hull)
         self._dyn.add_obstacle(obstacle, 0.0)
         self.obstacles.append(obstacle)
+        self._version += 1
+
+    def clear_obstacles(self) -> None:
+        """Remove every obstacle from both worlds (their ids may be reused: the distance cache
+        is dropped)."""
+        w = self._world()
+        w.clear_obstacles()
+        self._dyn.clear_obstacles()
+        self.obstacles = []
+        self._raw_cache.clear()
         self._version += 1
 
     # -- kinematic state -------------------------------------------------------------------

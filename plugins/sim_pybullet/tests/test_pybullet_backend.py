@@ -230,6 +230,34 @@ def test_reloading_the_object_follows_into_the_hold(hand, box, offbox):
         assert res.displacement == ref.displacement and res.held == ref.held
 
 
+def test_obstacles_in_the_dynamic_world(hand, box):
+    """The object never touches an obstacle in the dynamic world (a box or convex pieces, added
+    before or after the object), the hand's links do; clear_obstacles empties both worlds."""
+    import trimesh
+
+    disc = [trimesh.creation.cylinder(radius=0.15, height=0.02, sections=12)]
+    with create_simulator("pybullet", hand) as sim:
+        sim.add_obstacle(Obstacle("disc", make_pose(p=(0.0, 0.0, -0.06)), pieces=disc))  # before the object
+        sim.load_object(box)
+        sim.add_obstacle(Obstacle("cube", make_pose(p=(-0.06, 0.0, 0.0)), extents=(0.04, 0.04, 0.04)))
+        kin, dyn = sim._kin, sim._dyn
+        (disc_id, _), (cube_id, _) = dyn.obstacles
+        # the box rests on the disc and the open fingertips reach into the cube
+        sim.set_hand(side_pose(0.025, 0.02), hand.open_configuration(0.0))
+        sim.dynamics_begin(sim.q, np.zeros(hand.n_joints), 0.004)
+        sim.dynamics_step(5, np.zeros(3), gravity=True)
+        assert sim.object_pose()[2, 3] < -1e-3, "the box falls through the disc"
+        contacts = p.getContactPoints(physicsClientId=dyn.cid)
+        pairs = {frozenset((c[1], c[2])) for c in contacts}
+        assert frozenset((dyn.obj_id, disc_id)) not in pairs and frozenset((dyn.obj_id, cube_id)) not in pairs
+        assert frozenset((dyn.hand_id, cube_id)) in pairs, "the hand meets the obstacles"
+        sim.dynamics_end()
+        n = [p.getNumBodies(physicsClientId=w.cid) for w in (kin, dyn)]
+        sim.clear_obstacles()
+        assert [p.getNumBodies(physicsClientId=w.cid) for w in (kin, dyn)] == [k - 2 for k in n]
+        assert kin.obstacles == [] and dyn.obstacles == []
+
+
 def test_many_instances_free_their_clients(hand, box):
     ids = []
     for _ in range(10):
