@@ -8,6 +8,7 @@ defaults:
   - hold: default
   - search: default
   - train: paper
+  - grasp: default
   - task: execute
   - _self_
 

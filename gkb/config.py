@@ -31,6 +31,7 @@ class GkbSchema:
     train: TrainConfig = field(default_factory=TrainConfig)  # the training set and how it seeds types
     store: StoreConfig = field(default_factory=StoreConfig)  # the knowledge base's SQLite file
     path: Optional[str] = None  # the JSON file of task=export / task=import
+    grasp: Any = None  # grasping novel objects (conf/grasp/default.yaml, gkb.novel.GraspSettings)
     task: Any = None
     sim: Any = None
 

@@ -10,9 +10,9 @@ from gkb.errors import ConfigError
 
 
 def _tasks() -> dict[str, Callable[[DictConfig], object]]:
-    from gkb.tasks import execute, info, train, validate
+    from gkb.tasks import execute, grasp, info, main, train, validate
 
-    return {"execute": execute.run, "info": info.run, "validate": validate.run_validate,
+    return {"main": main.run_main, "grasp": grasp.run_grasp, "execute": execute.run, "info": info.run, "validate": validate.run_validate,
             "crossval": validate.run_crossval, "train": train.run_train, "show": train.run_show,
             "export": train.run_export, "import": train.run_import}
 

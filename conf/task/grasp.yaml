@@ -1,0 +1,16 @@
+# Grasp a novel object with the knowledge base at store.path (train it first: gkb task=train):
+#   gkb task=grasp object=mesh object.mesh=PATH [object.weight=0.2] [object.material=glass] [object.scale=0.001]
+#   gkb task=grasp object=mesh object.mesh=PATH task.weight_known=false   # force from the look-up table
+#   gkb task=grasp object=mesh object.mesh=PATH task.support=true \
+#       'task.obstacles=[{name: cube, extents: [0.06,0.06,0.06], pose: {xyz: [0,0.09,0.03]}}]'
+#   gkb task=grasp object=mesh object.mesh=PATH grasp.learn=true      # and learn from it
+# Writes result.json and grasp.png into the run directory.
+name: grasp
+pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}   # the object's mesh frame in the world
+support: false       # true: a table under the object (its top at the object's lowest point)
+support_extents: [0.6, 0.6, 0.02]
+# obstacles: boxes {name, extents, pose} or meshes {name, mesh, scale, pose} (convex-decomposed)
+obstacles: []
+weight_known: true   # false: the planner is not told the weight (the force comes from the look-up table)
+material_known: true # false: nor the material (the type's stands in)
+picture: true        # grasp.png: the chosen grasp, rendered headless

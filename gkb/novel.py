@@ -1,0 +1,571 @@
+"""Grasping a novel object with the knowledge base, and learning from it (paper V and VI).
+
+:func:`grasp_novel` takes an object the base has never seen, loaded in a simulator with its
+scene (support and obstacles), and the base's types:
+
+1. **classify** it to its nearest type, shape first and then size
+   (:func:`gkb.gkbtypes.nearest_type`); every type's two distances are reported;
+2. **carry the type's pregrasps** to the object (:func:`transfer_grasp`): a pregrasp is kept
+   in its type's box frame B; the hand's position is scaled with the box, from the type's
+   mean extents to the object's, and moved along its approach so that the palm keeps its
+   gap to the box. A box frame is defined up to a half turn about each of its axes, so each
+   pregrasp also gives the three turned copies (``symmetric``): four ways to take the same
+   grasp, from either side;
+3. **drop the blocked ones**: the open hand must reach the grasp along its approach without
+   touching an obstacle or the support (:meth:`gkb.scene.Scene.free_start`): a start clear of
+   them, at the grasp or backed off along the approach by up to ``obstacle_backoff``, with the
+   ``approach_check`` metres behind it clear too. A pregrasp without one is not tried; the
+   rest are tried best stored epsilon first. (Closing, a finger stops where it meets an
+   obstacle, as at the object);
+4. **set the finger force** from the object's weight and material when they are known: the
+   pregrasp's least holding force on its training object, scaled by the weight ratio and the
+   friction ratio, times ``force_safety``; from the learned look-up table
+   (:class:`gkb.gkbtypes.ForceTable`) when they are not (the type's mean weight and material
+   stand in for what is unknown);
+5. **execute and adjust**: a grasp is good when its epsilon reaches the threshold and it
+   passes the hold test. When it is not, a first-improvement hill climb over the spread, the
+   approach (advance or retreat along it, shift across it, tilt it, roll about it) and the
+   force looks for a good one: a neighbour that raises epsilon is taken; a grasp whose
+   epsilon is good but does not hold gets more force. At a local maximum the climb restarts
+   from the next collision-free pregrasp, until a good grasp is found or ``budget``
+   executions are spent (the result says which). When the nearest type's pregrasps are
+   spent, those of the next ``neighbour_types - 1`` types by shape distance follow (a
+   database planner's few nearest neighbours): the result names the type the grasp came from.
+
+Counting: an *evaluation* is one execution of a grasp (the fingers closed and the grasp
+scored); *adjustment steps* are the grasps tried after the first one, each an adjustment of
+spread, approach or force, or the next pregrasp: a first pregrasp that is good takes 0 steps.
+Hold tests are counted apart. ``time_s`` runs from the start of the classification to the
+first good grasp (the convex decomposition is timed apart, by the caller).
+
+:func:`learn` then updates the base (paper VI): the object joins its nearest type when every
+deviation recomputed with it stays under its threshold (:func:`gkb.gkbtypes.join_check`):
+the means and deviations take it in, and its good grasps join the pregrasp set, which is
+condensed again (:func:`gkb.cluster.condense_grasps`); otherwise a new type is trained from
+it with a fresh exhaustive search (:func:`gkb.train.train_object`), named after it and
+noting the feature that tells it most from its nearest type. Either change is one
+transaction of the store.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gkb.errors import ConfigError, GkbError
+from gkb.gkbtypes import DEFAULT_THRESHOLDS, ForceTable, ObjectType, features_of, join_check, nearest_type
+from gkb.grasp import Grasp, GraspOutcome, HoldResult
+from gkb.hold import HoldConfig
+from gkb.scene import Scene
+from gkb.transforms import axis_angle, inv, make_pose
+
+log = logging.getLogger(__name__)
+
+__all__ = ["GraspSettings", "NovelResult", "Candidate", "candidates_for", "grasp_novel", "learn",
+           "transfer_grasp", "check_graspable", "planner_force"]
+
+#: The half turns about the box axes that map a box onto itself (the identity first).
+_FLIPS = tuple(make_pose(R) for R in (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
+                                       np.diag([-1.0, -1.0, 1.0])))
+
+
+@dataclass
+class GraspSettings:
+    """How a novel object is grasped (the ``grasp`` group of the Hydra config)."""
+
+    budget: int = 300  # grasp executions before giving up
+    epsilon_threshold: float | None = None  # None: the search's (search.epsilon_threshold)
+    symmetric: bool = True  # try each pregrasp's three half-turned copies too
+    approach_check: float = 0.10  # m back along the approach that must be free of obstacles
+    obstacle_margin: float = 0.002  # m: the hand must stay this far from obstacles
+    spread_step_deg: float = 10.0
+    shift: float = 0.005  # m: one step along or across the approach
+    tilt_deg: float = 8.0
+    roll_deg: float = 15.0
+    force_step: float = 2.0  # N added when a grasp of good epsilon does not hold
+    force_safety: float = 1.5  # times the scaled least holding force
+    backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
+    backoff_max: float = 0.03  # m at most back or forth along the approach to start clear of the object
+    obstacle_backoff: float = 0.15  # m at most to start clear of obstacles (reaching down to a table)
+    neighbour_types: int = 3  # types whose pregrasps are tried: the nearest, then the next by shape
+    repair_shifts: list = field(default_factory=lambda: [0.01, 0.02, 0.03])  # m, for blocked pregrasps
+    shape_margin: float = 1.0  # nearest_type's margin (Mahalanobis units)
+    min_length: float = 0.015  # m: an object whose longest side is shorter cannot be held
+    learn: bool = False
+    thresholds: dict | None = None  # join thresholds (None: train.thresholds or the defaults)
+
+    def validate(self) -> None:
+        if self.budget < 1:
+            raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
+        for key in ("approach_check", "shift", "spread_step_deg", "tilt_deg", "roll_deg", "force_step",
+                    "force_safety", "backoff_step", "backoff_max", "obstacle_backoff", "min_length"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"grasp.{key} must be a number > 0, got {v!r}")
+
+
+# ----------------------------------------------------------------------------------------
+# Carrying a type's grasps to a new object
+
+
+def _box_entry(p: np.ndarray, a: np.ndarray, half: np.ndarray) -> float | None:
+    """Distance along ``a`` from ``p`` to where the ray enters the centred box (negative when
+    ``p`` is inside), or None when the ray misses it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - p) / a
+        t2 = (half - p) / a
+    lo = np.where(np.abs(a) > 1e-12, np.minimum(t1, t2), np.where(np.abs(p) <= half, -np.inf, np.inf))
+    hi = np.where(np.abs(a) > 1e-12, np.maximum(t1, t2), np.where(np.abs(p) <= half, np.inf, -np.inf))
+    t_in, t_out = float(np.max(lo)), float(np.min(hi))
+    if t_in > t_out or t_out < 0:
+        return None
+    return t_in
+
+
+def transfer_grasp(X_BH: np.ndarray, from_extents, to_extents) -> np.ndarray:
+    """A hand pose in a box frame carried to a box of other extents (both in box frames).
+
+    The palm's position is scaled per axis with the box; then, when its approach ray meets
+    both boxes, it is moved along the approach so that its gap to the new box equals its gap
+    to the old one. The orientation is kept.
+    """
+    X = np.array(X_BH, dtype=np.float64)
+    e0 = np.asarray(from_extents, dtype=np.float64).reshape(3)
+    e1 = np.asarray(to_extents, dtype=np.float64).reshape(3)
+    p, a = X[:3, 3].copy(), X[:3, 2].copy()
+    gap0 = _box_entry(p, a, 0.5 * e0)
+    p1 = p * (e1 / e0)
+    gap1 = _box_entry(p1, a, 0.5 * e1)
+    if gap0 is not None and gap1 is not None:
+        p1 = p1 + a * (gap1 - gap0)
+    X[:3, 3] = p1
+    return X
+
+
+@dataclass
+class Candidate:
+    """A pregrasp carried to the object: ``X_OH`` in the object's mesh frame."""
+
+    X_OH: np.ndarray
+    spread: float
+    joints: np.ndarray | None
+    stored_epsilon: float
+    least_force: float
+    index: int  # in the type's pregrasp set
+    flip: int  # 0: as stored; 1-3: half-turned about the box's x, y or z
+    type_index: int = 0  # of the type it comes from, in the list of types
+
+
+def candidates_for(t: ObjectType, obj, symmetric: bool = True) -> list[Candidate]:
+    """The type's pregrasps carried to ``obj`` (and their half-turned copies), best stored
+    epsilon first (as stored before its copies on a tie)."""
+    X_OB = np.asarray(obj.obb.X_OB)
+    out = []
+    for i, g in enumerate(t.pregrasps):
+        X_B1H = transfer_grasp(g.X_OH, t.shape_mean, obj.obb.extents)
+        for k, F in enumerate(_FLIPS if symmetric else _FLIPS[:1]):
+            out.append(Candidate(X_OB @ F @ X_B1H, float(g.spread), None if g.joints is None else np.asarray(g.joints),
+                                 float(g.epsilon), float(np.max(g.forces)), i, k))
+    out.sort(key=lambda c: (-c.stored_epsilon, c.flip, c.index))
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Checks and force
+
+
+def check_graspable(obj, hand, min_length: float = 0.015) -> None:
+    """Raise :class:`ConfigError` for an object the hand cannot grasp: larger than its largest
+    graspable box (size above 1, or a side beyond it) or shorter than ``min_length``."""
+    e = np.sort(np.asarray(obj.obb.extents))[::-1]
+    m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
+    if obj.size > 1.0 or e[1] > m[1] + 1e-9:
+        raise ConfigError(
+            f"object '{obj.name}': {1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm (size {obj.size:.2f}) is "
+            f"larger than the {hand.name} hand can grasp ({1e3 * m[0]:.0f} x {1e3 * m[1]:.0f} x {1e3 * m[2]:.0f} mm); "
+            "a mesh in other units? object.scale=0.001 for mm, 0.01 for cm")
+    if e[0] < min_length:
+        raise ConfigError(
+            f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
+            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? object.scale=1000 for km-scaled "
+            "or 1 for metres")
+
+
+def planner_force(t: ObjectType, cand: Candidate, obj, *, weight_known: bool, material_known: bool,
+                  table: ForceTable | None, settings: GraspSettings, hand) -> tuple[float, str]:
+    """``(force N per finger, how it was set)`` for a candidate (module docstring, step 4)."""
+    from gkb.materials import get_material
+
+    f_max = max(float(f.force_limit) for f in hand.fingers)
+    if weight_known and material_known and math.isfinite(t.weight_mean) and t.weight_mean > 0:
+        mu_t = get_material(t.material).friction
+        f = cand.least_force * (obj.weight / t.weight_mean) * (mu_t / obj.material.friction) * settings.force_safety
+        how = "weight and material"
+    else:
+        w = obj.weight if weight_known else t.weight_mean
+        mat = obj.material.name if material_known else t.material
+        if table is not None and len(table) and math.isfinite(w):
+            f0, src = table.lookup(w, get_material(mat).name)
+            f, how = f0 * settings.force_safety, f"look-up table ({src})"
+        else:
+            f, how = cand.least_force * settings.force_safety, "the pregrasp's force"
+    return float(min(max(f, 1.0), f_max)), how
+
+
+# ----------------------------------------------------------------------------------------
+# The search
+
+
+@dataclass
+class NovelResult:
+    """What grasping a novel object gave (``result.json``'s core)."""
+
+    object: dict
+    type: dict | None
+    classification: list
+    good: bool
+    grasp: Grasp | None  # in the object's mesh frame
+    outcome: GraspOutcome | None
+    hold: HoldResult | None
+    epsilon: float
+    held: bool
+    adjustment_steps: int
+    evaluations: int
+    hold_tests: int
+    time_s: float  # classification start to the first good grasp (or to giving up)
+    candidates: int
+    blocked: int
+    force_source: str
+    message: str = ""
+    good_grasps: list = field(default_factory=list, repr=False)  # every good grasp met, mesh frame
+    learned: dict | None = None
+
+    def to_dict(self) -> dict:
+        g = self.grasp
+        return {
+            "object": self.object,
+            "type": self.type,
+            "new_type": None if not self.learned else self.learned.get("new_type"),
+            "classification": self.classification,
+            "good": self.good,
+            "epsilon": self.epsilon,
+            "held": self.held,
+            "adjustment_steps": self.adjustment_steps,
+            "evaluations": self.evaluations,
+            "hold_tests": self.hold_tests,
+            "time_s": self.time_s,
+            "candidates": self.candidates,
+            "blocked": self.blocked,
+            "force_source": self.force_source,
+            "message": self.message,
+            "grasp": None if g is None else {
+                "X_OH": np.asarray(g.X_OH).tolist(), "spread": float(g.spread),
+                "joints": None if g.joints is None else [float(v) for v in g.joints],
+                "forces": [float(v) for v in g.forces]},
+            "hold": None if self.hold is None else self.hold.to_dict(),
+            "learned": self.learned,
+        }
+
+
+def _neighbours(X_WH: np.ndarray, spread: float, s: GraspSettings, spread_limits, pivot: np.ndarray):
+    """Adjusted grasps around (X_WH, spread), in the order they are tried."""
+    out = []
+    step = math.radians(s.spread_step_deg)
+    for ds in (step, -step):
+        v = spread + ds
+        if spread_limits[0] - 1e-9 <= v <= spread_limits[1] + 1e-9:
+            out.append(("spread", X_WH, float(np.clip(v, *spread_limits))))
+    a, x, y = X_WH[:3, 2], X_WH[:3, 0], X_WH[:3, 1]
+    for d in (s.shift, -s.shift):
+        X = X_WH.copy()
+        X[:3, 3] += a * d
+        out.append(("advance" if d > 0 else "retreat", X, spread))
+    for ang in (math.radians(s.roll_deg), -math.radians(s.roll_deg)):
+        X = X_WH.copy()
+        X[:3, :3] = axis_angle(a, ang) @ X_WH[:3, :3]
+        out.append(("roll", X, spread))
+    for axis in (x, y):
+        for d in (s.shift, -s.shift):
+            X = X_WH.copy()
+            X[:3, 3] += axis * d
+            out.append(("shift", X, spread))
+    for axis in (x, y):
+        for ang in (math.radians(s.tilt_deg), -math.radians(s.tilt_deg)):
+            R = axis_angle(axis, ang)
+            X = X_WH.copy()
+            X[:3, :3] = R @ X_WH[:3, :3]
+            X[:3, 3] = pivot + R @ (X_WH[:3, 3] - pivot)
+            out.append(("tilt", X, spread))
+    return out
+
+
+def _start(scene: Scene, hand, X_WH, q, s: GraspSettings) -> float | None:
+    return scene.free_start(hand, X_WH, q, approach=s.approach_check, step=s.backoff_step,
+                            max_backoff=s.obstacle_backoff, margin=s.obstacle_margin)
+
+
+def _shifted(X_WH: np.ndarray, d: float):
+    """The hand moved by ``d`` along +-x and +-y of H (across its approach)."""
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            X = X_WH.copy()
+            X[:3, 3] += sign * d * X_WH[:3, axis]
+            yield X
+
+
+def _score(out) -> float:
+    """What the hill climb raises: epsilon; without force closure, a little for every link
+    in contact, so that a climb on a flat epsilon still moves towards touching grasps."""
+    if out is None:
+        return -1.0
+    if out.epsilon > 0:
+        return float(out.epsilon)
+    return -1.0 + 1e-3 * len(out.links_in_contact())
+
+
+def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *, settings: GraspSettings | None = None,
+                hold: HoldConfig | None = None, epsilon_threshold: float = 0.03, force_table: ForceTable | None = None,
+                weight_known: bool = True, material_known: bool = True) -> NovelResult:
+    """Grasp ``obj`` (loaded in ``sim`` at ``scene.X_WO`` with the scene's obstacles) guided
+    by ``types`` (module docstring). Raises :class:`ConfigError` when ``types`` is empty."""
+    s = settings or GraspSettings()
+    s.validate()
+    hold = hold or HoldConfig()
+    scene = scene or Scene(X_WO=np.asarray(sim.X_WO))
+    thr = float(s.epsilon_threshold if s.epsilon_threshold is not None else epsilon_threshold)
+    if not types:
+        raise ConfigError("the knowledge base has no object types: train first: gkb task=train")
+    hand = sim.hand
+    feats = features_of(obj)
+    lwh = (feats["length"], feats["width"], feats["height"])
+    t0 = time.perf_counter()
+    near = nearest_type(types, lwh, obj.size, shape_margin=float(s.shape_margin))
+    t = near.type
+    # the nearest type's pregrasps, then those of the next types by shape distance; each
+    # type's unblocked ones first, then its blocked ones moved clear (found lazily: the
+    # first good grasp usually comes long before the last candidate)
+    order = [near.index] + sorted((i for i in range(len(types)) if i != near.index),
+                                  key=lambda i: near.candidates[i]["shape_distance"])[: max(s.neighbour_types - 1, 0)]
+    X_WO = np.asarray(scene.X_WO)
+    per_type = {ti: [replace(c, type_index=ti) for c in candidates_for(types[ti], obj, s.symmetric)] for ti in order}
+
+    def q_open_of(c):
+        return hand.open_configuration(float(np.clip(c.spread, *hand.spread_limits)))
+
+    def free_candidates():
+        for ti in order:
+            blocked_here = []
+            for c in per_type[ti]:
+                if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is not None:
+                    yield c
+                else:
+                    blocked_here.append(c)
+            for c in blocked_here:
+                X_WH = X_WO @ c.X_OH
+                for d in s.repair_shifts:
+                    moved = next((X for X in _shifted(X_WH, d) if _start(scene, hand, X, q_open_of(c), s) is not None),
+                                 None)
+                    if moved is not None:
+                        yield replace(c, X_OH=inv(X_WO) @ moved)
+                        break
+
+    free = free_candidates()
+    info = {"id": t.id, "name": t.name, "material": t.material, "shape_distance": near.shape_distance,
+            "size_distance": near.size_distance, "n_objects": t.n_objects, "n_pregrasps": len(t.pregrasps)}
+    evaluations = hold_tests = 0
+    best: tuple | None = None  # (epsilon, outcome, spread)
+    good_list: list[Grasp] = []
+    force_how = ""
+    found = None
+    pivot = X_WO[:3, :3] @ obj.obb.center + X_WO[:3, 3]
+    n_fingers = len(hand.fingers)
+    f_cap = max(float(f.force_limit) for f in hand.fingers)
+
+    def evaluate(X_WH, spread):
+        """Execute the grasp from the nearest start along its approach whose open hand touches
+        neither an obstacle (with the approach behind it clear) nor the object; None when there
+        is none or the execution failed."""
+        nonlocal evaluations
+        q = hand.open_configuration(spread)
+        d = _start(scene, hand, X_WH, q, s)
+        if d is None:
+            return None
+        X0 = X_WH.copy()
+        X0[:3, 3] -= X0[:3, 2] * d
+        # the open fingertips curl inwards: an object passes into the hand only at some palm
+        # distances, so the nearest free placement is looked for on both sides
+        X = None
+        for k in range(int(round(s.backoff_max / s.backoff_step)) * 2 + 1):
+            off = s.backoff_step * ((k + 1) // 2) * (1 if k % 2 else -1)  # 0, back, forward, ...
+            if off < 0 and d > 0:
+                continue  # the obstacles set how near this approach may start
+            Xk = X0.copy()
+            Xk[:3, 3] -= Xk[:3, 2] * off
+            if not sim.hand_in_collision(Xk, q):
+                X = Xk
+                break
+        if X is None:
+            return None
+        evaluations += 1
+        try:
+            out = sim.execute(X, spread, np.full(n_fingers, f_cap))
+        except GkbError as exc:
+            log.debug("grasp execution failed: %s", exc)
+            return None
+        return None if out.failed else out
+
+    def holds(out, force):
+        nonlocal hold_tests
+        hold_tests += 1
+        return sim.hold(out, np.full(n_fingers, force), hold)
+
+    def judge(out, force):
+        """(good, hold result, force used): more force while epsilon is good and it does not hold."""
+        if out.epsilon < thr:
+            return False, None, force
+        h = holds(out, force)
+        while not h.held and force < f_cap - 1e-9:
+            force = min(force + s.force_step, f_cap)
+            h = holds(out, force)
+        return bool(h.held), h, force
+
+    for c in free:
+        if evaluations >= s.budget or found is not None:
+            break
+        force, how = planner_force(types[c.type_index], c, obj, weight_known=weight_known, material_known=material_known,
+                                   table=force_table, settings=s, hand=hand)
+        force_how = force_how or how
+        X_WH, spread = X_WO @ c.X_OH, float(np.clip(c.spread, *hand.spread_limits))
+        out = evaluate(X_WH, spread)
+        if out is None:
+            continue  # no collision-free start near it: the climb starts from executable pregrasps only
+        score = _score(out)
+        ok, h, f_used = judge(out, force)
+        if ok:
+            found = (out, spread, f_used, h, c)
+            break
+        # hill climb from this pregrasp
+        while evaluations < s.budget and found is None:
+            improved = False
+            for _kind, Xn, sn in _neighbours(X_WH, spread, s, hand.spread_limits, pivot):
+                if evaluations >= s.budget:
+                    break
+                on = evaluate(Xn, sn)
+                if on is None:
+                    continue
+                if best is None or on.epsilon > best[0]:
+                    best = (float(on.epsilon), on, sn)
+                if _score(on) > score:
+                    ok, h, f_used = judge(on, force)
+                    if ok:
+                        found = (on, sn, f_used, h, c)
+                        break
+                    X_WH, spread, score, improved = Xn, sn, _score(on), True
+                    break
+            if not improved:
+                break
+    elapsed = time.perf_counter() - t0
+    n_cands = len(per_type[near.index])
+    blocked = sum(1 for c in per_type[near.index] if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is None)
+    X_OW = inv(X_WO)
+    if found is not None:
+        out, spread, f_used, h, c = found
+        info["grasp_from"] = types[c.type_index].name
+        g = Grasp(X_OW @ out.X_WH, spread, np.full(n_fingers, f_used), out.joints.copy(), float(out.epsilon))
+        good_list.append(g)
+        msg = "good grasp found" + (" with the first pregrasp tried" if evaluations <= 1 else
+                                    f" after {evaluations - 1} adjustment steps")
+        return NovelResult(_object_info(obj), info, near.candidates, True, g, out, h, float(out.epsilon), True,
+                           max(evaluations - 1, 0), evaluations, hold_tests, elapsed, n_cands, blocked, force_how,
+                           msg, good_list)
+    if blocked == n_cands:
+        msg = f"every one of the {n_cands} pregrasps of type '{t.name}' is blocked by an obstacle or the support"
+    else:
+        msg = (f"no good grasp within the budget of {s.budget} executions (best epsilon "
+               f"{best[0] if best else float('nan'):.3f}, threshold {thr:g})")
+    bo = best[1] if best else None
+    g = None if bo is None else Grasp(X_OW @ bo.X_WH, best[2], np.full(n_fingers, f_cap), bo.joints.copy(),
+                                      float(bo.epsilon))
+    return NovelResult(_object_info(obj), info, near.candidates, False, g, bo, None,
+                       float(best[0]) if best else 0.0, False, max(evaluations - 1, 0), evaluations, hold_tests,
+                       elapsed, n_cands, blocked, force_how, msg, good_list)
+
+
+def _object_info(obj) -> dict:
+    f = features_of(obj)
+    return {"name": obj.name, "source": obj.source, "weight": obj.weight, "material": obj.material.name,
+            "obb_extents": [f["length"], f["width"], f["height"]], "size": obj.size, "pieces": len(obj.pieces)}
+
+
+# ----------------------------------------------------------------------------------------
+# Learning (paper VI)
+
+
+def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, train_sim, settings: GraspSettings,
+          weight_known: bool = True, material_known: bool = True, search_cfg=None, hold_cfg=None, cluster=None,
+          ranges=None, thresholds=None, rng=None) -> dict:
+    """Update the base with what grasping ``obj`` taught (module docstring); return a summary.
+
+    ``train_sim()`` gives a simulator without obstacles (a context manager) for a fresh
+    exhaustive search; the object is loaded into it here. Each change is one transaction of
+    ``store``: nothing is written when an error is raised.
+    """
+    from gkb.cluster import condense_grasps
+    from gkb.gkbtypes import absorb
+    from gkb.train import ClusterConfig, to_box_frame, train_object
+
+    cluster = cluster or ClusterConfig()
+    feats = features_of(obj)
+    lwh = (feats["length"], feats["width"], feats["height"])
+    weight = obj.weight if weight_known else None
+    material = obj.material.name if material_known else None
+    t = {t.id: t for t in types}.get((result.type or {}).get("id"))
+    limits = thresholds or settings.thresholds or DEFAULT_THRESHOLDS
+    check = None if t is None else join_check(t, lwh, obj.size, weight, limits, material=material)
+    known = weight_known and material_known
+    if t is not None and result.good and check.joins:
+        u = ObjectType.from_dict(t.to_dict())
+        absorb(u, lwh, obj.size, weight)
+        # the object's good grasps, from its box frame to the type's (updated) box
+        new = [replace(b, X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
+               for b in (to_box_frame(g, obj) for g in result.good_grasps)]
+        merged = list(t.pregrasps) + new
+        idx, _ = condense_grasps(merged, float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
+                                 tol=float(cluster.tol), target=(int(cluster.target[0]), int(cluster.target[1])),
+                                 seed=int(cluster.seed), method=cluster.method)
+        u.pregrasps = [merged[int(i)] for i in idx]
+        u.stats = dict(u.stats)
+        u.stats["absorbed"] = list(u.stats.get("absorbed", [])) + [obj.name]
+        force = float(np.max(result.grasp.forces))
+        tid = store.save_type(u, force_sample=(obj.weight, obj.material.name, force) if known else None)
+        return {"action": "joined", "type_id": tid, "type": u.name, "new_type": None, "ratios": check.ratios,
+                "worst": check.worst, "n_objects": u.n_objects, "n_pregrasps": len(u.pregrasps),
+                "kept_new_grasps": int(sum(1 for i in idx if int(i) >= len(t.pregrasps)))}
+    # a new type, from a fresh exhaustive search on the object
+    if t is None:
+        why = "the base has no type for it"
+    elif not result.good:
+        why = f"no good grasp was found from type '{t.name}'"
+    elif not check.material_ok:
+        why = f"its material differs from type '{t.name}'s"
+    else:
+        why = (f"its {check.worst} sets it apart from type '{t.name}' (deviation {check.ratios[check.worst]:.2f} "
+               "times the threshold)")
+    with train_sim() as tsim:
+        tsim.load_object(obj)
+        res = train_object(tsim, obj, search_cfg, hold_cfg, cluster, rng, ranges=ranges)
+    if res.type is None:
+        return {"action": "none", "type_id": None, "type": None, "new_type": None, "reason": why,
+                "warning": res.warning, "train_s": res.train_s}
+    u = res.type
+    u.stats = dict(u.stats)
+    u.stats.update({"created_from": "novel object", "nearest_type": None if t is None else t.name, "reason": why,
+                    "distinguishing_feature": None if check is None else check.worst})
+    tid = store.save_type(u, force_sample=(obj.weight, obj.material.name, res.force) if known else None)
+    return {"action": "new type", "type_id": tid, "type": u.name, "new_type": u.name, "reason": why,
+            "distinguishing_feature": None if check is None else check.worst, "train_s": res.train_s,
+            "first_good_s": res.first_good_s, "n_good_grasps": res.n_good, "n_pregrasps": len(u.pregrasps)}

@@ -1,0 +1,184 @@
+"""``gkb task=grasp``: grasp a novel object with the knowledge base (and learn from it).
+
+The object is ``object`` (``object=mesh object.mesh=PATH`` for a mesh file), placed at
+``task.pose`` with ``task.obstacles`` around it and, with ``task.support=true``, a table under
+it. The base is the store at ``store.path``. The run prints a summary and writes
+``result.json`` and ``grasp.png`` into its directory; with ``grasp.learn=true`` the object
+then updates the store (one transaction).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from gkb.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+def grasp_settings(cfg: DictConfig):
+    from gkb.novel import GraspSettings
+
+    d = OmegaConf.to_container(cfg.grasp, resolve=True) if cfg.get("grasp") is not None else {}
+    known = set(GraspSettings.__dataclass_fields__)
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"grasp: unknown keys {unknown}; known: {', '.join(sorted(known))}")
+    s = GraspSettings(**d)
+    if s.thresholds is None and cfg.get("train") is not None and cfg.train.get("thresholds") is not None:
+        s.thresholds = OmegaConf.to_container(cfg.train.thresholds, resolve=True)
+    s.validate()
+    return s
+
+
+def build_scene(obj, pose, obstacles, *, support: bool, support_extents, hand, cache_dir=None, what: str = "task"):
+    """The :class:`gkb.scene.Scene` of a config: the object's pose, its obstacles (boxes, or
+    meshes decomposed into convex pieces) and the optional support."""
+    from gkb.decompose import decompose
+    from gkb.objects import load_mesh
+    from gkb.resources import resolve_path
+    from gkb.scene import Scene, pose_from, support_for
+    from gkb.sim import Obstacle
+
+    pose = dict(pose or {})
+    X_WO = pose_from(pose.get("xyz", (0, 0, 0)), pose.get("rpy_deg", (0, 0, 0)), f"{what}.pose")
+    obs = []
+    for i, o in enumerate(obstacles or []):
+        o = dict(o)
+        name = str(o.get("name") or f"obstacle{i}")
+        label = f"{what}.obstacles[{i}] ({name})"
+        unknown = sorted(set(o) - {"name", "extents", "mesh", "scale", "pose"})
+        if unknown:
+            raise ConfigError(f"{label}: unknown keys {unknown}; known: name, extents, mesh, scale, pose")
+        p = dict(o.get("pose") or {})
+        X = pose_from(p.get("xyz", (0, 0, 0)), p.get("rpy_deg", (0, 0, 0)), f"{label}.pose")
+        if o.get("extents") is not None:
+            try:
+                e = tuple(float(v) for v in o["extents"])
+            except (TypeError, ValueError):
+                raise ConfigError(f"{label}: extents must be three lengths in m, got {o['extents']!r}") from None
+            if len(e) != 3 or not all(math.isfinite(v) and v > 0 for v in e):
+                raise ConfigError(f"{label}: extents must be three lengths > 0 m, got {list(e)}")
+            obs.append(Obstacle(name, X, extents=e))
+        elif o.get("mesh"):
+            mesh = load_mesh(resolve_path(str(o["mesh"])), scale=float(o.get("scale", 1.0)))
+            obs.append(Obstacle(name, X, pieces=decompose(mesh, cache_dir=cache_dir, name=name)))
+        else:
+            raise ConfigError(f"{label}: give extents (a box) or mesh (a file)")
+    if support:
+        v = np.asarray(obj.mesh.vertices) @ X_WO[:3, :3].T + X_WO[:3, 3]
+        obs.append(support_for(v, support_extents))
+    scene = Scene(X_WO, obs)
+    scene.check_object(obj)
+    return scene
+
+
+def open_base(path: Path, timeout: float = 60.0):
+    """The store at ``path``, which must exist and hold at least one type."""
+    from gkb.store import GraspStore
+
+    if not Path(path).exists():
+        raise ConfigError(f"store '{path}' does not exist: train first: gkb task=train store.path={path}")
+    store = GraspStore(path, create=False, timeout=timeout)
+    if store.count_types() == 0:
+        store.close()
+        raise ConfigError(f"store '{path}' has no object types: train first: gkb task=train store.path={path}")
+    return store
+
+
+def picture(path: Path, sim, outcome, obj, scene, title: str) -> Path | None:
+    """Render an executed grasp (hand, object, obstacles, support) to ``path``; None when
+    there is no grasp."""
+    from gkb.render import render_grasp
+
+    if outcome is None:
+        return None
+    support = next((o for o in scene.obstacles if o.name == "support"), None)
+    others = [o for o in scene.obstacles if o.name != "support"]
+    return render_grasp(path, sim.hand, outcome.X_WH, outcome.joints, obj, scene.X_WO,
+                        obstacles=others, support=support, title=title)
+
+
+def summary_lines(r: dict) -> list[str]:
+    o = r["object"]
+    t = r["type"] or {}
+    lines = [f"gkb grasp: {o['name']} ({o['material']}, {o['weight']:.3f} kg, size {o['size']:.2f}) on {r['sim']}",
+             f"  type: {t.get('name')} (id {t.get('id')}; shape distance {t.get('shape_distance', math.nan):.2f}, "
+             f"size distance {t.get('size_distance', math.nan):.2f})",
+             f"  pregrasps: {r['candidates']} carried over, {r['blocked']} blocked by obstacles or the support",
+             f"  {'GOOD' if r['good'] else 'NO GOOD GRASP'}: epsilon {r['epsilon']:.3f}, held {r['held']}, "
+             f"{r['adjustment_steps']} adjustment steps, {r['evaluations']} evaluations, {r['hold_tests']} hold tests",
+             f"  time to the first good grasp: {1e3 * r['time_s']:.1f} ms (decomposition apart: "
+             f"{1e3 * r['decompose_s']:.0f} ms); force {r['force_source']}"]
+    if r.get("grasp"):
+        lines.append(f"  forces: {', '.join(f'{f:.1f}' for f in r['grasp']['forces'])} N; spread "
+                     f"{math.degrees(r['grasp']['spread']):.0f} deg")
+    if not r["good"]:
+        lines.append(f"  {r['message']}")
+    if r.get("learned"):
+        L = r["learned"]
+        lines.append(f"  learned: {L['action']} ({L.get('type')})" + (f": {L['reason']}" if L.get("reason") else ""))
+    return lines
+
+
+def run_grasp(cfg: DictConfig) -> dict:
+    from gkb.catalog import build_object, spec_from_mapping
+    from gkb.hands import get_hand
+    from gkb.hold import HoldConfig
+    from gkb.novel import check_graspable, grasp_novel, learn
+    from gkb.plugins import create_simulator
+    from gkb.quality import warm_up
+    from gkb.search import SearchConfig
+    from gkb.tasks.common import output_dir, sim_choice, write_json
+    from gkb.tasks.train import store_path
+    from gkb.train import ClusterConfig
+
+    task = cfg.task
+    hand = get_hand(cfg.hand.name)
+    name, options = sim_choice(cfg)
+    settings = grasp_settings(cfg)
+    search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
+    hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
+    spec = spec_from_mapping(OmegaConf.to_container(cfg.object, resolve=True))
+    path = store_path(cfg)
+    with open_base(path, float(cfg.store.timeout)) as store:
+        types, table = store.types(), store.force_table()
+        t0 = time.perf_counter()
+        obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
+        t_dec = time.perf_counter() - t0
+        check_graspable(obj, hand, settings.min_length)
+        scene = build_scene(obj, OmegaConf.to_container(task.pose, resolve=True),
+                            OmegaConf.to_container(task.obstacles, resolve=True), support=bool(task.support),
+                            support_extents=list(task.support_extents), hand=hand, cache_dir=cfg.cache_dir)
+        warm_up()
+        with create_simulator(name, hand, options) as sim:
+            sim.load_object(obj, scene.X_WO)
+            for o in scene.obstacles:
+                sim.add_obstacle(o)
+            res = grasp_novel(sim, obj, types, scene, settings=settings, hold=hold_cfg,
+                              epsilon_threshold=search_cfg.epsilon_threshold, force_table=table,
+                              weight_known=bool(task.weight_known), material_known=bool(task.material_known))
+            png = None
+            if task.picture:
+                png = picture(output_dir() / "grasp.png", sim, res.outcome, obj, scene,
+                              f"{obj.name} {name} eps {res.epsilon:.3f} {'held' if res.held else 'not held'}")
+        if settings.learn:
+            train_cfg = OmegaConf.to_object(cfg.train)
+            res.learned = learn(store, res, obj, types, hand=hand, train_sim=lambda: create_simulator(name, hand, options),
+                                settings=settings, weight_known=bool(task.weight_known),
+                                material_known=bool(task.material_known), search_cfg=search_cfg, hold_cfg=hold_cfg,
+                                cluster=getattr(train_cfg, "cluster", None) or ClusterConfig(),
+                                ranges=getattr(train_cfg, "ranges", None), rng=int(cfg.seed))
+        n_types = store.count_types()
+    out = res.to_dict()
+    out.update({"task": "grasp", "sim": name, "hand": hand.name, "store": str(path), "decompose_s": t_dec,
+                "types_in_store": n_types, "picture": None if png is None else str(png)})
+    result_path = write_json(output_dir() / "result.json", out)
+    print("\n".join(summary_lines(out) + [f"  result: {result_path}"] + ([f"  picture: {png}"] if png else [])))
+    return out

@@ -1,0 +1,358 @@
+"""The main job (plain ``gkb``, or ``gkb +sim=NAME``): the paper's experiments end to end.
+
+1. The paper's training set (``train``) is trained into ``store.path`` unless the store has
+   every object of it already (Table IV's training times are then the stored ones).
+2. Each training object is searched from scratch in Algorithm 1's order up to its first good
+   grasp: Table IV's "time to generate the first good grasp".
+3. Each novel object (``conf/novel/paper.yaml``) is grasped with the knowledge base, with
+   learning on (paper V and VI), and searched from scratch on the same simulator, so the
+   grasp evaluations of the two can be compared. When the base gives no good grasp the
+   object founds a new type from a fresh exhaustive search, whose best grasp is then the
+   chosen one (the report says where each grasp came from).
+4. Both obstacle scenes (Figs. 5 and 6: the phone and the mug beside a cube, on a table) are
+   grasped with what the base knows by then (learning off: the objects were seen in 3).
+5. The tables go to the terminal and to ``report.md`` / ``report.json`` in the run directory,
+   with a picture of each chosen grasp (``<object>.png``, rendered headless).
+
+With ``task.learn_into=run`` (the default) the learning goes into a copy of the store in the
+run directory (``gkb.sqlite``), so every run starts from the trained base and the grown base
+is kept with the run; ``task.learn_into=store`` updates ``store.path`` itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sqlite3
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from gkb.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+#: The paper's figures (Curtis and Xiao, Tables IV-V, Figs. 5-6), shown beside gkb's.
+PAPER = {
+    "training_first_good_s": [1.54, 1.05, 1.89, 1.48],
+    "training_time_s": [128, 73, 112, 146],
+    "novel_grasping_time_s": [0.74, 1.03, 0.36, 0.46],
+    "novel_adjustment_steps": [14, 23, 9, 12],
+    "scenes": {"phone_cube": {"time_s": 1.73, "adjustment_steps": 163},
+               "mug_cube": {"time_s": 3.03, "adjustment_steps": 286}},
+    "new_types": 2,
+}
+
+
+def load_novel(name: str) -> tuple[dict, Path]:
+    """The novel set ``conf/novel/NAME.yaml`` (or a YAML file at the path ``name``)."""
+    from gkb.resources import conf_dir
+
+    p = Path(str(name)).expanduser()
+    if not p.suffix:
+        p = conf_dir() / "novel" / f"{name}.yaml"
+    if not p.is_file():
+        raise ConfigError(f"task.novel: no novel set '{name}' ({p} does not exist)")
+    doc = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
+    if not isinstance(doc, dict) or not isinstance(doc.get("objects"), list):
+        raise ConfigError(f"task.novel: {p} needs an 'objects:' list")
+    return doc, p
+
+
+def _copy_store(src: Path, dst: Path) -> None:
+    """A consistent copy of an SQLite store (the backup API: safe while others write)."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_suffix(".tmp")
+    if tmp.exists():
+        tmp.unlink()
+    with sqlite3.connect(src) as a, sqlite3.connect(tmp) as b:
+        a.backup(b)
+    tmp.replace(dst)
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return statistics.median(xs) if xs else None
+
+
+def run_main(cfg: DictConfig) -> dict:
+    from gkb.catalog import build_object, spec_from_mapping
+    from gkb.hands import get_hand
+    from gkb.hold import HoldConfig
+    from gkb.novel import check_graspable, grasp_novel, learn
+    from gkb.plugins import create_simulator
+    from gkb.quality import warm_up
+    from gkb.scene import Scene
+    from gkb.search import SearchConfig, search
+    from gkb.store import GraspStore
+    from gkb.tasks.common import output_dir, sim_choice, write_json
+    from gkb.tasks.grasp import build_scene, grasp_settings, picture
+    from gkb.tasks.train import _cwd, make_progress, store_path
+    from gkb.train import build_training_objects, load_training_set, train_set
+
+    t_start = time.perf_counter()
+    task = cfg.task
+    if task.learn_into not in ("run", "store"):
+        raise ConfigError(f"task.learn_into must be 'run' or 'store', got {task.learn_into!r}")
+    hand = get_hand(cfg.hand.name)
+    backend, options = sim_choice(cfg)
+    settings = grasp_settings(cfg)
+    settings.learn = True
+    search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
+    hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
+    train_settings = OmegaConf.to_object(cfg.train)
+    novel_doc, novel_path = load_novel(str(task.novel))
+    out_dir = output_dir()
+    base = store_path(cfg)
+    warm_up()
+
+    def new_sim():
+        return create_simulator(backend, hand, options)
+
+    # 1. the training set, trained unless the store has it
+    specs, train_settings, _ = load_training_set(train_settings, cwd=_cwd())
+    train_objs = build_training_objects(specs, hand, cache_dir=cfg.cache_dir)
+    with GraspStore(base, timeout=float(cfg.store.timeout)) as st:
+        have = {t.name for t in st.types()}
+    missing = [o.name for o in train_objs if o.name not in have]
+    trained_now = []
+    if missing:
+        print(f"gkb: training {len(missing)} object type(s) into {base} on {backend} (once; later runs reuse them)")
+        train_settings.existing = "skip"
+        res = train_set(train_settings, backend=backend, hand=hand, store_path=base, search_cfg=search_cfg,
+                        hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
+                        progress=make_progress(train_settings.progress, train_settings.log_every_s),
+                        run_config={"task": "main"}, store_timeout=float(cfg.store.timeout), cwd=_cwd())
+        trained_now = [r.name for r in res.results if r.type_id is not None]
+    kb = out_dir / "gkb.sqlite" if task.learn_into == "run" else base
+    if kb != base:
+        _copy_store(base, kb)
+
+    with GraspStore(kb, timeout=float(cfg.store.timeout)) as store:
+        types = store.types()
+        n_types_start = len(types)
+        by_name = {t.name: t for t in types}
+
+        # 2. training objects: the first good grasp from scratch
+        training_rows = []
+        for obj in train_objs:
+            with new_sim() as sim:
+                sim.load_object(obj)
+                r = search(sim, obj, search_cfg, hold_cfg, stop_at_first=True)
+            t = by_name.get(obj.name)
+            st = (t.stats if t is not None else {}) or {}
+            training_rows.append({
+                "name": obj.name, "type_id": None if t is None else t.id, "size": obj.size, "weight": obj.weight,
+                "material": obj.material.name, "first_good_s": r.time_to_first_good_s,
+                "evaluations_to_first_good": r.evaluations_to_first_good, "train_s": st.get("train_s"),
+                "n_good_grasps": None if t is None else t.n_good_grasps, "trained_now": obj.name in trained_now,
+            })
+
+        # 3. novel objects, learning on
+        novel_rows, objects = [], {}
+        for i, entry in enumerate(novel_doc["objects"]):
+            spec = spec_from_mapping(entry)
+            t0 = time.perf_counter()
+            obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
+            t_dec = time.perf_counter() - t0
+            check_graspable(obj, hand, settings.min_length)
+            objects[obj.name] = obj
+            types = store.types()
+            table = store.force_table()
+            scene = Scene()
+            with new_sim() as sim:
+                sim.load_object(obj)
+                res = grasp_novel(sim, obj, types, scene, settings=settings, hold=hold_cfg,
+                                  epsilon_threshold=search_cfg.epsilon_threshold, force_table=table)
+                scratch = search(sim, obj, search_cfg, hold_cfg, stop_at_first=True) if task.from_scratch else None
+                png = None
+                if task.pictures and res.good:
+                    png = picture(out_dir / f"{obj.name}.png", sim, res.outcome, obj, scene,
+                                  f"{obj.name} {backend} eps {res.epsilon:.3f} kb")
+            learned = learn(store, res, obj, types, hand=hand, train_sim=new_sim, settings=settings,
+                            search_cfg=search_cfg, hold_cfg=hold_cfg, cluster=train_settings.cluster,
+                            ranges=train_settings.ranges, thresholds=train_settings.thresholds,
+                            rng=np.random.default_rng([int(cfg.seed), 1000 + i]))
+            res.learned = learned
+            row = res.to_dict()
+            row.update({"decompose_s": t_dec, "grasp_source": "knowledge base" if res.good else None,
+                        "scratch_evaluations": None if scratch is None else scratch.evaluations_to_first_good,
+                        "scratch_first_good_s": None if scratch is None else scratch.time_to_first_good_s,
+                        "picture": None if png is None else png.name})
+            if not res.good and learned.get("type_id") is not None:
+                # the chosen grasp is the new type's best pregrasp, executed and hold-tested again
+                row.update(_new_type_grasp(store.get_type(learned["type_id"]), obj, new_sim, hold_cfg, out_dir,
+                                           backend, task.pictures))
+            novel_rows.append(row)
+            log.info("novel %s: %s", obj.name, row["grasp_source"])
+
+        # 4. the obstacle scenes, with what the base knows now
+        scene_rows = []
+        support = novel_doc.get("support") or {}
+        types = store.types()
+        table = store.force_table()
+        for sc in novel_doc.get("scenes", []) or []:
+            obj = objects.get(sc["object"])
+            if obj is None:
+                raise ConfigError(f"{novel_path}: scene '{sc.get('name')}' names object '{sc['object']}', not in objects")
+            scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(support),
+                                support_extents=support.get("extents", [0.6, 0.6, 0.02]), hand=hand,
+                                cache_dir=cfg.cache_dir, what=f"scene {sc.get('name')}")
+            with new_sim() as sim:
+                sim.load_object(obj, scene.X_WO)
+                for o in scene.obstacles:
+                    sim.add_obstacle(o)
+                res = grasp_novel(sim, obj, types, scene, settings=settings, hold=hold_cfg,
+                                  epsilon_threshold=search_cfg.epsilon_threshold, force_table=table)
+                png = None
+                if task.pictures and res.outcome is not None:
+                    png = picture(out_dir / f"{sc['name']}.png", sim, res.outcome, obj, scene,
+                                  f"{sc['name']} {backend} eps {res.epsilon:.3f} {'held' if res.held else 'NOT HELD'}")
+            row = res.to_dict()
+            row.update({"scene": sc["name"], "obstacles": [o.name for o in scene.obstacles],
+                        "picture": None if png is None else png.name})
+            scene_rows.append(row)
+        final_types = store.types()
+
+    report = _report(backend, hand, base, kb, training_rows, novel_rows, scene_rows, final_types, n_types_start,
+                     time.perf_counter() - t_start)
+    write_json(out_dir / "report.json", report)
+    md = format_report(report)
+    from gkb.fileio import atomic_write
+
+    with atomic_write(out_dir / "report.md") as f:
+        f.write(md + "\n")
+    print(md)
+    print(f"\nreport: {out_dir / 'report.md'}")
+    return report
+
+
+def _new_type_grasp(t, obj, new_sim, hold_cfg, out_dir: Path, backend: str, pictures: bool) -> dict:
+    """The new type's best pregrasp on its object: executed and hold-tested again."""
+    from gkb.scene import Scene
+    from gkb.tasks.grasp import picture
+
+    g = max(t.pregrasps, key=lambda g: g.epsilon)
+    X_OH = np.asarray(obj.obb.X_OB) @ g.X_OH
+    with new_sim() as sim:
+        sim.load_object(obj)
+        t0 = time.perf_counter()
+        out = sim.execute(sim.X_WO @ X_OH, g.spread, g.forces)
+        h = sim.hold(out, g.forces, hold_cfg)
+        dt = time.perf_counter() - t0
+        png = None
+        if pictures:
+            png = picture(out_dir / f"{obj.name}.png", sim, out, obj, Scene(),
+                          f"{obj.name} {backend} eps {out.epsilon:.3f} new type")
+    return {"grasp_source": "new type's search", "epsilon": float(out.epsilon), "held": bool(h.held),
+            "hold": h.to_dict(), "replay_s": dt, "picture": None if png is None else png.name,
+            "grasp": {"X_OH": X_OH.tolist(), "spread": float(g.spread),
+                      "joints": [float(v) for v in out.joints], "forces": [float(v) for v in g.forces]}}
+
+
+def _report(backend, hand, base, kb, training, novel, scenes, types, n_types_start, total_s) -> dict:
+    kb_novel = [r for r in novel if r["good"]]
+    ratio = [r["scratch_evaluations"] / r["evaluations"] for r in kb_novel
+             if r.get("scratch_evaluations") and r["evaluations"]]
+    new_types = [t for t in types if (t.stats or {}).get("created_from") == "novel object"]
+    return {
+        "task": "main", "sim": backend, "hand": hand.name, "store": str(base), "learned_store": str(kb),
+        "time_s": total_s, "training": training, "novel": novel, "scenes": scenes,
+        "new_types": [{"id": t.id, "name": t.name, "material": t.material, "shape_mean": t.shape_mean.tolist(),
+                       "shape_std": t.shape_std.tolist(), "size_mean": t.size_mean, "size_std": t.size_std,
+                       "weight_mean": t.weight_mean, "weight_std": t.weight_std,
+                       "distinguishing_feature": t.stats.get("distinguishing_feature"),
+                       "reason": t.stats.get("reason")} for t in new_types],
+        "summary": {
+            "objects_seen": len(novel), "types_before": n_types_start, "types_after": len(types),
+            "novel_good_from_kb": len(kb_novel),
+            "novel_held": sum(1 for r in novel if r["held"]),
+            "median_time_s": _median([r["time_s"] for r in kb_novel]),
+            "median_adjustment_steps": _median([r["adjustment_steps"] for r in kb_novel]),
+            "median_evaluations": _median([r["evaluations"] for r in kb_novel]),
+            "median_scratch_evaluations": _median([r.get("scratch_evaluations") for r in kb_novel]),
+            "median_evaluation_ratio": _median(ratio),
+            "scenes_held": sum(1 for r in scenes if r["held"]),
+            "scene_median_adjustment_steps": _median([r["adjustment_steps"] for r in scenes if r["good"]]),
+        },
+        "paper": PAPER,
+    }
+
+
+def _f(v, fmt="{:.2f}", none="-"):
+    return none if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+
+
+def format_report(r: dict) -> str:
+    s = r["summary"]
+    out = [f"# gkb main job on {r['sim']} ({r['hand']} hand), {r['time_s']:.0f} s", ""]
+    out.append("## Training objects: first good grasp from scratch, and training time (Table IV, top)")
+    out.append("")
+    out.append("| object | size | weight g | material | first good s | evaluations | training s | good grasps |")
+    out.append("|---|---|---|---|---|---|---|---|")
+    for t in r["training"]:
+        out.append(f"| {t['name']} | {t['size']:.2f} | {1000 * t['weight']:.0f} | {t['material']} | "
+                   f"{_f(t['first_good_s'])} | {_f(t['evaluations_to_first_good'], '{}')} | {_f(t['train_s'], '{:.1f}')} | "
+                   f"{_f(t['n_good_grasps'], '{}')} |")
+    p = r["paper"]
+    out.append(f"| *paper, types 1-4* | | | | *{', '.join(map(str, p['training_first_good_s']))}* | | "
+               f"*{', '.join(map(str, p['training_time_s']))}* | *120, 142, 98, 157* |")
+    out.append("")
+    out.append("## Novel objects, learning on (Table IV, bottom)")
+    out.append("")
+    out.append("| object | size | weight g | material | type | grasp from | time ms | adj. steps | evaluations | "
+               "from scratch | epsilon | held | learned |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in r["novel"]:
+        o, t = n["object"], n["type"] or {}
+        src = n.get("grasp_source") or "none"
+        learned = n.get("learned") or {}
+        what = learned.get("action", "-") + (f" {learned.get('type')}" if learned.get("type") else "")
+        out.append(f"| {o['name']} | {o['size']:.2f} | {1000 * o['weight']:.0f} | {o['material']} | {t.get('name')} | "
+                   f"{src}{' (' + t['grasp_from'] + ')' if t.get('grasp_from') and t.get('grasp_from') != t.get('name') else ''} | "
+                   f"{1000 * n['time_s']:.1f} | {n['adjustment_steps']} | {n['evaluations']} | "
+                   f"{_f(n.get('scratch_evaluations'), '{}')} | {n['epsilon']:.3f} | {'yes' if n['held'] else 'NO'} | {what} |")
+    out.append(f"| *paper* | | | | | | *{', '.join(str(int(1000 * x)) for x in p['novel_grasping_time_s'])}* | "
+               f"*{', '.join(map(str, p['novel_adjustment_steps']))}* | | | | | |")
+    out.append("")
+    out.append("## Obstacle scenes (Figs. 5-6)")
+    out.append("")
+    out.append("| scene | object | type | time ms | adj. steps | evaluations | blocked pregrasps | epsilon | held | paper |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    for sc in r["scenes"]:
+        pp = p["scenes"].get(sc["scene"], {})
+        out.append(f"| {sc['scene']} | {sc['object']['name']} | {(sc['type'] or {}).get('name')} | "
+                   f"{1000 * sc['time_s']:.1f} | {sc['adjustment_steps']} | {sc['evaluations']} | "
+                   f"{sc['blocked']} of {sc['candidates']} | {sc['epsilon']:.3f} | {'yes' if sc['held'] else 'NO'} | "
+                   f"*{_f(pp.get('time_s'), '{:.2f} s')}, {pp.get('adjustment_steps', '-')} steps* |")
+    out.append("")
+    out.append("## New object types (Table V)")
+    out.append("")
+    if not r["new_types"]:
+        out.append("(none)")
+    else:
+        out.append("| type | name | material | shape l x w x h mm (std) | size (std) | weight g (std) | why |")
+        out.append("|---|---|---|---|---|---|---|")
+        for t in r["new_types"]:
+            shape = " x ".join(f"{1000 * m:.0f}" for m in t["shape_mean"])
+            std = ", ".join(f"{1000 * v:.1f}" for v in t["shape_std"])
+            out.append(f"| {t['id']} | {t['name']} | {t['material']} | {shape} ({std}) | {t['size_mean']:.2f} "
+                       f"({t['size_std']:.3f}) | {_f(1000 * t['weight_mean'], '{:.0f}')} "
+                       f"({_f(1000 * t['weight_std'], '{:.1f}')}) | {t['reason']} |")
+    out.append("")
+    out.append("## Summary")
+    out.append("")
+    out.append(f"- objects seen: {s['objects_seen']}; types: {s['types_before']} before, {s['types_after']} after "
+               f"(the paper: {p['new_types']} new types from 6 objects)")
+    out.append(f"- novel objects grasped from the knowledge base: {s['novel_good_from_kb']} of {s['objects_seen']}; "
+               f"chosen grasp held: {s['novel_held']} of {s['objects_seen']}")
+    out.append(f"- medians over those: time to the first good grasp {_f(s['median_time_s'] and 1000 * s['median_time_s'], '{:.1f} ms')}, "
+               f"adjustment steps {_f(s['median_adjustment_steps'], '{}')}, evaluations {_f(s['median_evaluations'], '{}')} "
+               f"(from scratch: {_f(s['median_scratch_evaluations'], '{}')}; ratio {_f(s['median_evaluation_ratio'], '{:.1f}x')})")
+    out.append(f"- scenes held: {s['scenes_held']} of {len(r['scenes'])}; median adjustment steps "
+               f"{_f(s['scene_median_adjustment_steps'], '{}')}")
+    out.append(f"- store: {r['store']}; learned into {r['learned_store']}")
+    return "\n".join(out)
