@@ -9,7 +9,7 @@ defaults:
   - search: default
   - train: paper
   - grasp: default
-  - task: execute
+  - task: main
   - _self_
 
 default_sim: mujoco   # the fastest and most consistent on meshes (benchmarks/README.md)

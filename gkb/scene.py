@@ -91,8 +91,9 @@ def boxes_overlap(Xa: np.ndarray, ha: np.ndarray, Xb: np.ndarray, hb: np.ndarray
     return ~np.any(separated, axis=-1)
 
 
-def support_for(vertices_W: np.ndarray, extents=(0.6, 0.6, 0.02)) -> Obstacle:
-    """A support box under the object: centred below it, its top at the object's lowest point."""
+def support_for(vertices_W: np.ndarray, extents=(0.6, 0.6, 0.3)) -> Obstacle:
+    """A support box under the object: centred below it, its top at the object's lowest point. It
+    is deep (30 cm by default) so that no start below the table top counts as free."""
     v = np.asarray(vertices_W, dtype=np.float64)
     e = np.asarray(extents, dtype=np.float64).reshape(3)
     if np.any(e <= 0) or not np.all(np.isfinite(e)):
@@ -119,11 +120,19 @@ class Scene:
 
     def check_object(self, obj, tolerance: float = 1e-3) -> None:
         """Raise :class:`ConfigError` when the object at X_WO reaches into an obstacle by more
-        than ``tolerance`` (m): a pose that puts the object inside an obstacle."""
-        v = np.asarray(obj.mesh.vertices) @ self.X_WO[:3, :3].T + self.X_WO[:3, 3]
-        inside = np.asarray(obj.mesh.contains(np.asarray(
-            [X[:3, 3] for X, _ in (obstacle_box(o) for o in self.obstacles)]))) if self.obstacles and \
-            obj.mesh.is_watertight else np.zeros(len(self.obstacles), dtype=bool)
+        than ``tolerance`` (m): a pose that puts the object inside an obstacle. The object's
+        vertices, face centres and edge midpoints are tested against each obstacle's box, and
+        the box centres against the object (a watertight mesh)."""
+        m = obj.mesh
+        pts = np.vstack([m.vertices, m.triangles_center, m.vertices[m.edges_unique].mean(axis=1)])
+        v = pts @ self.X_WO[:3, :3].T + self.X_WO[:3, 3]
+        inside = np.zeros(len(self.obstacles), dtype=bool)
+        if self.obstacles and m.is_watertight:
+            from gkb.decompose import winding_number
+
+            X_OW = np.linalg.inv(self.X_WO)
+            centres = np.asarray([obstacle_box(o)[0][:3, 3] for o in self.obstacles])
+            inside = np.abs(winding_number(m, centres @ X_OW[:3, :3].T + X_OW[:3, 3])) > 0.5
         for ob, centre_in_object in zip(self.obstacles, inside):
             X, h = obstacle_box(ob)
             p_B = (v - X[:3, 3]) @ X[:3, :3]

@@ -34,7 +34,7 @@ def _compose(overrides):
 
 def test_default_config_composes_with_the_groups():
     cfg = _compose([])
-    assert cfg.hand.name == "barrett" and cfg.object.shape == "box" and cfg.task.name == "execute"
+    assert cfg.hand.name == "barrett" and cfg.object.shape == "box" and cfg.task.name == "main"  # plain gkb: the main job
     assert cfg.hold.timestep > 0 and cfg.get("sim") is None
 
 

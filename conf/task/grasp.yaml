@@ -8,7 +8,7 @@
 name: grasp
 pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}   # the object's mesh frame in the world
 support: false       # true: a table under the object (its top at the object's lowest point)
-support_extents: [0.6, 0.6, 0.02]
+support_extents: [0.6, 0.6, 0.3]   # a deep box: no start below the table top is free
 # obstacles: boxes {name, extents, pose} or meshes {name, mesh, scale, pose} (convex-decomposed)
 obstacles: []
 weight_known: true   # false: the planner is not told the weight (the force comes from the look-up table)

@@ -114,6 +114,8 @@ def run_main(cfg: DictConfig) -> dict:
 
     # 1. the training set, trained unless the store has it
     specs, train_settings, _ = load_training_set(train_settings, cwd=_cwd())
+    only = train_settings.only_names()
+    specs = [sp for sp in specs if only is None or sp.name in only]
     train_objs = build_training_objects(specs, hand, cache_dir=cfg.cache_dir)
     with GraspStore(base, timeout=float(cfg.store.timeout)) as st:
         have = {t.name for t in st.types()}
@@ -199,7 +201,7 @@ def run_main(cfg: DictConfig) -> dict:
             if obj is None:
                 raise ConfigError(f"{novel_path}: scene '{sc.get('name')}' names object '{sc['object']}', not in objects")
             scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(support),
-                                support_extents=support.get("extents", [0.6, 0.6, 0.02]), hand=hand,
+                                support_extents=support.get("extents", [0.6, 0.6, 0.3]), hand=hand,
                                 cache_dir=cfg.cache_dir, what=f"scene {sc.get('name')}")
             with new_sim() as sim:
                 sim.load_object(obj, scene.X_WO)

@@ -1,0 +1,352 @@
+"""Grasping novel objects with the knowledge base and learning from them (gkb.novel,
+gkb.scene, task=grasp, the main job): the geometry alone, then the real MuJoCo backend on
+meshes gkb did not make (pybullet_data's mug) and on generated ones, bad input, and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from gkb.catalog import ObjectSpec, build_object
+from gkb.errors import ConfigError
+from gkb.gkbtypes import ForceTable, ObjectType
+from gkb.grasp import Grasp
+from gkb.hands import get_hand
+from gkb.hold import HoldConfig
+from gkb.novel import (
+    Candidate,
+    GraspSettings,
+    _box_entry,
+    candidates_for,
+    check_graspable,
+    grasp_novel,
+    learn,
+    planner_force,
+    transfer_grasp,
+)
+from gkb.plugins import available_backends, create_simulator
+from gkb.scene import Scene, boxes_overlap, hand_boxes, support_for
+from gkb.search import SearchConfig
+from gkb.sim import Obstacle
+from gkb.store import GraspStore
+from gkb.train import ClusterConfig, train_object
+from gkb.transforms import look_at, make_pose, rot_x, rot_z
+
+HAND = get_hand("barrett")
+needs_mujoco = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
+QUICK = SearchConfig(retreat_step=0.01, max_steps=13, spread_step_deg=30.0)
+
+
+# ----------------------------------------------------------------------------------------
+# Geometry
+
+
+def test_box_entry_and_transfer_keep_the_palm_gap():
+    half = np.array([0.05, 0.03, 0.02])
+    assert _box_entry(np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, -1.0]), half) == pytest.approx(0.08)
+    assert _box_entry(np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, 1.0]), half) is None  # pointing away
+    assert _box_entry(np.array([0.2, 0.0, 0.1]), np.array([0.0, 0.0, -1.0]), half) is None  # passing by
+    # a top-down grasp 5 mm above a 40 mm tall box, carried to a box twice as tall
+    X = make_pose(look_at([0.0, 0.0, -1.0]), [0.01, 0.0, 0.025])
+    Y = transfer_grasp(X, [0.1, 0.06, 0.04], [0.1, 0.06, 0.08])
+    assert np.allclose(Y[:3, :3], X[:3, :3])
+    assert Y[2, 3] == pytest.approx(0.045) and Y[0, 3] == pytest.approx(0.01)  # 5 mm above the new top
+    assert np.allclose(transfer_grasp(X, [0.1, 0.06, 0.04], [0.1, 0.06, 0.04]), X)
+    # scaled across: a point at 1/3 of the face stays at 1/3
+    Z = transfer_grasp(X, [0.1, 0.06, 0.04], [0.2, 0.06, 0.04])
+    assert Z[0, 3] == pytest.approx(0.02)
+
+
+def _type_with(grasps, extents=(0.1, 0.06, 0.04), material="wood", weight=0.2) -> ObjectType:
+    return ObjectType.from_training_object(
+        {"length": extents[0], "width": extents[1], "height": extents[2], "size": 0.3, "weight": weight},
+        material=material, pregrasps=grasps, rng=0, name="t")
+
+
+def test_candidates_are_the_pregrasps_and_their_half_turns_best_first():
+    g1 = Grasp(make_pose(look_at([0.0, 0.0, -1.0]), [0.0, 0.0, 0.03]), 0.1, np.full(3, 4.0), epsilon=0.1)
+    g2 = Grasp(make_pose(look_at([-1.0, 0.0, 0.0]), [0.06, 0.0, 0.0]), 0.2, np.full(3, 6.0), epsilon=0.2)
+    t = _type_with([g1, g2])
+    obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.06, 0.1, 0.04]), HAND, decompose=False)
+    cs = candidates_for(t, obj)
+    assert len(cs) == 8 and [c.index for c in cs[:4]] == [1, 1, 1, 1] and cs[0].flip == 0
+    assert cs[0].least_force == 6.0 and cs[0].stored_epsilon == 0.2
+    # every candidate's approach points at the object's box, from outside it
+    for c in cs:
+        X_BH = np.linalg.inv(obj.obb.X_OB) @ c.X_OH
+        gap = _box_entry(X_BH[:3, 3], X_BH[:3, 2], obj.obb.extents / 2)
+        assert gap is not None and gap == pytest.approx(0.01, abs=1e-6)  # as on the type's box
+        assert np.linalg.det(c.X_OH[:3, :3]) == pytest.approx(1.0)
+    assert len(candidates_for(t, obj, symmetric=False)) == 2
+
+
+def test_boxes_overlap_agrees_with_sampling():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        Xa = make_pose(rot_z(rng.uniform(0, 6)) @ rot_x(rng.uniform(0, 6)), rng.uniform(-1, 1, 3) * 0.08)
+        Xb = make_pose(rot_x(rng.uniform(0, 6)), rng.uniform(-1, 1, 3) * 0.08)
+        ha, hb = rng.uniform(0.01, 0.05, 3), rng.uniform(0.01, 0.05, 3)
+        sat = bool(boxes_overlap(Xa[None], ha[None], Xb[None], hb[None])[0, 0])
+        pts = (rng.uniform(-1, 1, (20000, 3)) * ha) @ Xa[:3, :3].T + Xa[:3, 3]
+        inside = np.all(np.abs((pts - Xb[:3, 3]) @ Xb[:3, :3]) <= hb, axis=1)
+        if inside.any():
+            assert sat  # a sampled common point: they overlap
+    # far apart and touching
+    I = np.eye(4)[None]
+    assert not boxes_overlap(I, np.full((1, 3), 0.01), make_pose(p=[0.1, 0, 0])[None], np.full((1, 3), 0.01))[0, 0]
+    assert boxes_overlap(I, np.full((1, 3), 0.01), make_pose(p=[0.019, 0, 0])[None], np.full((1, 3), 0.01))[0, 0]
+
+
+def test_free_start_backs_off_from_a_table_and_reports_a_blocked_approach():
+    obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.05, 0.05, 0.06]), HAND, decompose=False)
+    X_WO = make_pose(p=[0.0, 0.0, 0.03])  # resting on z = 0
+    table = support_for(np.asarray(obj.mesh.vertices) + [0, 0, 0.03])
+    assert table.X_WB[2, 3] + 0.5 * table.extents[2] == pytest.approx(0.0)
+    scene = Scene(X_WO, [table])
+    q = HAND.open_configuration(0.0)
+    top = make_pose(look_at([0.0, 0.0, -1.0]), [0.0, 0.0, 0.065])  # palm 5 mm above the top
+    assert Scene(X_WO).free_start(HAND, top, q) == 0.0
+    d = scene.free_start(HAND, top, q)
+    assert d is not None and d > 0.0  # the open fingers reach past the 60 mm box into the table
+    Xh, hh = hand_boxes(HAND, _back(top, d), q)
+    assert not boxes_overlap(Xh, hh, *scene.boxes).any()
+    from_below = make_pose(look_at([0.0, 0.0, 1.0]), [0.0, 0.0, -0.005])
+    assert scene.free_start(HAND, from_below, q) is None  # through the table
+
+
+def _back(X, d):
+    Y = X.copy()
+    Y[:3, 3] -= Y[:3, 2] * d
+    return Y
+
+
+def test_object_inside_an_obstacle_and_objects_the_hand_cannot_grasp_are_refused():
+    obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.05, 0.05, 0.06]), HAND, decompose=False)
+    cube = Obstacle("cube", make_pose(p=[0.04, 0.0, 0.0]), extents=(0.05, 0.05, 0.05))
+    with pytest.raises(ConfigError, match="obstacle 'cube'.*reaches"):
+        Scene(np.eye(4), [cube]).check_object(obj)
+    Scene(make_pose(p=[0.2, 0, 0]), [cube]).check_object(obj)  # clear of it
+    big = build_object(ObjectSpec(name="crate", shape="box", extents=[0.3, 0.2, 0.2]), HAND, decompose=False)
+    with pytest.raises(ConfigError, match="larger than the barrett hand can grasp"):
+        check_graspable(big, HAND)
+    tiny = build_object(ObjectSpec(name="bead", shape="box", extents=[0.008, 0.006, 0.005]), HAND, decompose=False)
+    with pytest.raises(ConfigError, match="shorter than"):
+        check_graspable(tiny, HAND)
+    check_graspable(obj, HAND)
+
+
+def test_the_force_follows_weight_and_friction_or_the_look_up_table():
+    t = _type_with([], material="wood", weight=0.2)
+    c = Candidate(np.eye(4), 0.0, None, 0.1, 4.0, 0, 0)
+    s = GraspSettings(force_safety=1.0)
+    heavy = build_object(ObjectSpec(name="h", shape="box", extents=[0.05, 0.05, 0.06], weight=0.4, material="wood"),
+                         HAND, decompose=False)
+    f, how = planner_force(t, c, heavy, weight_known=True, material_known=True, table=None, settings=s, hand=HAND)
+    assert f == pytest.approx(8.0) and how == "weight and material"  # twice the weight, twice the force
+    slippery = build_object(ObjectSpec(name="g", shape="box", extents=[0.05, 0.05, 0.06], weight=0.2,
+                                       material="glass"), HAND, decompose=False)
+    f2, _ = planner_force(t, c, slippery, weight_known=True, material_known=True, table=None, settings=s, hand=HAND)
+    assert f2 > 4.0  # less friction, more force
+    table = ForceTable()
+    table.add(0.15, "wood", 7.0)
+    f3, how3 = planner_force(t, c, heavy, weight_known=False, material_known=True, table=table, settings=s, hand=HAND)
+    assert f3 == pytest.approx(7.0) and how3.startswith("look-up table")
+    f4, _ = planner_force(t, c, heavy, weight_known=True, material_known=True, table=None,
+                          settings=GraspSettings(force_safety=100.0), hand=HAND)
+    assert f4 == max(f.force_limit for f in HAND.fingers)  # capped at the hand's limit
+
+
+def test_an_empty_base_is_refused():
+    obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.05, 0.05, 0.06]), HAND, decompose=False)
+
+    class NoSim:
+        hand = HAND
+        X_WO = np.eye(4)
+
+    with pytest.raises(ConfigError, match="train first"):
+        grasp_novel(NoSim(), obj, [], Scene())
+
+
+# ----------------------------------------------------------------------------------------
+# On MuJoCo
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """A store with one type trained on a 70 mm wood cube (a quick search), and its sim."""
+    if "mujoco" not in available_backends():
+        pytest.skip("needs the MuJoCo backend")
+    path = tmp_path_factory.mktemp("kb") / "kb.sqlite"
+    cube = build_object(ObjectSpec(name="cube", shape="box", extents=[0.07, 0.07, 0.07], weight=0.3,
+                                   material="wood"), HAND)
+    with create_simulator("mujoco", HAND) as sim:
+        sim.load_object(cube)
+        res = train_object(sim, cube, QUICK, HoldConfig(), ClusterConfig(), rng=0)
+    assert res.type is not None
+    with GraspStore(path) as st:
+        res.type.id = st.save_type(res.type, force_sample=(0.3, "wood", res.force))
+    return path
+
+
+@needs_mujoco
+def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(base, tmp_path):
+    path = tmp_path / "kb.sqlite"
+    path.write_bytes(base.read_bytes())
+    block = build_object(ObjectSpec(name="block", shape="box", extents=[0.075, 0.068, 0.066], weight=0.32,
+                                    material="wood"), HAND)
+    with GraspStore(path) as st:
+        types = st.types()
+        with create_simulator("mujoco", HAND) as sim:
+            sim.load_object(block)
+            r = grasp_novel(sim, block, types, settings=GraspSettings(), hold=HoldConfig(),
+                            force_table=st.force_table())
+            assert r.good and r.held and r.epsilon >= 0.03 and r.type["name"] == "cube"
+            assert r.adjustment_steps <= 20 and r.evaluations == r.adjustment_steps + 1
+            # the grasp as reported is the grasp: executed again it is as good and holds
+            out = sim.execute(sim.X_WO @ r.grasp.X_OH, r.grasp.spread, r.grasp.forces)
+            assert out.epsilon == pytest.approx(r.epsilon, rel=1e-6)
+            assert sim.hold(out, r.grasp.forces, HoldConfig()).held
+        summary = learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                        settings=GraspSettings(), search_cfg=QUICK)
+        assert summary["action"] == "joined" and summary["new_type"] is None
+        t = st.get_type(types[0].id)
+        assert t.n_objects == 2 and t.stats["absorbed"] == ["block"] and st.count_types() == 1
+        assert 10 <= len(t.pregrasps) <= 15
+        assert t.shape_mean[0] == pytest.approx((0.07 + 0.075) / 2, abs=1e-3)
+
+
+@needs_mujoco
+def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(base, tmp_path):
+    path = tmp_path / "kb.sqlite"
+    path.write_bytes(base.read_bytes())
+    mug = build_object(ObjectSpec(name="mug", shape="mug", weight=0.25, material="ceramic"), HAND)  # pybullet_data's
+    X_WO = make_pose(p=[0.0, 0.0, 0.0])
+    wall = Obstacle("wall", make_pose(p=[0.0, 0.0, -0.12]), extents=(0.4, 0.4, 0.02))  # below, clear of the mug
+    scene = Scene(X_WO, [wall])
+    scene.check_object(mug)
+    with GraspStore(path) as st:
+        types = st.types()
+        with create_simulator("mujoco", HAND) as sim:
+            sim.load_object(mug, X_WO)
+            sim.add_obstacle(wall)
+            r = grasp_novel(sim, mug, types, scene, settings=GraspSettings(budget=60), hold=HoldConfig())
+        assert r.blocked > 0  # approaches from below pass through the wall
+        if r.outcome is not None:
+            Xh, hh = hand_boxes(HAND, r.outcome.X_WH, HAND.open_configuration(r.outcome.spread))
+            assert not boxes_overlap(Xh, hh, *scene.boxes).any()
+        before = st.count_types()
+        summary = learn(st, r, mug, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                        settings=GraspSettings(), search_cfg=QUICK, rng=0)
+        assert summary["action"] == "new type" and summary["new_type"] == "mug"
+        assert st.count_types() == before + 1
+        new = st.get_type(summary["type_id"])
+        assert new.material == "ceramic" and new.stats["created_from"] == "novel object" and new.pregrasps
+
+
+@needs_mujoco
+def test_a_failing_learning_leaves_the_store_as_it_was(base, tmp_path):
+    path = tmp_path / "kb.sqlite"
+    path.write_bytes(base.read_bytes())
+    block = build_object(ObjectSpec(name="block", shape="box", extents=[0.06, 0.06, 0.07], weight=0.3,
+                                    material="wood"), HAND)
+    with GraspStore(path) as st:
+        types = st.types()
+        before = st.to_dict()["types"]
+
+        class Broken:
+            def __enter__(self):
+                raise RuntimeError("engine lost")
+
+            def __exit__(self, *a):
+                return False
+
+        from gkb.novel import NovelResult
+
+        r = NovelResult({}, {"id": types[0].id}, [], False, None, None, None, 0.0, False, 0, 0, 0, 0.0, 0, 0, "")
+        with pytest.raises(RuntimeError):
+            learn(st, r, block, types, hand=HAND, train_sim=Broken, settings=GraspSettings())
+        assert st.to_dict()["types"] == before
+
+
+# ----------------------------------------------------------------------------------------
+# The CLI
+
+
+def gkb(*args, cwd, timeout=300):
+    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def one_line_error(r, needle):
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+@needs_mujoco
+def test_cli_grasp_writes_result_and_picture_and_refuses_bad_input(base, tmp_path):
+    mesh = tmp_path / "block.stl"
+    trimesh.creation.box(extents=[72.0, 68.0, 66.0]).export(mesh)  # millimetres
+    store = tmp_path / "kb.sqlite"
+    store.write_bytes(base.read_bytes())
+    common = [f"store.path={store}", "object=mesh", f"object.mesh={mesh}", "object.material=wood",
+              "hydra.run.dir=out"]
+    r = gkb("task=grasp", *common, "object.scale=0.001", "object.weight=0.3", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "out" / "result.json").read_text())
+    for key in ("object", "sim", "type", "new_type", "epsilon", "held", "adjustment_steps", "evaluations", "time_s",
+                "decompose_s", "grasp"):
+        assert key in doc
+    assert doc["sim"] == "mujoco" and doc["type"]["name"] == "cube" and doc["held"] is True
+    assert np.asarray(doc["grasp"]["X_OH"]).shape == (4, 4) and len(doc["grasp"]["forces"]) == 3
+    assert (tmp_path / "out" / "grasp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "time to the first good grasp" in r.stdout
+    # bad input: one line, exit 2, the store untouched
+    before = store.read_bytes()
+    one_line_error(gkb("task=grasp", *common, "object.scale=0.005", cwd=tmp_path),
+                   "larger than the barrett hand can grasp")
+    one_line_error(gkb("task=grasp", *common, "object.scale=0.001",
+                       "task.obstacles=[{name: cube, extents: [0.05, 0.05, 0.05], pose: {xyz: [0.0, 0.0, 0.0]}}]",
+                       cwd=tmp_path), "obstacle 'cube'")
+    one_line_error(gkb("task=grasp", *common[1:], f"store.path={tmp_path / 'none.sqlite'}", "object.scale=0.001",
+                       cwd=tmp_path), "train first")
+    assert not (tmp_path / "none.sqlite").exists()
+    assert store.read_bytes() == before
+
+
+@needs_mujoco
+def test_main_job_end_to_end_on_a_small_set(tmp_path):
+    novel = {
+        "objects": [{"name": "block", "shape": "box", "extents": [0.075, 0.068, 0.066], "weight": 0.32,
+                     "material": "wood"}],
+        "support": {"extents": [0.6, 0.6, 0.3]},
+        "scenes": [{"name": "block_wall", "object": "block", "pose": {"xyz": [0, 0, 0.033]},
+                    "obstacles": [{"name": "cube", "extents": [0.05, 0.05, 0.05],
+                                   "pose": {"xyz": [0.0, 0.09, 0.025]}}]}],
+    }
+    (tmp_path / "novel.yaml").write_text(yaml.safe_dump(novel))
+    r = gkb("train.only=[fig3_wood_cube]", "search.retreat_step=0.01", "search.max_steps=13",
+            "search.spread_step_deg=30", f"task.novel={tmp_path / 'novel.yaml'}", "hydra.run.dir=run",
+            cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rep = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert [t["name"] for t in rep["training"]] == ["fig3_wood_cube"] and rep["training"][0]["train_s"] > 0
+    n = rep["novel"][0]
+    assert n["type"]["name"] == "fig3_wood_cube" and n["held"] and n["grasp_source"] == "knowledge base"
+    assert n["scratch_evaluations"] >= 1 and rep["scenes"][0]["scene"] == "block_wall"
+    assert rep["summary"]["objects_seen"] == 1 and rep["summary"]["types_before"] == 1
+    assert (tmp_path / "run" / "report.md").read_text().startswith("# gkb main job on mujoco")
+    assert (tmp_path / "run" / "block.png").exists()
+    # the trained base is in store.path; what the run learned is in the run's copy
+    with GraspStore(tmp_path / "gkb.sqlite") as st:
+        assert st.count_types() == 1 and st.types()[0].n_objects == 1
+    with GraspStore(tmp_path / "run" / "gkb.sqlite") as st:
+        assert st.types()[0].n_objects == 2
