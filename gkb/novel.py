@@ -8,9 +8,10 @@ scene (support and obstacles), and the base's types:
 2. **carry the type's pregrasps** to the object (:func:`transfer_grasp`): a pregrasp is kept
    in its type's box frame B; the hand's position is scaled with the box, from the type's
    mean extents to the object's, and moved along its approach so that the palm keeps its
-   gap to the box. A box frame is defined up to a half turn about each of its axes, so each
-   pregrasp also gives the three turned copies (``symmetric``): four ways to take the same
-   grasp, from either side;
+   gap to the box. A box frame is defined up to a half turn about each of its axes (and, for
+   sides of nearly equal length, a quarter turn exchanging them), so each pregrasp also gives
+   its copies under the box's symmetries (``symmetric``, :func:`box_symmetries`): the same
+   grasp taken from the other sides;
 3. **drop the blocked ones**: the open hand must reach the grasp along its approach without
    touching an obstacle or the support (:meth:`gkb.scene.Scene.free_start`): a start clear of
    them, at the grasp or backed off along the approach by up to ``obstacle_backoff``, with the
@@ -68,9 +69,30 @@ log = logging.getLogger(__name__)
 __all__ = ["GraspSettings", "NovelResult", "Candidate", "candidates_for", "grasp_novel", "learn",
            "transfer_grasp", "check_graspable", "planner_force"]
 
-#: The half turns about the box axes that map a box onto itself (the identity first).
-_FLIPS = tuple(make_pose(R) for R in (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
-                                       np.diag([-1.0, -1.0, 1.0])))
+def box_symmetries(extents, tol: float = 0.1) -> list[np.ndarray]:
+    """The rotations (4x4) that map a box of ``extents`` onto itself, up to ``tol``.
+
+    A box frame fits its box four ways: the identity and the half turns about its three
+    axes. When two sides are within ``tol`` (relative) of each other, the quarter turns
+    that exchange them fit too (a cube: all 24 rotations of the octahedral group). The
+    identity comes first, then the half turns, then the rest.
+    """
+    import itertools
+
+    e = np.asarray(extents, dtype=np.float64).reshape(3)
+    out = []
+    for perm in itertools.permutations(range(3)):
+        if any(abs(e[i] - e[j]) > tol * max(e[i], e[j]) for i, j in enumerate(perm)):
+            continue
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            R = np.zeros((3, 3))
+            for i, j in enumerate(perm):
+                R[j, i] = signs[i]
+            if np.linalg.det(R) > 0:
+                moved = sum(1 for i, j in enumerate(perm) if i != j)
+                out.append((moved, -sum(signs), len(out), make_pose(R)))
+    out.sort(key=lambda x: x[:3])
+    return [x[3] for x in out]
 
 
 @dataclass
@@ -79,7 +101,7 @@ class GraspSettings:
 
     budget: int = 300  # grasp executions before giving up
     epsilon_threshold: float | None = None  # None: the search's (search.epsilon_threshold)
-    symmetric: bool = True  # try each pregrasp's three half-turned copies too
+    symmetric: bool = True  # try each pregrasp's copies under the object box's symmetries too
     approach_check: float = 0.10  # m back along the approach that must be free of obstacles
     obstacle_margin: float = 0.002  # m: the hand must stay this far from obstacles
     spread_step_deg: float = 10.0
@@ -156,18 +178,20 @@ class Candidate:
     stored_epsilon: float
     least_force: float
     index: int  # in the type's pregrasp set
-    flip: int  # 0: as stored; 1-3: half-turned about the box's x, y or z
+    flip: int  # 0: as stored; else the index of the box symmetry applied (box_symmetries)
     type_index: int = 0  # of the type it comes from, in the list of types
 
 
-def candidates_for(t: ObjectType, obj, symmetric: bool = True) -> list[Candidate]:
-    """The type's pregrasps carried to ``obj`` (and their half-turned copies), best stored
-    epsilon first (as stored before its copies on a tie)."""
+def candidates_for(t: ObjectType, obj, symmetric: bool = True, tol: float = 0.1) -> list[Candidate]:
+    """The type's pregrasps carried to ``obj`` (and their copies under the symmetries of
+    ``obj``'s box, :func:`box_symmetries`), best stored epsilon first (as stored before its
+    copies on a tie)."""
     X_OB = np.asarray(obj.obb.X_OB)
+    syms = box_symmetries(obj.obb.extents, tol) if symmetric else [np.eye(4)]
     out = []
     for i, g in enumerate(t.pregrasps):
         X_B1H = transfer_grasp(g.X_OH, t.shape_mean, obj.obb.extents)
-        for k, F in enumerate(_FLIPS if symmetric else _FLIPS[:1]):
+        for k, F in enumerate(syms):
             out.append(Candidate(X_OB @ F @ X_B1H, float(g.spread), None if g.joints is None else np.asarray(g.joints),
                                  float(g.epsilon), float(np.max(g.forces)), i, k))
     out.sort(key=lambda c: (-c.stored_epsilon, c.flip, c.index))

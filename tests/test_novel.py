@@ -77,7 +77,7 @@ def test_candidates_are_the_pregrasps_and_their_half_turns_best_first():
     t = _type_with([g1, g2])
     obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.06, 0.1, 0.04]), HAND, decompose=False)
     cs = candidates_for(t, obj)
-    assert len(cs) == 8 and [c.index for c in cs[:4]] == [1, 1, 1, 1] and cs[0].flip == 0
+    assert len(cs) == 8 and [c.index for c in cs[:4]] == [1, 1, 1, 1] and cs[0].flip == 0  # 4 symmetries
     assert cs[0].least_force == 6.0 and cs[0].stored_epsilon == 0.2
     # every candidate's approach points at the object's box, from outside it
     for c in cs:
@@ -86,6 +86,21 @@ def test_candidates_are_the_pregrasps_and_their_half_turns_best_first():
         assert gap is not None and gap == pytest.approx(0.01, abs=1e-6)  # as on the type's box
         assert np.linalg.det(c.X_OH[:3, :3]) == pytest.approx(1.0)
     assert len(candidates_for(t, obj, symmetric=False)) == 2
+
+
+def test_box_symmetries_map_the_box_onto_itself():
+    from gkb.novel import box_symmetries
+
+    for extents, n in (([0.1, 0.06, 0.04], 4), ([0.109, 0.082, 0.081], 8), ([0.07, 0.07, 0.07], 24)):
+        syms = box_symmetries(extents)
+        assert len(syms) == n and np.allclose(syms[0], np.eye(4))
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.array(extents) / 2
+        for F in syms:
+            assert np.linalg.det(F[:3, :3]) == pytest.approx(1.0)
+            moved = corners @ F[:3, :3].T
+            # every moved corner lands on a corner (within the tolerance of the near-equal sides)
+            d = np.min(np.linalg.norm(moved[:, None, :] - corners[None], axis=2), axis=1)
+            assert d.max() <= 0.1 * max(extents)
 
 
 def test_boxes_overlap_agrees_with_sampling():
