@@ -25,7 +25,7 @@ class ObjectSpec:
     extents: list[float] = field(default_factory=lambda: [0.06, 0.06, 0.15])  # box, m
     radius: float = 0.03  # cylinder, m
     height: float = 0.15  # cylinder, m
-    mesh: str | None = None  # a mesh file any format trimesh reads, for shape 'mesh'
+    mesh: str | None = None  # a mesh file any format trimesh reads, for shape 'mesh'; assets://REL: a shipped one
     scale: float = 1.0
     weight: float | None = None  # kg; None: density x volume
     material: str = "wood"
@@ -50,6 +50,7 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
     """The :class:`~gkb.objects.GraspObject` a spec describes, with its convex pieces."""
     from gkb import objects
     from gkb.decompose import decompose as convex_pieces
+    from gkb.resources import resolve_path
 
     spec = spec_from_mapping(spec)
     if spec.shape not in SHAPES:
@@ -63,7 +64,10 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
     else:
         if not spec.mesh:
             raise ConfigError(f"object '{spec.name}': shape 'mesh' needs object.mesh=PATH")
-        source = os.path.expanduser(str(spec.mesh))
+        try:
+            source = resolve_path(str(spec.mesh))
+        except FileNotFoundError as exc:
+            raise ConfigError(f"object '{spec.name}': {exc}") from None
     obj = objects.make_object(source, name=spec.name or None, weight=spec.weight, material=spec.material, com=spec.com,
                               scale=spec.scale, max_volume=hand.max_graspable_volume)
     if decompose:

@@ -24,6 +24,10 @@ What was measured on this project's 2-core machine (see ``benchmarks/README.md``
 * ``max_convex_hull=8``, ``threshold=0.2`` and CoACD's own ``decimate`` were tried and
   rejected: they fill the mug's cavity or the handle's hole, or drop volume.
 
+gkb ships the pieces of its own meshes (the novel objects of ``conf/novel/paper.yaml``) in
+``assets/coacd/`` (:func:`shipped_cache_dir`): files named and written exactly like the user
+cache's, read after a miss there and before running CoACD, never written at run time.
+
 CoACD is imported only inside the functions that run it, so the rest of gkb imports without
 it.
 """
@@ -58,6 +62,7 @@ __all__ = [
     "is_convex",
     "is_manifold",
     "repair_mesh",
+    "shipped_cache_dir",
     "simplify_hull",
     "surface_error",
     "winding_number",
@@ -331,6 +336,20 @@ def default_cache_dir() -> Path:
     return Path.home() / ".cache" / "gkb" / "coacd"
 
 
+def shipped_cache_dir() -> Path:
+    """gkb's read-only cache of the pieces of the meshes it ships: ``assets/coacd``.
+
+    Its files are written by ``python -m gkb.novelset --decompositions`` with
+    :func:`decompose` itself, so they are named by :func:`cache_key` and have the user
+    cache's format. The key includes CoACD's version (and the mesh exactly as trimesh
+    loaded it): with another CoACD or trimesh a shipped file simply misses, and the pieces
+    are computed and written to the user cache as for any other mesh.
+    """
+    from gkb.resources import assets_dir  # noqa: PLC0415
+
+    return assets_dir() / "coacd"
+
+
 def cache_key(mesh: trimesh.Trimesh, params: CoacdParams = CoacdParams()) -> str:
     """The sha256 hex digest naming the cache file of ``mesh`` decomposed with ``params``.
 
@@ -491,15 +510,22 @@ def decompose(
     cache_dir: str | os.PathLike | None = None,
     *,
     use_cache: bool = True,
+    use_shipped: bool = True,
     name: str | None = None,
 ) -> list[trimesh.Trimesh]:
     """Convex pieces of ``mesh``, in ``mesh``'s frame, made by CoACD and cached on disk.
+
+    The pieces are looked up in the user cache (``cache_dir``), then in gkb's shipped cache
+    (:func:`shipped_cache_dir`: pieces of the meshes gkb ships, made with the CoACD
+    version in their key; another CoACD version misses there), and only then computed and
+    written to the user cache.
 
     Args:
         mesh: the object's mesh (metres, object frame); not modified.
         params: CoACD settings; they are part of the cache key.
         cache_dir: folder of the cache; ``None`` means :func:`default_cache_dir`.
-        use_cache: ``False`` neither reads nor writes the cache.
+        use_cache: ``False`` neither reads nor writes any cache (the shipped one included).
+        use_shipped: ``False`` skips the shipped cache (to remake its files).
         name: how error messages name the mesh (default: its file name when trimesh
             recorded one).
 
@@ -512,7 +538,8 @@ def decompose(
         MeshError: the mesh has no faces or non-finite vertices.
         DecompositionError: CoACD is missing, failed, or returned nothing.
 
-    A cache file that cannot be read is logged as a warning, recomputed and rewritten.
+    A cache file that cannot be read is logged as a warning, recomputed and rewritten (a
+    shipped one is not rewritten: the result goes to the user cache).
     The open boundary loops of the mesh are capped first (:func:`repair_mesh`); a mesh that
     is still not manifold is decomposed with ``preprocess_mode='on'``.
     """
@@ -533,6 +560,14 @@ def decompose(
                 return pieces
             except Exception as exc:  # corrupt, truncated or foreign file
                 log.warning("ignoring unreadable CoACD cache file %s (%s): recomputing", path, exc)
+        shipped = _cache_path(shipped_cache_dir(), key) if use_shipped else None
+        if shipped is not None and shipped != path and shipped.exists():
+            try:
+                pieces = _load_pieces(shipped, key)
+                log.debug("shipped CoACD pieces for %s: %s", label, shipped)
+                return pieces
+            except Exception as exc:  # corrupt, truncated or foreign file
+                log.warning("ignoring unreadable shipped CoACD file %s (%s): recomputing", shipped, exc)
 
     repaired = repair_mesh(mesh)
     if is_convex(repaired):
