@@ -220,16 +220,15 @@ def _pose(p):
     return X
 
 
-def test_scenes_put_a_cube_beside_the_object_on_the_table(conf, built):
-    support = conf["support"]
-    assert support["top_z"] == 0.0 and support["extents"][2] > 0.0
-    assert min(support["extents"][:2]) >= 0.3
+def test_scenes_put_a_cube_beside_the_object_level_with_it(conf, built):
+    support = {"top_z": 0.0, **conf["support"]}
+    assert support["extents"][2] > 0.0 and min(support["extents"][:2]) >= 0.3
     assert sorted(s["name"] for s in conf["scenes"]) == ["mug_cube", "phone_cube"]
     for scene in conf["scenes"]:
         obj = built[scene["object"]]
         X_WO = _pose(scene["pose"])
         p_W = trimesh.transform_points(obj.mesh.vertices, X_WO)
-        assert p_W[:, 2].min() == pytest.approx(support["top_z"], abs=1e-9)  # on the table
+        assert p_W[:, 2].min() == pytest.approx(support["top_z"], abs=1e-9)  # on the table's level
         (cube,) = scene["obstacles"]
         h = np.asarray(cube["extents"]) / 2.0
         assert np.allclose(h, h[0]) and 0.060 <= 2 * h[0] <= 0.070

@@ -55,9 +55,13 @@ objects:
   - {name: wine_glass, shape: mesh, mesh: assets://objects/novel/wine_glass.obj, material: glass, weight: 0.131,
      com: [0.0, 0.0, 0.0601]}
 
-# The scenes stand on a table: a support plane at z = 0 (world frame W), which the grasping
-# code models as a large thin box obstacle under the object, its top face at top_z.
-support: {extents: [0.6, 0.6, 0.02], top_z: 0.0}
+# A scene may stand on a table (`support: true`): a deep box under the object, its top at the
+# object's lowest point (gkb.scene.support_for), `support.extents` wide and deep. The paper's
+# two scenes are GraspIt! scenes without a table, and so are these: with the Barrett's
+# 90 x 120 mm palm and its distal links resting at 42 deg, a table leaves this hand almost no
+# grasp of these objects (Algorithm 1 with the table in place finds 1 good grasp of the mug
+# and none of the phone lying flat, against 69 and 126 without it: benchmarks/README.md).
+support: {extents: [0.6, 0.6, 0.3]}
 
 # A scene is an object (a name of `objects`) and box obstacles, each placed by a pose in W:
 # xyz (m) and rpy_deg (URDF roll, pitch, yaw in degrees: fixed axes x, then y, then z;
@@ -69,6 +73,7 @@ scenes:
   # 35.5 mm (the phone's half width) + 15 mm gap + 32.5 mm (the cube's half side) = 83 mm.
   - name: phone_cube
     object: phone
+    support: false
     pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
     obstacles:
       - {name: cube, extents: [0.065, 0.065, 0.065], pose: {xyz: [0.0, 0.083, 0.0325], rpy_deg: [0.0, 0.0, 0.0]}}
@@ -76,6 +81,7 @@ scenes:
   # 40 mm (the cup's radius) + 15 mm gap + 32.5 mm = 87.5 mm; the handle side stays free.
   - name: mug_cube
     object: mug
+    support: false
     pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
     obstacles:
       - {name: cube, extents: [0.065, 0.065, 0.065], pose: {xyz: [0.0, -0.0875, 0.0325], rpy_deg: [0.0, 0.0, 0.0]}}

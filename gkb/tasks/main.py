@@ -9,8 +9,9 @@
    grasp evaluations of the two can be compared. When the base gives no good grasp the
    object founds a new type from a fresh exhaustive search, whose best grasp is then the
    chosen one (the report says where each grasp came from).
-4. Both obstacle scenes (Figs. 5 and 6: the phone and the mug beside a cube, on a table) are
-   grasped with what the base knows by then (learning off: the objects were seen in 3).
+4. Both obstacle scenes (Figs. 5 and 6: the phone and the mug beside a cube) are grasped with
+   what the base knows by then (learning off: the objects were seen in 3). A scene with
+   ``support: true`` stands on a table (the novel file's ``support.extents``).
 5. The tables go to the terminal and to ``report.md`` / ``report.json`` in the run directory,
    with a picture of each chosen grasp (``<object>.png``, rendered headless).
 
@@ -200,7 +201,7 @@ def run_main(cfg: DictConfig) -> dict:
             obj = objects.get(sc["object"])
             if obj is None:
                 raise ConfigError(f"{novel_path}: scene '{sc.get('name')}' names object '{sc['object']}', not in objects")
-            scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(support),
+            scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(sc.get("support", False)),
                                 support_extents=support.get("extents", [0.6, 0.6, 0.3]), hand=hand,
                                 cache_dir=cfg.cache_dir, what=f"scene {sc.get('name')}")
             with new_sim() as sim:
