@@ -54,9 +54,8 @@ def trained_store(sim: str, folder: Path, hand) -> Path:
     from gkb.resources import conf_dir
 
     paper = yaml.safe_load((conf_dir() / "train" / "paper.yaml").read_text())
-    res = train_set(TrainConfig(file=str(conf_dir() / "train" / "paper.yaml"), progress="none",
-                                ranges=paper["ranges"], thresholds=paper["thresholds"]),
-                    backend=sim, hand=hand, store_path=path)
+    res = train_set(TrainConfig(objects=paper["objects"], progress="none", ranges=paper["ranges"],
+                                thresholds=paper["thresholds"]), backend=sim, hand=hand, store_path=path)
     done = [r.name for r in res.results if r.type_id is not None]
     if done:
         print(f"  trained {len(done)} types on {sim} in {time.perf_counter() - t0:.0f} s into {path}")

@@ -136,11 +136,11 @@ def finish_grasp(sim: Simulator, X_WH, spread, q, forces, settings: CloseSetting
     out = GraspOutcome(np.array(X_WH, dtype=float), float(spread), q.copy(), contacts, iterations=iterations,
                        stopped_links=list(stopped))
     if contacts and sim.obj is not None:
-        out.epsilon = float(ferrari_canny(*_wrench_inputs(sim, contacts)))
+        out.epsilon = float(ferrari_canny(*wrench_inputs(sim, contacts)))
     return out
 
 
-def _wrench_inputs(sim: Simulator, contacts) -> tuple:
+def wrench_inputs(sim: Simulator, contacts) -> tuple:
     """(points, normals, mu, centre of mass, max radius) of contacts in W, for gkb.quality."""
     obj = sim.obj
     pts = np.array([c.point for c in contacts])
@@ -156,4 +156,4 @@ def grasp_volume(sim: Simulator, outcome: GraspOutcome) -> float:
 
     if not outcome.contacts or outcome.epsilon <= 0.0 or sim.obj is None:
         return 0.0
-    return float(gws_volume(*_wrench_inputs(sim, outcome.contacts)))
+    return float(gws_volume(*wrench_inputs(sim, outcome.contacts)))

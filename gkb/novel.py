@@ -26,7 +26,8 @@ scene (support and obstacles), and the base's types:
 5. **execute and adjust**: a grasp is good when its epsilon reaches the threshold and it
    passes the hold test. When it is not, a first-improvement hill climb over the spread, the
    approach (advance or retreat along it, shift across it, tilt it, roll about it) and the
-   force looks for a good one: a neighbour that raises epsilon is taken; a grasp whose
+   force looks for a good one: a neighbour that raises epsilon (or, short of force closure,
+   brings the grasp wrench space nearer the origin) is taken; a grasp whose
    epsilon is good but does not hold gets more force. At a local maximum the climb restarts
    from the next collision-free pregrasp, until a good grasp is found or ``budget``
    executions are spent (the result says which). When the nearest type's pregrasps are
@@ -60,7 +61,9 @@ import numpy as np
 from gkb.errors import ConfigError, GkbError
 from gkb.gkbtypes import DEFAULT_THRESHOLDS, ForceTable, ObjectType, features_of, join_check, nearest_type
 from gkb.grasp import Grasp, GraspOutcome, HoldResult
+from gkb.closing import wrench_inputs
 from gkb.hold import HoldConfig
+from gkb.quality import wrench_space_gap
 from gkb.scene import Scene
 from gkb.transforms import axis_angle, inv, make_pose
 
@@ -341,16 +344,6 @@ def _shifted(X_WH: np.ndarray, d: float):
             yield X
 
 
-def _score(out) -> float:
-    """What the hill climb raises: epsilon; without force closure, a little for every link
-    in contact, so that a climb on a flat epsilon still moves towards touching grasps."""
-    if out is None:
-        return -1.0
-    if out.epsilon > 0:
-        return float(out.epsilon)
-    return -1.0 + 1e-3 * len(out.links_in_contact())
-
-
 def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *, settings: GraspSettings | None = None,
                 hold: HoldConfig | None = None, epsilon_threshold: float = 0.03, force_table: ForceTable | None = None,
                 weight_known: bool = True, material_known: bool = True) -> NovelResult:
@@ -442,6 +435,17 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
             return None
         return None if out.failed else out
 
+    def score(out) -> float:
+        """What the climb raises: epsilon; without force closure, minus the distance from the
+        origin to the grasp wrench space (gkb.quality.wrench_space_gap), a slope towards it."""
+        if out is None:
+            return -math.inf
+        if out.epsilon > 0:
+            return float(out.epsilon)
+        if not out.contacts:
+            return -1e3
+        return -wrench_space_gap(*wrench_inputs(sim, out.contacts))
+
     def holds(out, force):
         nonlocal hold_tests
         hold_tests += 1
@@ -467,7 +471,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         out = evaluate(X_WH, spread)
         if out is None:
             continue  # no collision-free start near it: the climb starts from executable pregrasps only
-        score = _score(out)
+        current = score(out)
         ok, h, f_used = judge(out, force)
         if ok:
             found = (out, spread, f_used, h, c)
@@ -483,12 +487,13 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
                     continue
                 if best is None or on.epsilon > best[0]:
                     best = (float(on.epsilon), on, sn)
-                if _score(on) > score:
+                s_on = score(on)
+                if s_on > current:
                     ok, h, f_used = judge(on, force)
                     if ok:
                         found = (on, sn, f_used, h, c)
                         break
-                    X_WH, spread, score, improved = Xn, sn, _score(on), True
+                    X_WH, spread, current, improved = Xn, sn, s_on, True
                     break
             if not improved:
                 break

@@ -100,7 +100,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["contact_wrenches", "ferrari_canny", "force_closure", "gws_volume"]
+__all__ = ["contact_wrenches", "ferrari_canny", "force_closure", "gws_volume", "wrench_space_gap"]
 
 _DIM = 6
 # relative tolerances (times the largest wrench norm)
@@ -821,6 +821,31 @@ def gws_volume(points, normals, mu, center, max_radius, edges=8) -> float:
         return float(ConvexHull(W).volume)
     except (QhullError, ValueError):
         return 0.0
+
+
+def wrench_space_gap(points, normals, mu, center, max_radius, edges=8) -> float:
+    """How far the origin lies outside the L1 grasp wrench space: 0.0 for a force-closure
+    grasp (or one whose hull touches the origin), else the distance from the origin to the
+    nearest point of the hull (in the units of ``contact_wrenches``; ``inf`` without contacts).
+
+    Where epsilon is 0 it says how far a grasp is from force closure, so a local search
+    has a slope to climb. The nearest point of the hull ``W' l`` (``l >= 0``, ``sum l = 1``)
+    is found by non-negative least squares with the sum held by a heavy row. Same arguments
+    as ``ferrari_canny``.
+    """
+    from scipy.optimize import nnls
+
+    if len(np.asarray(points).reshape(-1, 3)) == 0:
+        return math.inf
+    W = _grasp_wrenches(points, normals, mu, center, max_radius, edges)
+    if len(W) == 0:
+        return math.inf
+    heavy = 1e3 * max(1.0, float(np.abs(W).max()))
+    A = np.vstack([W.T, np.full((1, len(W)), heavy)])
+    b = np.zeros(_DIM + 1)
+    b[-1] = heavy
+    lam, _ = nnls(A, b, maxiter=50 * len(W))
+    return float(np.linalg.norm(W.T @ lam))
 
 
 def warm_up() -> None:
