@@ -358,3 +358,24 @@ def test_bad_input_raises_value_error(kwargs, match):
     for func in (contact_wrenches, ferrari_canny, force_closure, gws_volume):
         with pytest.raises(ValueError, match=match):
             func(**args)
+
+
+def test_wrench_space_gap_is_zero_in_force_closure_and_grows_away_from_it():
+    from gkb.quality import wrench_space_gap
+
+    p = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])
+    assert wrench_space_gap(p, -p, 0.5, np.zeros(3), 1.0) == pytest.approx(0.0, abs=1e-9)
+    # three pushes from one side: the force part of every wrench has x = -1, so the hull is
+    # at least 1 away from the origin, and exactly 1 (the frictionless normal at the centre)
+    one_side = np.array([[1.0, 0, 0], [1.0, 0.1, 0], [1.0, 0, 0.1]])
+    n = np.tile([-1.0, 0, 0], (3, 1))
+    assert wrench_space_gap(one_side, n, 0.5, np.zeros(3), 1.0) == pytest.approx(1.0, abs=1e-4)
+    # a contact on the far side closes the gap; a rigid motion changes nothing
+    two = np.vstack([one_side, [[-1.0, 0, 0]]])
+    assert wrench_space_gap(two, np.vstack([n, [[1.0, 0, 0]]]), 0.5, np.zeros(3), 1.0) < 0.5
+    R = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    t = np.array([0.3, -0.2, 0.1])
+    assert wrench_space_gap(one_side @ R.T + t, n @ R.T, 0.5, t, 1.0) == pytest.approx(
+        wrench_space_gap(one_side, n, 0.5, np.zeros(3), 1.0), abs=1e-6)
+    assert wrench_space_gap(np.zeros((0, 3)), np.zeros((0, 3)), 0.5, np.zeros(3), 1.0) == float("inf")
