@@ -24,12 +24,14 @@ scene (support and obstacles), and the base's types:
    (:class:`gkb.gkbtypes.ForceTable`) when they are not (the type's mean weight and material
    stand in for what is unknown);
 5. **execute and adjust**: a grasp is good when its epsilon reaches the threshold and it
-   passes the hold test. When it is not, a first-improvement hill climb over the spread, the
+   passes the hold test. The collision-free pregrasps are executed as they are, a batch of
+   ``probe`` at a time; when none of a batch is good, a first-improvement hill climb over the spread, the
    approach (advance or retreat along it, shift across it, tilt it, roll about it) and the
    force looks for a good one: a neighbour that raises epsilon (or, short of force closure,
    brings the grasp wrench space nearer the origin) is taken; a grasp whose
-   epsilon is good but does not hold gets more force. At a local maximum the climb restarts
-   from the next collision-free pregrasp, until a good grasp is found or ``budget``
+   epsilon is good but does not hold gets more force. The climbs start from the batch's most
+   promising grasps (highest epsilon, or nearest force closure) and, at a local maximum,
+   restart from the next; then the next batch follows, until a good grasp is found or ``budget``
    executions are spent (the result says which). When the nearest type's pregrasps are
    spent, those of the next ``neighbour_types - 1`` types by shape distance follow (a
    database planner's few nearest neighbours): the result names the type the grasp came from.
@@ -116,6 +118,7 @@ class GraspSettings:
     backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
     backoff_max: float = 0.03  # m at most back or forth along the approach to start clear of the object
     obstacle_backoff: float = 0.15  # m at most to start clear of obstacles (reaching down to a table)
+    probe: int = 8  # pregrasps executed as they are before the climbs start from the best of them
     neighbour_types: int = 3  # types whose pregrasps are tried: the nearest, then the next by shape
     repair_shifts: list = field(default_factory=lambda: [0.01, 0.02, 0.03])  # m, for blocked pregrasps
     shape_margin: float = 1.0  # nearest_type's margin (Mahalanobis units)
@@ -461,41 +464,64 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
             h = holds(out, force)
         return bool(h.held), h, force
 
-    for c in free:
-        if evaluations >= s.budget or found is not None:
-            break
-        force, how = planner_force(types[c.type_index], c, obj, weight_known=weight_known, material_known=material_known,
-                                   table=force_table, settings=s, hand=hand)
-        force_how = force_how or how
-        X_WH, spread = X_WO @ c.X_OH, float(np.clip(c.spread, *hand.spread_limits))
-        out = evaluate(X_WH, spread)
-        if out is None:
-            continue  # no collision-free start near it: the climb starts from executable pregrasps only
+    def note(out, spread):
+        nonlocal best
+        if best is None or out.epsilon > best[0]:
+            best = (float(out.epsilon), out, spread)
+
+    def climb(c, X_WH, spread, out, force):
+        """First-improvement hill climb from an executed pregrasp; the good grasp or None."""
         current = score(out)
-        ok, h, f_used = judge(out, force)
-        if ok:
-            found = (out, spread, f_used, h, c)
-            break
-        # hill climb from this pregrasp
-        while evaluations < s.budget and found is None:
-            improved = False
+        while evaluations < s.budget:
             for _kind, Xn, sn in _neighbours(X_WH, spread, s, hand.spread_limits, pivot):
                 if evaluations >= s.budget:
-                    break
+                    return None
                 on = evaluate(Xn, sn)
                 if on is None:
                     continue
-                if best is None or on.epsilon > best[0]:
-                    best = (float(on.epsilon), on, sn)
+                note(on, sn)
                 s_on = score(on)
                 if s_on > current:
                     ok, h, f_used = judge(on, force)
                     if ok:
-                        found = (on, sn, f_used, h, c)
-                        break
-                    X_WH, spread, current, improved = Xn, sn, s_on, True
+                        return on, sn, f_used, h, c
+                    X_WH, spread, current = Xn, sn, s_on
                     break
-            if not improved:
+            else:
+                return None  # a local maximum
+        return None
+
+    # probe a batch of collision-free pregrasps as they are, best stored epsilon first; then
+    # climb from the most promising of them (highest score first); then the next batch
+    pending = iter(free)
+    while found is None and evaluations < s.budget:
+        probed = []
+        for c in pending:
+            if evaluations >= s.budget:
+                break
+            force, how = planner_force(types[c.type_index], c, obj, weight_known=weight_known,
+                                       material_known=material_known, table=force_table, settings=s, hand=hand)
+            force_how = force_how or how
+            X_WH, spread = X_WO @ c.X_OH, float(np.clip(c.spread, *hand.spread_limits))
+            out = evaluate(X_WH, spread)
+            if out is None:
+                continue  # no collision-free start near it
+            note(out, spread)
+            ok, h, f_used = judge(out, force)
+            if ok:
+                found = (out, spread, f_used, h, c)
+                break
+            probed.append((score(out), len(probed), c, X_WH, spread, out, force))
+            if len(probed) >= s.probe:
+                break
+        if found is not None or not probed:
+            break
+        probed.sort(key=lambda p: (-p[0], p[1]))
+        for _score, _i, c, X_WH, spread, out, force in probed:
+            if evaluations >= s.budget:
+                break
+            found = climb(c, X_WH, spread, out, force)
+            if found is not None:
                 break
     elapsed = time.perf_counter() - t0
     n_cands = len(per_type[near.index])

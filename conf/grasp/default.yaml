@@ -15,6 +15,8 @@ force_safety: 1.5        # times the force scaled from the pregrasp's least hold
 backoff_step: 0.005      # m: a start where the open hand touches something is moved along the approach by this
 backoff_max: 0.03        # m at most back or forth along the approach to start clear of the object
 obstacle_backoff: 0.15   # m at most to start clear of obstacles (a hand reaching down to a table)
+probe: 8                # pregrasps executed as they are before climbing from the most promising
+neighbour_types: 3       # the nearest type's pregrasps, then those of the next types by shape distance
 repair_shifts: [0.01, 0.02, 0.03]  # m: a blocked pregrasp moved across its approach, tried last
 shape_margin: 1.0        # classification: types this close in shape (Mahalanobis units) are told apart by size
 min_length: 0.015        # m: an object whose longest side is shorter cannot be held
