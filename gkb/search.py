@@ -6,7 +6,17 @@ edge (against the bisector of its two faces), each with a few rolls of the hand 
 approach. Along each approach the open hand starts a safe distance away (backed off until
 the fingers' reach); then, for each step towards the object until the palm meets it, for
 each spread from the minimum to the maximum by a step, the grasp is executed once and
-scored, skipping poses where the open hand already touches the object. Epsilon does not depend on the finger force, so the force sweep
+scored, skipping poses where the open hand already touches the object.
+
+The nearest pose is the one where the palm touches the object (:func:`palm_contact_pose`,
+found with the backend's distances), and the steps are counted back from it. That pose is
+the only one that gives the palm a contact: the close holds the object still, so an object
+shorter than the fingers, which close over it and press it towards the palm, is in force
+closure only when the palm is there to push back (a 51 mm ball, a 20 mm rod lying across
+the palm). A palm a step away (5 mm) is outside the contact margin, so without this pose
+every such grasp scores 0 however well the fingers wrap the object.
+
+Epsilon does not depend on the finger force, so the force sweep
 of Algorithm 1 is done only where it matters: for every grasp whose epsilon passes the
 threshold, the least force (on the force grid) with which it passes the hold test is
 found by bisection, and the grasp is recorded with that force.
@@ -26,6 +36,7 @@ from gkb.closing import grasp_volume
 from gkb.errors import ConfigError
 from gkb.grasp import Grasp
 from gkb.hold import HoldConfig
+from gkb.sim import CloseSettings
 from gkb.transforms import inv
 
 log = logging.getLogger(__name__)
@@ -43,7 +54,7 @@ class SearchConfig:
     spread_step_deg: float = 15.0
     retreat_step: float = 0.005  # m between palm positions along an approach ("+10 units")
     max_steps: int = 25  # palm positions along one approach: from 12 cm away to the nearest
-    start_clearance: float = 0.005  # m between the palm and the object at the nearest position
+    start_clearance: float = 0.0  # m between the palm and the object at the nearest position (0: touching)
     force_min: float = 1.0  # N per finger
     force_max: float = 20.0
     force_step: float = 1.0
@@ -60,6 +71,8 @@ class SearchConfig:
             raise ConfigError("search: need spread_step_deg > 0 and spread_min_deg <= spread_max_deg")
         if self.retreat_step <= 0 or self.max_steps < 1:
             raise ConfigError("search: need retreat_step > 0 and max_steps >= 1")
+        if not self.start_clearance >= 0:
+            raise ConfigError(f"search.start_clearance must be >= 0, got {self.start_clearance}")
 
     def spreads(self) -> np.ndarray:
         return np.deg2rad(np.arange(self.spread_min_deg, self.spread_max_deg + 1e-9, self.spread_step_deg))
@@ -92,6 +105,42 @@ def approach_lines(obj, cfg: SearchConfig) -> list[tuple[np.ndarray, np.ndarray,
                     p = c + sa * R[:, a] * h[a] + sb * R[:, b] * h[b]
                     lines.append((-n, p, f"edge{'lwh'[a]}{'lwh'[b]}({sa:+.0f},{sb:+.0f})"))
     return lines
+
+
+def palm_contact_pose(sim, X_WH: np.ndarray, gap: float | None = None, max_travel: float = 0.05,
+                      max_iterations: int = 40) -> np.ndarray | None:
+    """The pose on the approach line of ``X_WH`` (the hand's +z) where the palm touches the
+    object: within ``gap`` of it (default: the close's stop tolerance, so the palm counts as
+    a contact) and not inside it. None when the palm does not meet the object within
+    ``max_travel`` of ``X_WH`` either way.
+
+    ``X_WH`` is an estimate (the palm's plane at the mesh's extreme vertex along the
+    approach); the backend's collision geometry (convex pieces, polygonal cylinders) differs
+    from the vertices by up to a few millimetres, and the nearest point may lie outside the
+    palm's footprint. So the palm is first backed off while it penetrates, then advanced by
+    conservative advancement: by its distance to the object (less half the gap), which no
+    point of the palm can cover before it touches. Only the palm and the object count: the
+    fingers and obstacles are judged by the collision test of each pose afterwards.
+    """
+    gap = CloseSettings().tolerance if gap is None else float(gap)
+    hand = sim.hand
+    link, q = [hand.base_link], hand.open_configuration(hand.spread_limits[0])
+    X = np.array(X_WH, dtype=float)
+    a = X[:3, 2].copy()
+    travel = 0.0  # along +a from X_WH
+    for _ in range(max_iterations):
+        sim.set_hand(X, q)
+        d = float(sim.link_distances(link, distmax=max_travel, obstacles=False)[0])
+        if 0.0 <= d < gap:
+            return X
+        # forward by the distance (it may be any value >= distmax when farther), or back out
+        # of a penetration by its depth; either way stopping half the gap short
+        step = min(d, max_travel) - 0.5 * gap if d >= 0.0 else min(d, -0.5 * gap) - 0.5 * gap
+        travel += step
+        if abs(travel) > max_travel:
+            return None
+        X[:3, 3] += a * step
+    return None
 
 
 @dataclass
@@ -191,9 +240,13 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
     for direction, through, _label in lines:
         for roll in rolls:
             done += 1
-            X_OH = standoff_pose(obj.mesh.vertices, direction, cfg.start_clearance, float(roll), through_O=through)
+            X_OH = standoff_pose(obj.mesh.vertices, direction, 0.0, float(roll), through_O=through)
             X_near = X_WO @ X_OH
             a = X_near[:3, 2].copy()
+            X_touch = palm_contact_pose(sim, X_near)
+            if X_touch is not None:  # else the vertices' estimate (the palm meets nothing near it)
+                X_near = X_touch
+            X_near[:3, 3] -= a * cfg.start_clearance
             # from the farthest start (the fingers' reach away) towards the object until the
             # palm meets it; a pose where the open hand touches anything is skipped (the open
             # Barrett's fingertips curl inwards: an object passes into the hand's cage only
