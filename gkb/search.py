@@ -219,8 +219,12 @@ def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig,
 
 
 def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = None,
-           progress: Callable[[int, int], None] | None = None, stop_at_first: bool = False) -> SearchResult:
-    """Run Algorithm 1 on ``obj`` (already loaded in ``sim`` at ``sim.X_WO``)."""
+           progress: Callable[[int, int], None] | None = None, stop_at_first: bool = False,
+           volumes: bool = True) -> SearchResult:
+    """Run Algorithm 1 on ``obj`` (already loaded in ``sim`` at ``sim.X_WO``).
+
+    ``volumes=False`` leaves each good grasp's GWS volume 0 (a 6-D hull costs about 10 ms:
+    training computes it only for the grasps it keeps)."""
     cfg = cfg or SearchConfig()
     hold = hold or HoldConfig()
     cfg.validate()
@@ -273,7 +277,7 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
                     if first_t is None:
                         first_t, first_n = time.perf_counter() - t0, executed
                     good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),
-                                      out.joints.copy(), out.epsilon, grasp_volume(sim, out)))
+                                      out.joints.copy(), out.epsilon, grasp_volume(sim, out) if volumes else 0.0))
                     if stop_at_first:
                         return SearchResult(good, executed, tests, done, time.perf_counter() - t0, first_t,
                                             first_n, eps_all)

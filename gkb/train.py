@@ -482,6 +482,17 @@ def to_box_frame(g, obj):
     return replace(g, X_OH=inv(np.asarray(obj.obb.X_OB)) @ np.asarray(g.X_OH))
 
 
+def _with_volume(sim, g):
+    """The grasp with its GWS volume, from executing it again (only the kept grasps pay for
+    the 6-D hull)."""
+    from dataclasses import replace
+
+    from gkb.closing import grasp_volume
+
+    out = sim.execute(sim.X_WO @ np.asarray(g.X_OH), g.spread, g.forces)
+    return replace(g, volume=grasp_volume(sim, out) if not out.failed else 0.0)
+
+
 def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfig | None = None, rng=None, *,
                  ranges: Mapping | None = None, progress: Progress | None = None) -> TrainResult:
     """Train one object: search, condense, seed its type (no store involved).
@@ -503,7 +514,7 @@ def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfi
     def on_search(done: int, total: int) -> None:
         progress.search(done, total, time.perf_counter() - t0)
 
-    r = search(sim, obj, search_cfg, hold_cfg, progress=on_search)
+    r = search(sim, obj, search_cfg, hold_cfg, progress=on_search, volumes=False)
     feats = features_of(obj)
     common = dict(
         name=obj.name, features=feats, n_good=len(r.grasps), executed=r.executed, hold_tests=r.hold_tests,
@@ -521,7 +532,7 @@ def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfi
         target=(int(cluster.target[0]), int(cluster.target[1])), seed=int(cluster.seed), method=cluster.method,
         weights=_plain(cluster.weights),
     )
-    pregrasps = [to_box_frame(r.grasps[int(i)], obj) for i in indices]
+    pregrasps = [to_box_frame(_with_volume(sim, r.grasps[int(i)]), obj) for i in indices]
     t = ObjectType.from_training_object(obj, pregrasps=pregrasps, ranges=_plain(ranges), rng=rng, name=obj.name,
                                         n_good_grasps=len(r.grasps))
     t2 = time.perf_counter()
