@@ -67,6 +67,7 @@ from gkb.closing import wrench_inputs
 from gkb.hold import HoldConfig
 from gkb.quality import wrench_space_gap
 from gkb.scene import Scene
+from gkb.search import palm_contact_pose
 from gkb.transforms import axis_angle, inv, make_pose
 
 log = logging.getLogger(__name__)
@@ -115,6 +116,7 @@ class GraspSettings:
     roll_deg: float = 15.0
     force_step: float = 2.0  # N added when a grasp of good epsilon does not hold
     force_safety: float = 1.5  # times the scaled least holding force
+    snap_travel: float = 0.05  # m along the approach the palm may move to touch the object
     backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
     backoff_max: float = 0.03  # m at most back or forth along the approach to start clear of the object
     obstacle_backoff: float = 0.15  # m at most to start clear of obstacles (reaching down to a table)
@@ -405,12 +407,25 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     n_fingers = len(hand.fingers)
     f_cap = max(float(f.force_limit) for f in hand.fingers)
 
-    def evaluate(X_WH, spread):
-        """Execute the grasp from the nearest start along its approach whose open hand touches
-        neither an obstacle (with the approach behind it clear) nor the object; None when there
-        is none or the execution failed."""
+    def evaluate(X_WH, spread, snap=True):
+        """Execute the grasp from where the palm touches the object along its approach (as
+        Algorithm 1's nearest pose: the palm is a contact of a power grasp) when that start is
+        clear, else from the nearest start along the approach whose open hand touches neither
+        an obstacle (with the approach behind it clear) nor the object; None when there is
+        none or the execution failed. ``snap=False`` skips the palm contact (advancing or
+        retreating is the adjustment then)."""
         nonlocal evaluations
         q = hand.open_configuration(spread)
+        if snap:
+            Xs = palm_contact_pose(sim, X_WH, max_travel=s.snap_travel)
+            if Xs is not None and _start(scene, hand, Xs, q, s) == 0.0 and not sim.hand_in_collision(Xs, q):
+                evaluations += 1
+                try:
+                    out = sim.execute(Xs, spread, np.full(n_fingers, f_cap))
+                except GkbError as exc:
+                    log.debug("grasp execution failed: %s", exc)
+                    return None
+                return None if out.failed else out
         d = _start(scene, hand, X_WH, q, s)
         if d is None:
             return None
@@ -473,10 +488,10 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         """First-improvement hill climb from an executed pregrasp; the good grasp or None."""
         current = score(out)
         while evaluations < s.budget:
-            for _kind, Xn, sn in _neighbours(X_WH, spread, s, hand.spread_limits, pivot):
+            for kind, Xn, sn in _neighbours(X_WH, spread, s, hand.spread_limits, pivot):
                 if evaluations >= s.budget:
                     return None
-                on = evaluate(Xn, sn)
+                on = evaluate(Xn, sn, snap=kind not in ("advance", "retreat"))
                 if on is None:
                     continue
                 note(on, sn)
