@@ -12,6 +12,7 @@ tilt_deg: 8.0            # the approach tilted about the object's box centre
 roll_deg: 15.0           # the hand turned about its approach
 force_step: 2.0          # N more when a grasp of good epsilon does not hold
 force_safety: 1.5        # times the force scaled from the pregrasp's least holding force
+snap_travel: 0.05        # m along the approach the palm may move to touch the object (Algorithm 1's nearest pose)
 backoff_step: 0.005      # m: a start where the open hand touches something is moved along the approach by this
 backoff_max: 0.03        # m at most back or forth along the approach to start clear of the object
 obstacle_backoff: 0.15   # m at most to start clear of obstacles (a hand reaching down to a table)
