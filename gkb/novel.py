@@ -373,7 +373,12 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     order = [near.index] + sorted((i for i in range(len(types)) if i != near.index),
                                   key=lambda i: near.candidates[i]["shape_distance"])[: max(s.neighbour_types - 1, 0)]
     X_WO = np.asarray(scene.X_WO)
-    per_type = {ti: [replace(c, type_index=ti) for c in candidates_for(types[ti], obj, s.symmetric)] for ti in order}
+    per_type: dict[int, list] = {}
+
+    def type_candidates(ti: int) -> list:
+        if ti not in per_type:  # carried over when first needed
+            per_type[ti] = [replace(c, type_index=ti) for c in candidates_for(types[ti], obj, s.symmetric)]
+        return per_type[ti]
 
     def q_open_of(c):
         return hand.open_configuration(float(np.clip(c.spread, *hand.spread_limits)))
@@ -381,7 +386,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     def free_candidates():
         for ti in order:
             blocked_here = []
-            for c in per_type[ti]:
+            for c in type_candidates(ti):
                 if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is not None:
                     yield c
                 else:
@@ -416,16 +421,19 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         retreating is the adjustment then)."""
         nonlocal evaluations
         q = hand.open_configuration(spread)
+        forward = True
         if snap:
             Xs = palm_contact_pose(sim, X_WH, max_travel=s.snap_travel)
-            if Xs is not None and _start(scene, hand, Xs, q, s) == 0.0 and not sim.hand_in_collision(Xs, q):
-                evaluations += 1
-                try:
-                    out = sim.execute(Xs, spread, np.full(n_fingers, f_cap))
-                except GkbError as exc:
-                    log.debug("grasp execution failed: %s", exc)
-                    return None
-                return None if out.failed else out
+            if Xs is not None:
+                X_WH, forward = Xs, False  # the palm touches: nearer is inside the object
+                if _start(scene, hand, Xs, q, s) == 0.0 and not sim.hand_in_collision(Xs, q):
+                    evaluations += 1
+                    try:
+                        out = sim.execute(Xs, spread, np.full(n_fingers, f_cap))
+                    except GkbError as exc:
+                        log.debug("grasp execution failed: %s", exc)
+                        return None
+                    return None if out.failed else out
         d = _start(scene, hand, X_WH, q, s)
         if d is None:
             return None
@@ -436,8 +444,8 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         X = None
         for k in range(int(round(s.backoff_max / s.backoff_step)) * 2 + 1):
             off = s.backoff_step * ((k + 1) // 2) * (1 if k % 2 else -1)  # 0, back, forward, ...
-            if off < 0 and d > 0:
-                continue  # the obstacles set how near this approach may start
+            if off < 0 and (d > 0 or not forward):
+                continue  # the obstacles (or the palm on the object) set how near it may start
             Xk = X0.copy()
             Xk[:3, 3] -= Xk[:3, 2] * off
             if not sim.hand_in_collision(Xk, q):
@@ -539,8 +547,8 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
             if found is not None:
                 break
     elapsed = time.perf_counter() - t0
-    n_cands = len(per_type[near.index])
-    blocked = sum(1 for c in per_type[near.index] if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is None)
+    n_cands = len(type_candidates(near.index))
+    blocked = sum(1 for c in type_candidates(near.index) if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is None)
     X_OW = inv(X_WO)
     if found is not None:
         out, spread, f_used, h, c = found
