@@ -16,8 +16,10 @@ scene (support and obstacles), and the base's types:
    touching an obstacle or the support (:meth:`gkb.scene.Scene.free_start`): a start clear of
    them, at the grasp or backed off along the approach by up to ``obstacle_backoff``, with the
    ``approach_check`` metres behind it clear too. A pregrasp without one is not tried; the
-   rest are tried best stored epsilon first. (Closing, a finger stops where it meets an
-   obstacle, as at the object);
+   rest are tried best stored epsilon first: those the open hand reaches and whose hand
+   closed as stored stays clear, then those whose closed hand would meet an obstacle
+   (closing, a finger stops where it meets an obstacle, as at the object: a weaker grasp),
+   then those that must start backed off from the grasp (the palm cannot reach the object);
 4. **set the finger force** from the object's weight and material when they are known: the
    pregrasp's least holding force on its training object, scaled by the weight ratio and the
    friction ratio, times ``force_safety``; from the learned look-up table
@@ -66,7 +68,7 @@ from gkb.grasp import Grasp, GraspOutcome, HoldResult
 from gkb.closing import wrench_inputs
 from gkb.hold import HoldConfig
 from gkb.quality import wrench_space_gap
-from gkb.scene import Scene
+from gkb.scene import Scene, boxes_overlap, hand_boxes
 from gkb.search import palm_contact_pose
 from gkb.transforms import axis_angle, inv, make_pose
 
@@ -383,14 +385,29 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     def q_open_of(c):
         return hand.open_configuration(float(np.clip(c.spread, *hand.spread_limits)))
 
+    def closes_clear(c) -> bool:
+        """Whether the hand closed as the pregrasp was (its stored joints) stays clear of the
+        obstacles: fingers that would close onto an obstacle make a weaker grasp."""
+        if not scene.obstacles or c.joints is None or len(c.joints) != hand.n_joints:
+            return True
+        Xh, hh = hand_boxes(hand, X_WO @ c.X_OH, np.asarray(c.joints))
+        return not bool(boxes_overlap(Xh, hh, *scene.boxes, s.obstacle_margin).any())
+
     def free_candidates():
         for ti in order:
-            blocked_here = []
+            blocked_here, crowded, held_back = [], [], []
             for c in type_candidates(ti):
-                if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is not None:
+                d = _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s)
+                if d is None:
+                    blocked_here.append(c)
+                elif d > 0.0:
+                    held_back.append(c)  # must start back from the grasp: the palm cannot reach it
+                elif closes_clear(c):
                     yield c
                 else:
-                    blocked_here.append(c)
+                    crowded.append(c)
+            yield from crowded
+            yield from held_back
             for c in blocked_here:
                 X_WH = X_WO @ c.X_OH
                 for d in s.repair_shifts:
