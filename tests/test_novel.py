@@ -361,7 +361,7 @@ def test_main_job_end_to_end_on_a_small_set(tmp_path):
     assert (tmp_path / "run" / "report.md").read_text().startswith("# gkb main job on mujoco")
     assert (tmp_path / "run" / "block.png").exists()
     # the trained base is in store.path; what the run learned is in the run's copy
-    with GraspStore(tmp_path / "gkb.sqlite") as st:
+    with GraspStore(tmp_path / "gkb.mujoco.sqlite") as st:
         assert st.count_types() == 1 and st.types()[0].n_objects == 1
     with GraspStore(tmp_path / "run" / "gkb.sqlite") as st:
         assert st.types()[0].n_objects == 2

@@ -9,6 +9,9 @@ name: main
 # where the learning goes: run (a copy of the store in the run directory: every run starts
 # from the trained base and the grown base is kept with the run) | store (store.path itself)
 learn_into: run
+# true: the base is store.path with the backend's name before its suffix (gkb.mujoco.sqlite),
+# so the jobs of a sweep over backends each train and keep their own
+store_per_sim: true
 novel: paper         # conf/novel/NAME.yaml, or a path to such a file
 from_scratch: true   # also search each novel object from scratch (the evaluations compared)
 pictures: true

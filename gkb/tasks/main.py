@@ -1,7 +1,10 @@
 """The main job (plain ``gkb``, or ``gkb +sim=NAME``): the paper's experiments end to end.
 
-1. The paper's training set (``train``) is trained into ``store.path`` unless the store has
-   every object of it already (Table IV's training times are then the stored ones).
+1. The paper's training set (``train``) is trained into the store unless it has every object
+   of it already (Table IV's training times are then the stored ones). With
+   ``task.store_per_sim=true`` (the default) the store is ``store.path`` with the backend's
+   name before its suffix (``gkb.mujoco.sqlite``), so each backend of a sweep
+   (``gkb -m +sim=pybullet,dart,mujoco``) trains and keeps its own base.
 2. Each training object is searched from scratch in Algorithm 1's order up to its first good
    grasp: Table IV's "time to generate the first good grasp".
 3. Each novel object (``conf/novel/paper.yaml``) is grasped with the knowledge base, with
@@ -108,6 +111,8 @@ def run_main(cfg: DictConfig) -> dict:
     novel_doc, novel_path = load_novel(str(task.novel))
     out_dir = output_dir()
     base = store_path(cfg)
+    if task.store_per_sim:  # gkb.sqlite -> gkb.mujoco.sqlite: a sweep's backends keep their own bases
+        base = base.with_name(f"{base.stem}.{backend}{base.suffix or '.sqlite'}")
     warm_up()
 
     def new_sim():
