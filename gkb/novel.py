@@ -44,13 +44,16 @@ spread, approach or force, or the next pregrasp: a first pregrasp that is good t
 Hold tests are counted apart. ``time_s`` runs from the start of the classification to the
 first good grasp (the convex decomposition is timed apart, by the caller).
 
-:func:`learn` then updates the base (paper VI): the object joins its nearest type when every
-deviation recomputed with it stays under its threshold (:func:`gkb.gkbtypes.join_check`):
-the means and deviations take it in, and its good grasps join the pregrasp set, which is
-condensed again (:func:`gkb.cluster.condense_grasps`); otherwise a new type is trained from
-it with a fresh exhaustive search (:func:`gkb.train.train_object`), named after it and
-noting the feature that tells it most from its nearest type. Either change is one
-transaction of the store.
+:func:`learn` then updates the base (paper VI): the object joins the type it was classified
+to when every deviation recomputed with it stays under its threshold and the materials agree
+(:func:`gkb.gkbtypes.join_check`); classification sees shape and size only, so when that
+type refuses it the nearest types of its own material (by shape, ``neighbour_types - 1`` of
+them) are asked in turn. Joining, the means and deviations take it in, and its good grasps
+join the pregrasp set, which is condensed again (:func:`gkb.cluster.condense_grasps`).
+Otherwise a new type is trained from it with a fresh exhaustive search
+(:func:`gkb.train.train_object`), named after it and noting the feature that tells it most
+from its nearest type; when that search finds nothing but the base's grasp was good, the new
+type keeps that grasp. Either change is one transaction of the store.
 """
 
 from __future__ import annotations
@@ -63,7 +66,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gkb.errors import ConfigError, GkbError
-from gkb.gkbtypes import DEFAULT_THRESHOLDS, ForceTable, ObjectType, features_of, join_check, nearest_type
+from gkb.gkbtypes import (
+    DEFAULT_THRESHOLDS,
+    ForceTable,
+    ObjectType,
+    features_of,
+    join_check,
+    nearest_type,
+    shape_distance,
+)
+from gkb.materials import get_material
 from gkb.grasp import Grasp, GraspOutcome, HoldResult
 from gkb.closing import wrench_inputs
 from gkb.hold import HoldConfig
@@ -580,8 +592,14 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     if blocked == n_cands:
         msg = f"every one of the {n_cands} pregrasps of type '{t.name}' is blocked by an obstacle or the support"
     else:
-        msg = (f"no good grasp within the budget of {s.budget} executions (best epsilon "
-               f"{best[0] if best else float('nan'):.3f}, threshold {thr:g})")
+        if evaluations == 0:
+            msg = "no pregrasp had a collision-free start near it: none was executed"
+        elif evaluations >= s.budget:
+            msg = (f"no good grasp within the budget of {s.budget} executions (best epsilon "
+                   f"{best[0] if best else float('nan'):.3f}, threshold {thr:g})")
+        else:
+            msg = (f"no good grasp: every pregrasp was tried ({evaluations} executions of a budget of {s.budget}; "
+                   f"best epsilon {best[0] if best else float('nan'):.3f}, threshold {thr:g})")
     bo = best[1] if best else None
     g = None if bo is None else Grasp(X_OW @ bo.X_WH, best[2], np.full(n_fingers, f_cap), bo.joints.copy(),
                                       float(bo.epsilon))
@@ -622,7 +640,21 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
     limits = thresholds or settings.thresholds or DEFAULT_THRESHOLDS
     check = None if t is None else join_check(t, lwh, obj.size, weight, limits, material=material)
     known = weight_known and material_known
-    if t is not None and result.good and check.joins:
+    # the type it was classified to, else the nearest (by shape) of its material that takes it:
+    # classification sees shape and size only, joining also the material and the weight
+    joins = None
+    if result.good and check is not None and check.joins:
+        joins = (t, check)
+    elif result.good and material is not None:
+        same = sorted((u for u in types if u is not t and u.material == get_material(material).name),
+                      key=lambda u: shape_distance(u, lwh))
+        for u in same[: max(settings.neighbour_types - 1, 0)]:
+            c = join_check(u, lwh, obj.size, weight, limits, material=material)
+            if c.joins:
+                joins = (u, c)
+                break
+    if joins is not None:
+        t, check = joins
         u = ObjectType.from_dict(t.to_dict())
         absorb(u, lwh, obj.size, weight)
         # the object's good grasps, from its box frame to the type's (updated) box
@@ -653,10 +685,16 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
     with train_sim() as tsim:
         tsim.load_object(obj)
         res = train_object(tsim, obj, search_cfg, hold_cfg, cluster, rng, ranges=ranges)
-    if res.type is None:
+    if res.type is None and result.good:
+        # the search found nothing the base's grasp did: the type keeps that grasp
+        u = ObjectType.from_training_object(obj, pregrasps=[to_box_frame(g, obj) for g in result.good_grasps],
+                                            ranges=ranges, rng=rng, name=obj.name, n_good_grasps=len(result.good_grasps))
+        res.force = float(np.max(result.grasp.forces))
+    elif res.type is None:
         return {"action": "none", "type_id": None, "type": None, "new_type": None, "reason": why,
                 "warning": res.warning, "train_s": res.train_s}
-    u = res.type
+    else:
+        u = res.type
     u.stats = dict(u.stats)
     u.stats.update({"created_from": "novel object", "nearest_type": None if t is None else t.name, "reason": why,
                     "distinguishing_feature": None if check is None else check.worst})

@@ -365,3 +365,41 @@ def test_main_job_end_to_end_on_a_small_set(tmp_path):
         assert st.count_types() == 1 and st.types()[0].n_objects == 1
     with GraspStore(tmp_path / "run" / "gkb.sqlite") as st:
         assert st.types()[0].n_objects == 2
+
+
+def test_an_object_refused_by_its_class_joins_the_nearest_type_of_its_material(tmp_path):
+    from gkb.novel import NovelResult
+
+    def grasps(n):
+        rng = np.random.default_rng(n)
+        return [Grasp(make_pose(look_at(rng.normal(size=3)), rng.uniform(-0.05, 0.05, 3)), float(rng.uniform(0, 1)),
+                      np.full(3, 5.0), HAND.open_configuration(0.0), epsilon=float(rng.uniform(0.03, 0.2)))
+                for _ in range(12)]
+
+    def no_sim():
+        raise AssertionError("joining needs no search")
+
+    obj = build_object(ObjectSpec(name="bar", shape="box", extents=[0.1, 0.06, 0.04], weight=0.2, material="plastic"),
+                       HAND, decompose=False)
+    with GraspStore(tmp_path / "kb.sqlite") as st:
+        wood = _type_with(grasps(1), extents=(0.1, 0.06, 0.04), material="wood", weight=0.2)
+        plastic = _type_with(grasps(2), extents=(0.105, 0.062, 0.041), material="plastic", weight=0.2)
+        wood.id, plastic.id = st.save_type(wood), st.save_type(plastic)
+        types = st.types()
+        g = Grasp(np.eye(4), 0.0, np.full(3, 6.0), HAND.open_configuration(0.0), epsilon=0.1)
+        r = NovelResult({}, {"id": wood.id}, [], True, g, None, None, 0.1, True, 0, 1, 1, 0.01, 48, 0, "", [g])
+        summary = learn(st, r, obj, types, hand=HAND, train_sim=no_sim, settings=GraspSettings())
+        assert summary["action"] == "joined" and summary["type_id"] == plastic.id
+        assert st.get_type(plastic.id).n_objects == 2 and st.get_type(wood.id).n_objects == 1
+        # and without a type of its material that takes it, a new type would be trained
+        r2 = replace_type_id(r, wood.id)
+        with pytest.raises(AssertionError, match="no search"):
+            learn(st, r2, build_object(ObjectSpec(name="glass bar", shape="box", extents=[0.1, 0.06, 0.04],
+                                                  weight=0.2, material="glass"), HAND, decompose=False),
+                  st.types(), hand=HAND, train_sim=no_sim, settings=GraspSettings())
+
+
+def replace_type_id(r, tid):
+    from dataclasses import replace
+
+    return replace(r, type={"id": tid})
