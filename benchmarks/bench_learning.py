@@ -50,8 +50,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
-import platform
 import sqlite3
 import statistics
 import subprocess
@@ -72,18 +70,8 @@ DEFAULT_VARIATIONS = "scale0.9,scale1.1,weight0.8,weight1.25,material"
 # Set-up
 
 
-def machine() -> str:
-    model = ""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        model = next((l.split(":", 1)[1].strip() for l in out.splitlines() if l.startswith("Model name")), "")
-    except OSError:
-        pass
-    return f"{model or platform.processor()}, {os.cpu_count()} cores, Python {platform.python_version()}"
-
-
-def load() -> str:
-    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_train import load, machine  # noqa: E402
 
 
 def source() -> dict:
