@@ -1,11 +1,14 @@
 """Cross-simulator validation: the same grasps in every backend, compared pair by pair.
 
 A grasp set is a fixed, seeded list of grasps (object, hand pose ``X_OH``, spread, force).
+:func:`default_grasp_set` takes them as the search's Algorithm 1 does, from the object's
+geometry alone (numpy, no backend), so every backend runs the same grasps.
 :func:`run_grasp_set` executes and hold-tests each one on a backend and returns plain
 records; :func:`compare` takes the records of several backends and reports, per grasp and
 per pair of backends, whether the hold verdicts agree, the final joint angle difference,
 the object displacement difference, the contact-centroid distance per link and the epsilon
-of each; :func:`write_report` writes ``crossval.json`` and ``crossval.md``.
+of each, and per backend the fraction held and the run time; :func:`write_report` writes
+``crossval.json`` and ``crossval.md``.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +26,7 @@ from gkb.approach import back_off, standoff_pose
 from gkb.catalog import ObjectSpec, build_object
 from gkb.errors import BackendError, ConfigError
 from gkb.hand import HandModel
-from gkb.hold import HoldConfig
+from gkb.hold import G, HoldConfig
 
 log = logging.getLogger(__name__)
 
@@ -32,45 +36,396 @@ DEFAULT_OBJECTS = [
     ObjectSpec(name="mug", shape="mug", material="glass", weight=0.25),
 ]
 
-
 @dataclass
 class GraspCase:
+    """One grasp of a set: the open hand's start ``X_OH``, its spread and finger force.
+
+    ``kind`` says how the start was found: ``"palm"`` when the palm touches the object there
+    (Algorithm 1's nearest pose on the approach: power grasps, expected to hold);
+    ``"retreat"`` when the open fingers meet the object at that pose, so the hand starts
+    ``retreat`` m farther back along the approach (fingertip grasps, mostly expected to
+    fail). ``line`` names the approach line and roll the grasp was taken from."""
+
     id: str
     object: str
     X_OH: np.ndarray
     spread: float
     force: float
+    kind: str = ""
+    line: str = ""
+    retreat: float = 0.0
 
 
-def default_grasp_set(objects, per_object: int = 8, seed: int = 0, clearance: float = 0.01) -> list[GraspCase]:
-    """A seeded set of grasps: approaches along the four OBB axes across the object's length,
-    tilted by up to 10 deg, the fingers closing across the shorter of the other two axes
-    (turned by up to 10 deg), spread 0 or 30 deg plus up to 10, force in [1, 12] N: weak
-    forces and tilts make some grasps fail, so the set tests agreement on both verdicts."""
-    rng = np.random.default_rng(seed)
+@dataclass(frozen=True)
+class GraspSetConfig:
+    """How :func:`default_grasp_set` builds a set. The lines, steps and forces are the
+    search's (:class:`gkb.search.SearchConfig`); the rest are the set's own criteria."""
+
+    face_positions: int = 5  # approach lines through each OBB face, as SearchConfig.face_positions
+    edges: bool = True  # and through the middle of each OBB edge
+    rolls_deg: tuple[float, ...] = (0.0, 45.0, 90.0)
+    spreads_deg: tuple[float, ...] = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0)
+    retreat_step: float = 0.005  # m between starts along an approach (SearchConfig.retreat_step)
+    max_steps: int = 25  # starts along an approach (SearchConfig.max_steps)
+    palm_fraction: float = 0.5  # of each object's grasps, those whose palm touches at the start
+    force_range: tuple[float, float] = (1.0, 20.0)  # N per finger, drawn uniformly...
+    min_force_weights: float = 2.0  # ...from at least this many times the object's weight
+    min_support: float = 0.0  # m the centre of mass lies inside the palm's support, for a palm grasp
+    support_depth: float = 0.001  # m: the object's part this near the palm is what the palm supports
+
+    def validate(self) -> None:
+        if self.face_positions not in (1, 5, 9):
+            raise ConfigError(f"grasp set: face_positions must be 1, 5 or 9, got {self.face_positions}")
+        if not self.rolls_deg or not self.spreads_deg:
+            raise ConfigError("grasp set: needs at least one roll and one spread")
+        if not 0.0 <= self.palm_fraction <= 1.0:
+            raise ConfigError(f"grasp set: palm_fraction must be in [0, 1], got {self.palm_fraction}")
+        lo, hi = self.force_range
+        if not 0.0 < lo <= hi:
+            raise ConfigError(f"grasp set: need 0 < force_range[0] <= force_range[1], got {self.force_range}")
+        if self.retreat_step <= 0 or self.max_steps < 1 or self.support_depth <= 0 or self.min_force_weights < 0:
+            raise ConfigError("grasp set: need retreat_step > 0, max_steps >= 1, support_depth > 0 and "
+                              "min_force_weights >= 0")
+
+
+# ----------------------------------------------------------------------------------------
+# The object's geometry, in numpy: the same for every backend
+
+
+class ObjectGeometry:
+    """An object's collision geometry as every backend loads it: its convex pieces (else its
+    mesh's hull), in O. Per piece the vertices, the distinct face normals and edge
+    directions (the separating-axis candidates) and a bounding sphere; for all pieces at
+    once the vertices, edges and triangles."""
+
+    def __init__(self, obj):
+        self.pieces = []
+        for p in list(obj.pieces) or [obj.mesh.convex_hull]:
+            V = np.asarray(p.vertices, dtype=float)
+            F = np.asarray(p.faces)
+            E = np.asarray(p.edges_unique)
+            n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+            d = V[E[:, 1]] - V[E[:, 0]]
+            c = 0.5 * (V.min(axis=0) + V.max(axis=0))
+            self.pieces.append({"V": V, "N": _lines(n[np.linalg.norm(n, axis=1) > 1e-15]),
+                                "D": _lines(d[np.linalg.norm(d, axis=1) > 1e-12]), "E": V[E], "T": V[F],
+                                "c": c, "r": float(np.linalg.norm(V - c, axis=1).max())})
+        self.V = np.concatenate([p["V"] for p in self.pieces])
+        self.E = np.concatenate([p["E"] for p in self.pieces])
+        self.T = np.concatenate([p["T"] for p in self.pieces])
+        self.centres = np.array([p["c"] for p in self.pieces])
+        self.radii = np.array([p["r"] for p in self.pieces])
+
+    def section(self, X_OH: np.ndarray, lo, hi) -> np.ndarray:
+        """The vertices, in H, of the object inside the axis-aligned box [lo, hi] of H (bounds
+        may be infinite): the pieces' vertices inside it, their edges through its faces and
+        its edges through their faces. Projected on a plane, their hull is the projection of
+        the object's part inside the box."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        R, p = X_OH[:3, :3], X_OH[:3, 3]
+
+        def inside(q):
+            return q[np.all((q >= lo - 1e-12) & (q <= hi + 1e-12), axis=1)]
+
+        out = [inside((self.V - p) @ R)]
+        e = (self.E.reshape(-1, 3) - p) @ R
+        a, d = e[0::2], e[1::2] - e[0::2]
+        for k in range(3):  # the pieces' edges through the box's faces
+            for w in (lo[k], hi[k]):
+                if np.isfinite(w):
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        t = (w - a[:, k]) / d[:, k]
+                    ok = np.isfinite(t) & (t >= 0.0) & (t <= 1.0)
+                    out.append(inside(a[ok] + t[ok, None] * d[ok]))
+        tri = (self.T.reshape(-1, 3) - p) @ R
+        A, B, C = tri[0::3], tri[1::3], tri[2::3]
+        for k in range(3):  # the box's edges along axis k through the pieces' faces
+            i, j = [m for m in range(3) if m != k]
+            e0, e1 = B[:, [i, j]] - A[:, [i, j]], C[:, [i, j]] - A[:, [i, j]]
+            den = e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]
+            good = np.abs(den) > 1e-18  # a face parallel to the edge meets it only at its own edges
+            Ag, Bg, Cg, e0, e1, den = A[good], B[good], C[good], e0[good], e1[good], den[good]
+            for ci in (lo[i], hi[i]):
+                for cj in (lo[j], hi[j]):
+                    if np.isfinite(ci) and np.isfinite(cj):
+                        w0, w1 = ci - Ag[:, i], cj - Ag[:, j]
+                        u = (w0 * e1[:, 1] - w1 * e1[:, 0]) / den
+                        t = (e0[:, 0] * w1 - e0[:, 1] * w0) / den
+                        ok = (u >= -1e-12) & (t >= -1e-12) & (u + t <= 1.0 + 1e-12)
+                        out.append(inside(Ag[ok] + u[ok, None] * (Bg[ok] - Ag[ok]) + t[ok, None] * (Cg[ok] - Ag[ok])))
+        return np.concatenate(out)
+
+
+def _lines(u: np.ndarray) -> np.ndarray:
+    """The distinct lines of the directions ``u`` as unit vectors (u and -u are one line)."""
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    u = u * np.sign(u[np.arange(len(u)), np.argmax(np.abs(u), axis=1)])[:, None]
+    _, idx = np.unique(np.round(u, 9), axis=0, return_index=True)
+    return u[np.sort(idx)]
+
+
+def _palm_rectangles(hand: HandModel) -> list[tuple[float, float, float, float, float]]:
+    """The palm's footprint in H: (x_min, x_max, y_min, y_max, z_top) of the top face (the
+    side towards the object) of each box of the hand's base link."""
+    out = []
+    for b in hand.links[hand.base_link].boxes:
+        c = b.corners_L()
+        top = c[c[:, 2] > c[:, 2].max() - 1e-9]
+        out.append((top[:, 0].min(), top[:, 0].max(), top[:, 1].min(), top[:, 1].max(), float(c[:, 2].max())))
+    return out
+
+
+def _over_palm(geom: ObjectGeometry, hand: HandModel, X_OH: np.ndarray, depth: float = np.inf):
+    """The object's part over the palm's footprint (points in H) and how far its nearest
+    point lies from the palm's plane along the approach (None: nothing over the palm).
+    With a finite ``depth``, only the part within ``depth`` of that nearest point."""
+    rects = _palm_rectangles(hand)
+    secs = [geom.section(X_OH, (x0, y0, -np.inf), (x1, y1, np.inf)) for x0, x1, y0, y1, _ in rects]
+    gaps = [q[:, 2].min() - r[4] for q, r in zip(secs, rects) if len(q)]
+    if not gaps:
+        return np.zeros((0, 3)), None
+    near = min(gaps)
+    if np.isfinite(depth):
+        secs = [geom.section(X_OH, (x0, y0, -np.inf), (x1, y1, top + near + depth)) for x0, x1, y0, y1, top in rects]
+    return np.concatenate(secs), float(near)
+
+
+def palm_touching_pose(geom: ObjectGeometry, hand: HandModel, X_OH: np.ndarray, gap: float) -> np.ndarray | None:
+    """``X_OH`` moved along its approach (+z of H) until the palm's plane lies ``gap`` from
+    the object's nearest point over the palm: the pose :func:`gkb.search.palm_contact_pose`
+    finds with a backend's distances, here from the object's convex pieces, exactly. None when
+    nothing lies over the palm."""
+    _, near = _over_palm(geom, hand, X_OH)
+    if near is None:
+        return None
+    X = np.array(X_OH, dtype=float)
+    X[:3, 3] += X[:3, 2] * (near - gap)
+    return X
+
+
+def _hull_2d(P: np.ndarray) -> np.ndarray:
+    """The convex hull of 2-D points, counter-clockwise (Andrew's monotone chain)."""
+    P = np.unique(np.round(P, 12), axis=0)
+    if len(P) < 3:
+        return P
+
+    def chain(points):
+        h: list = []
+        for q in points:
+            while len(h) >= 2 and ((h[-1][0] - h[-2][0]) * (q[1] - h[-2][1])
+                                   - (h[-1][1] - h[-2][1]) * (q[0] - h[-2][0])) <= 0.0:
+                h.pop()
+            h.append(q)
+        return h
+
+    return np.array(chain(P)[:-1] + chain(P[::-1])[:-1])
+
+
+def _inside_distance(poly: np.ndarray, q: np.ndarray) -> float:
+    """Signed distance from ``q`` to a convex polygon's boundary (counter-clockwise vertices):
+    positive inside, negative outside. Fewer than 3 vertices (a point, a segment) have no
+    inside."""
+    if len(poly) == 0:
+        return -np.inf
+    if len(poly) == 1:
+        return -float(np.linalg.norm(q - poly[0]))
+    a, d = poly, np.roll(poly, -1, axis=0) - poly
+    t = np.clip(np.einsum("ij,ij->i", q - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+    dist = float(np.min(np.linalg.norm(a + t[:, None] * d - q, axis=1)))
+    inside = len(poly) >= 3 and bool(np.all(d[:, 0] * (q[1] - a[:, 1]) - d[:, 1] * (q[0] - a[:, 0]) >= 0.0))
+    return dist if inside else -dist
+
+
+def palm_support_margin(geom: ObjectGeometry, hand: HandModel, X_OH: np.ndarray, com_O,
+                        depth: float = 0.001) -> float:
+    """How far (m) inside the palm's support the object's centre of mass lies, seen along the
+    approach; negative: outside it by that much, -inf when nothing lies over the palm. The
+    support is the hull, on the palm's plane, of the object's part over the palm within
+    ``depth`` of its nearest point: the palm carries the object as a table carries what
+    stands on it."""
+    pts, near = _over_palm(geom, hand, X_OH, depth)
+    if near is None:
+        return -np.inf
+    c_H = (np.asarray(com_O, dtype=float) - X_OH[:3, 3]) @ X_OH[:3, :3]
+    return _inside_distance(_hull_2d(pts[:, :2]), c_H[:2])
+
+
+def _box_piece_gap(c, R, h, piece, enough: float = np.inf) -> float:
+    """A lower bound on the distance between a box (centre c, axes the columns of R, half
+    extents h) and a convex piece: the largest gap along the separating-axis candidates (the
+    box's and the piece's face normals, then the edge-edge cross products unless the face
+    normals already give ``enough``); negative when they overlap (minus the penetration)."""
+
+    def gap(A):
+        pv = piece["V"] @ A.T
+        pc = A @ c
+        pr = np.abs(A @ R) @ h
+        return float(np.max(np.maximum(pv.min(axis=0) - (pc + pr), (pc - pr) - pv.max(axis=0))))
+
+    best = gap(np.concatenate([R.T, piece["N"]]))
+    if best >= enough:
+        return best
+    D = piece["D"]
+    cr = np.concatenate([np.stack([r[1] * D[:, 2] - r[2] * D[:, 1], r[2] * D[:, 0] - r[0] * D[:, 2],
+                                   r[0] * D[:, 1] - r[1] * D[:, 0]], axis=1) for r in R.T])
+    nr = np.linalg.norm(cr, axis=1)
+    ok = nr > 1e-9
+    return max(best, gap(cr[ok] / nr[ok, None])) if ok.any() else best
+
+
+class OpenHand:
+    """The boxes of the open hand at one spread, but those of the links in ``skip``, against
+    an object's geometry."""
+
+    def __init__(self, hand: HandModel, spread: float, geom: ObjectGeometry, skip=()):
+        poses = hand.fk(hand.open_configuration(spread))
+        boxes = [(X_HL @ b.X_LG, b.size) for name, X_HL in poses.items() if name not in skip
+                 for b in hand.links[name].boxes]
+        self.X_HG = np.array([X for X, _ in boxes])
+        self.h = np.array([0.5 * np.asarray(size, dtype=float) for _, size in boxes])
+        self.rb = np.linalg.norm(self.h, axis=1)
+        self.geom = geom
+
+    def clear(self, X_OH: np.ndarray, clearance: float) -> bool:
+        """Whether every box is at least ``clearance`` from the object at ``X_OH``, judged
+        conservatively (along separating axes: the true distance is never smaller)."""
+        X = X_OH @ self.X_HG
+        c = X[:, :3, 3]
+        g = self.geom
+        near = np.linalg.norm(c[:, None, :] - g.centres[None], axis=2) - g.radii[None] - self.rb[:, None] < clearance
+        for b, j in zip(*np.nonzero(near)):
+            if _box_piece_gap(c[b], X[b, :3, :3], self.h[b], g.pieces[j], clearance) < clearance:
+                return False
+        return True
+
+
+# ----------------------------------------------------------------------------------------
+# The grasp set
+
+
+def default_grasp_set(objects, per_object: int = 24, seed: int = 0, clearance: float = 0.001,
+                      hand: HandModel | None = None, config: GraspSetConfig | None = None) -> list[GraspCase]:
+    """A seeded set of grasps taken as Algorithm 1 takes them, from the objects' geometry
+    alone (no backend: every backend runs the same grasps).
+
+    The candidates are the search's approach lines (:func:`gkb.search.approach_lines`:
+    through points on each face of the object's OBB and the middle of each edge) times the
+    rolls and spreads of ``config``. On each line the palm starts where its plane touches the
+    object, as :func:`gkb.search.palm_contact_pose` finds it with a backend's distances, here
+    exactly from the convex pieces in numpy, half the close's stop tolerance away (so every
+    engine counts the palm as a contact). Where the other links of the open hand (whose
+    fingertips curl inwards) come within ``clearance`` of the object there, the hand steps
+    back along the approach by the search's retreat step until they clear it; the clearance
+    keeps the start clear of the engines' small differences in collision geometry, so none
+    of them backs it off further (:func:`run_grasp_set`).
+
+    In a seeded random order, ``palm_fraction`` of each object's ``per_object`` grasps are
+    taken among the candidates whose palm touches (power grasps, expected to hold) and the
+    rest among those that start backed off (fingertip grasps, mostly expected to fail),
+    cycling through the spreads in each group. Two margins keep the set off the edge of
+    holding, where the engines' contact models rather than the grasp decide the verdict: a
+    palm grasp must have the object's centre of mass over the palm's support
+    (:func:`palm_support_margin` >= ``min_support``: an object touching the palm along an edge
+    or at a point beside its centre of mass pivots about it and is held, if at all, by
+    friction at the fingertips; such candidates are left out), and the finger force, drawn
+    uniformly from ``force_range``, is at least ``min_force_weights`` times the object's
+    weight (the hold test loads it with its weight plus a disturbance of one weight).
+
+    The same seed gives the same set, and an object the same grasps whatever other objects
+    the set has. ``hand`` defaults to gkb's Barrett hand."""
+    from gkb.search import SearchConfig, approach_lines
+    from gkb.sim import CloseSettings
+
+    if hand is None:
+        from gkb.hands import get_hand
+
+        hand = get_hand("barrett")
+    cfg = config or GraspSetConfig()
+    cfg.validate()
+    if per_object < 0 or seed < 0 or not clearance >= 0:
+        raise ConfigError(f"grasp set: need per_object >= 0, seed >= 0 and clearance >= 0, got {per_object}, "
+                          f"{seed}, {clearance}")
+    gap = 0.5 * CloseSettings().tolerance
+    spreads = [float(np.deg2rad(s)) for s in cfg.spreads_deg]
+    rolls = [float(np.deg2rad(r)) for r in cfg.rolls_deg]
     cases = []
     for obj in objects:
-        axes = obj.obb.X_OB[:3, :3]
-        # approach across the object's length (along its width or height axis): the fingers
-        # then wrap its cross-section, as most of the search's good grasps do
-        for k in range(per_object):
-            i = 1 + k % 2
-            a = -axes[:, i] * (1 if (k // 2) % 2 == 0 else -1)
-            tilt = rng.normal(size=3)
-            tilt -= tilt @ a * a
-            a = a + np.tan(np.deg2rad(rng.uniform(0, 10))) * tilt / max(np.linalg.norm(tilt), 1e-12)
-            a /= np.linalg.norm(a)
-            # roll: the fingers close across the shorter of the other two OBB axes, so the
-            # hand's x axis lies along the longer one
-            j_long = min(j for j in range(3) if j != i)  # OBB axes are sorted longest first
-            other = axes[:, j_long]
-            X0 = standoff_pose(obj.mesh.vertices, a, clearance, 0.0, through_O=obj.obb.center)
-            x0 = X0[:3, 0]
-            roll = float(np.arctan2(np.dot(np.cross(x0, other), a), np.dot(x0, other)))
-            roll += np.deg2rad(rng.uniform(-10, 10))
-            X_OH = standoff_pose(obj.mesh.vertices, a, clearance, roll, through_O=obj.obb.center)
-            spread = np.deg2rad(float(rng.choice([0.0, 30.0])) + rng.uniform(0, 10))
-            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, float(spread), float(rng.uniform(1, 12))))
+        # one stream an object: its grasps do not depend on the other objects of the set
+        rng = np.random.default_rng([int(seed), zlib.crc32(str(obj.name).encode())])
+        geom = ObjectGeometry(obj)
+        hands = [OpenHand(hand, s, geom, skip=(hand.base_link,)) for s in spreads]
+        lines = approach_lines(obj, SearchConfig(face_positions=cfg.face_positions, edges=cfg.edges))
+        pool = [(i, r, s) for i in range(len(lines)) for r in range(len(rolls)) for s in range(len(spreads))]
+        order = [pool[k] for k in rng.permutation(len(pool))]
+        touching: dict[tuple[int, int], np.ndarray] = {}
+        support: dict[tuple[int, int], float] = {}
+
+        def touch(i, r):
+            if (i, r) not in touching:
+                direction, through, _ = lines[i]
+                X0 = standoff_pose(obj.mesh.vertices, direction, 0.0, rolls[r], through_O=through)
+                X = palm_touching_pose(geom, hand, X0, gap)
+                touching[(i, r)] = X0 if X is None else X  # nothing over the palm: the vertices' estimate
+            return touching[(i, r)]
+
+        def kind_of(cand) -> str:
+            i, r, s = cand
+            if not hands[s].clear(touch(i, r), clearance):
+                return "retreat"
+            if (i, r) not in support:
+                support[(i, r)] = palm_support_margin(geom, hand, touch(i, r), obj.com, cfg.support_depth)
+            return "palm" if support[(i, r)] >= cfg.min_support else "unsupported"
+
+        def retreat(cand):
+            """The nearest start back along the approach, on the retreat grid, where the open
+            hand clears the object, and how far back it is; None within max_steps."""
+            i, r, s = cand
+            X = touch(i, r)
+            for k in range(1, cfg.max_steps):
+                Xk = X.copy()
+                Xk[:3, 3] -= X[:3, 2] * (k * cfg.retreat_step)
+                if hands[s].clear(Xk, clearance):
+                    return Xk, k * cfg.retreat_step
+            return None
+
+        classified: dict[tuple[str, int], list] = {}  # (kind, spread) -> candidates in order, not yet taken
+        done = 0  # candidates of ``order`` classified so far
+
+        def take(kind, s):
+            """The next candidate of ``kind`` at spread ``s`` in the seeded order, with its start."""
+            nonlocal done
+            while True:
+                while not classified.get((kind, s)) and done < len(order):
+                    cand = order[done]
+                    classified.setdefault((kind_of(cand), cand[2]), []).append(cand)
+                    done += 1
+                if not classified.get((kind, s)):
+                    return None
+                cand = classified[(kind, s)].pop(0)
+                if kind == "palm":
+                    return cand, touch(cand[0], cand[1]), 0.0
+                got = retreat(cand)
+                if got is not None:
+                    return (cand, *got)
+
+        n_palm = int(round(per_object * cfg.palm_fraction))
+        picked = []
+        for kind, want in (("palm", n_palm), ("retreat", per_object - n_palm)):
+            first, j, misses, got = int(rng.integers(len(spreads))), 0, 0, 0
+            while got < want and misses < len(spreads):  # cycle through the spreads that have candidates
+                c = take(kind, (first + j) % len(spreads))
+                j += 1
+                misses = misses + 1 if c is None else 0
+                if c is not None:
+                    picked.append((kind, c))
+                    got += 1
+        if len(picked) < per_object:
+            log.warning("grasp set: %s has %d candidates of the %d grasps asked for", obj.name, len(picked), per_object)
+        lo, hi = cfg.force_range
+        lo = min(max(lo, cfg.min_force_weights * obj.weight * G), hi)
+        for k, (kind, ((i, r, s), X_OH, back)) in enumerate(picked):
+            cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, spreads[s], float(rng.uniform(lo, hi)), kind,
+                                   f"{lines[i][2]} roll {cfg.rolls_deg[r]:g}", float(back)))
     return cases
 
 
@@ -95,9 +450,9 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
     t0 = time.perf_counter()
     by_name = {o.name: o for o in objects}
     def failed(c, reason, phase):
-        return {"id": c.id, "object": c.object, "failed": True, "reason": reason, "start": None, "held": False,
-                "joints": None, "epsilon": 0.0, "displacement": None, "rotation": None, "failed_phase": phase,
-                "centroids": {}}
+        return {"id": c.id, "object": c.object, "kind": c.kind, "failed": True, "reason": reason, "start": None,
+                "held": False, "joints": None, "epsilon": 0.0, "displacement": None, "rotation": None,
+                "failed_phase": phase, "centroids": {}}
 
     with sim:
         for name in dict.fromkeys(c.object for c in cases):
@@ -124,7 +479,7 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
                     sim.reset()
                     continue
                 records.append({
-                    "id": c.id, "object": c.object, "start": (np.linalg.inv(sim.X_WO) @ X_WH).tolist(),
+                    "id": c.id, "object": c.object, "kind": c.kind, "start": (np.linalg.inv(sim.X_WO) @ X_WH).tolist(),
                     "failed": out.failed, "reason": out.reason or res.reason,
                     "joints": out.joints.tolist(), "epsilon": out.epsilon, "held": res.held,
                     "displacement": None if not np.isfinite(res.displacement) else res.displacement,
@@ -137,7 +492,8 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
 
 
 def compare(runs: list[dict], hand: HandModel) -> dict:
-    """Pairwise comparison of the runs of several backends on the same grasp set."""
+    """Pairwise comparison of the runs of several backends on the same grasp set, and per
+    backend the grasps held (in all, per kind of grasp) and the run time."""
     finger_idx = [i for i, n in enumerate(hand.joint_names) if n not in hand.spread_joints]
     ok = [r for r in runs if r["available"]]
     report = {
@@ -145,11 +501,21 @@ def compare(runs: list[dict], hand: HandModel) -> dict:
         "unavailable": {r["sim"]: r["reason"] for r in runs if not r["available"]},
         "pairs": {},
         "grasps": {},
+        "held": {},
+        "time_s": {r["sim"]: r.get("time_s") for r in ok},
     }
     for r in ok:
-        for g in r["grasps"]:
-            report["grasps"].setdefault(g["id"], {})[r["sim"]] = {
-                "held": g["held"], "epsilon": g["epsilon"], "displacement": g["displacement"]}
+        gs = r["grasps"]
+        report["held"][r["sim"]] = {
+            "held": sum(g["held"] for g in gs), "grasps": len(gs),
+            "fraction": float(np.mean([g["held"] for g in gs])) if gs else None,
+            "by_kind": {k: [sum(g["held"] for g in gs if g.get("kind") == k), sum(g.get("kind") == k for g in gs)]
+                        for k in dict.fromkeys(g.get("kind") or "" for g in gs)},
+        }
+        for g in gs:
+            report["grasps"].setdefault(g["id"], {})[r["sim"]] = {"held": g["held"], "epsilon": g["epsilon"],
+                                                                  "displacement": g["displacement"],
+                                                                  "kind": g.get("kind", "")}
     for a, b in itertools.combinations(sorted(ok, key=lambda r: r["sim"]), 2):
         ga = {g["id"]: g for g in a["grasps"]}
         gb = {g["id"]: g for g in b["grasps"]}
@@ -165,7 +531,8 @@ def compare(runs: list[dict], hand: HandModel) -> dict:
             dc = {l: float(np.linalg.norm(np.subtract(x["centroids"][l], y["centroids"][l]))) for l in links}
             dd = (abs(x["displacement"] - y["displacement"])
                   if x["displacement"] is not None and y["displacement"] is not None else None)
-            rows.append({"id": i, "agree": x["held"] == y["held"], "held": [x["held"], y["held"]],
+            rows.append({"id": i, "kind": x.get("kind", ""), "agree": x["held"] == y["held"],
+                         "held": [x["held"], y["held"]],
                          "joint_diff_deg": float(dq.max()), "joint_diff_median_deg": float(np.median(dq)),
                          "displacement_diff": dd, "centroid_distance": dc,
                          "epsilon": [x["epsilon"], y["epsilon"]]})
@@ -174,6 +541,9 @@ def compare(runs: list[dict], hand: HandModel) -> dict:
             "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
             "grasps": len(rows),
             "different_start": len(both) - len(ids),
+            "agreement_by_kind": {k: float(np.mean([r["agree"] for r in rows if r["kind"] == k]))
+                                  for k in dict.fromkeys(r["kind"] for r in rows)},
+            "disagreements": [r["id"] for r in rows if not r["agree"]],
             "joint_diff_median_deg": float(np.median([r["joint_diff_median_deg"] for r in rows])) if rows else None,
             "joint_diff_max_deg": float(np.max([r["joint_diff_deg"] for r in rows])) if rows else None,
             "displacement_diff_median": _median([r["displacement_diff"] for r in rows]),
@@ -189,17 +559,27 @@ def _median(xs):
 
 
 def format_table(report: dict) -> str:
+    def f(x, scale=1.0, fmt="{:.1f}"):
+        return "n/a" if x is None else fmt.format(x * scale)
+
     lines = ["| backends | grasps | hold verdicts agree | joint diff median (deg) | joint diff max (deg) "
              "| displacement diff median (mm) | contact centroid distance median (mm) |",
              "|---|---|---|---|---|---|---|"]
     for key, p in report["pairs"].items():
-        def f(x, scale=1.0, fmt="{:.1f}"):
-            return "n/a" if x is None else fmt.format(x * scale)
         lines.append(f"| {key} | {p['grasps']} | {f(p['agreement'], 100, '{:.0f} %')} | {f(p['joint_diff_median_deg'])} "
                      f"| {f(p['joint_diff_max_deg'])} | {f(p['displacement_diff_median'], 1e3)} "
                      f"| {f(p['centroid_distance_median'], 1e3)} |")
     if not report["pairs"]:
         lines.append("| (fewer than two backends ran) | | | | | | |")
+    held = report.get("held") or {}
+    if held:
+        kinds = list(dict.fromkeys(k for h in held.values() for k in h["by_kind"]))
+        lines += ["", "| backend | held | " + " | ".join(f"held, {k or 'other'} grasps" for k in kinds)
+                  + " | time (s) |", "|---|---|" + "---|" * len(kinds) + "---|"]
+        for sim, h in held.items():
+            per = " | ".join("{}/{}".format(*h["by_kind"][k]) if k in h["by_kind"] else "-" for k in kinds)
+            lines.append(f"| {sim} | {h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')}) | {per} "
+                         f"| {f((report.get('time_s') or {}).get(sim))} |")
     for name, why in report["unavailable"].items():
         lines.append(f"\nnot run: {name}: {why}")
     return "\n".join(lines)
@@ -211,13 +591,15 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     js = write_json(out_dir / "crossval.json", report)
     md = out_dir / "crossval.md"
-    per_grasp = ["", "| grasp | " + " | ".join(report["backends"]) + " |", "|---|" + "---|" * len(report["backends"])]
+    per_grasp = ["", "| grasp | kind | " + " | ".join(report["backends"]) + " |",
+                 "|---|---|" + "---|" * len(report["backends"])]
     for gid, by in report["grasps"].items():
         cells = []
         for s in report["backends"]:
             v = by.get(s)
             cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {v['epsilon']:.3f})")
-        per_grasp.append(f"| {gid} | " + " | ".join(cells) + " |")
+        kind = next((v.get("kind", "") for v in by.values()), "")
+        per_grasp.append(f"| {gid} | {kind} | " + " | ".join(cells) + " |")
     md.write_text("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n" + "\n".join(per_grasp) + "\n")
     return js, md
 

@@ -22,6 +22,7 @@ def two():
     return sorted(prefer[:2])
 
 
+# a smaller set than the default's 24 grasps an object, to keep the test fast
 SMALL = ["task=validate", "task.objects=[box,cylinder]", "task.per_object=3"]
 
 
@@ -34,13 +35,19 @@ def test_a_two_backend_validate_sweep_writes_the_crossval_report(tmp_path, two, 
     pair = f"{two[0]}-{two[1]}"
     assert report["backends"] == two
     p = report["pairs"][pair]
-    assert p["grasps"] + p["different_start"] == 6
+    # the set is computed without a backend, and both start every grasp where it says
+    assert p["grasps"] == 6 and p["different_start"] == 0
     assert 0.0 <= p["agreement"] <= 1.0
+    assert set(report["held"]) == set(two) and all(h["grasps"] == 6 for h in report["held"].values())
     assert (tmp_path / "sweep" / "crossval.md").read_text().startswith("# Cross-simulator validation")
     assert "cross-simulator validation" in r.stdout
+    starts = []
     for i in range(2):
         job = json.loads((tmp_path / "sweep" / str(i) / "validate.json").read_text())
         assert job["available"] and len(job["grasps"]) == 6
+        assert sorted(g["kind"] for g in job["grasps"]) == ["palm"] * 4 + ["retreat"] * 2
+        starts.append([g["start"] for g in job["grasps"]])
+    assert starts[0] == starts[1]
 
 
 def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path, two):

@@ -1,0 +1,121 @@
+"""The cross-simulator grasp set: seeded, built from the objects' geometry alone, and the
+same grasps wherever it runs (every backend sees the palm touching, the fingers clear)."""
+
+import numpy as np
+import pytest
+
+from gkb.approach import standoff_pose
+from gkb.hold import G
+from gkb.plugins import available_backends, create_simulator
+from gkb.search import SearchConfig, approach_lines, palm_contact_pose
+from gkb.sim import CloseSettings
+from gkb.validation import (DEFAULT_OBJECTS, GraspSetConfig, ObjectGeometry, build_objects, compare,
+                            default_grasp_set, palm_support_margin, palm_touching_pose)
+
+TOL = CloseSettings().tolerance
+CLEARANCE = 0.001
+
+
+@pytest.fixture(scope="module")
+def objects(hand):
+    return build_objects(DEFAULT_OBJECTS, hand)
+
+
+def same(a, b):
+    return [(c.id, c.object, c.kind, c.line, c.spread, c.force, c.retreat) for c in a] == \
+        [(c.id, c.object, c.kind, c.line, c.spread, c.force, c.retreat) for c in b] and \
+        all(np.array_equal(x.X_OH, y.X_OH) for x, y in zip(a, b))
+
+
+def test_the_same_seed_gives_the_same_set_and_another_seed_another(objects, hand):
+    a = default_grasp_set(objects, 6, seed=0, clearance=CLEARANCE, hand=hand)
+    assert same(a, default_grasp_set(objects, 6, seed=0, clearance=CLEARANCE, hand=hand))
+    assert not same(a, default_grasp_set(objects, 6, seed=1, clearance=CLEARANCE, hand=hand))
+    for obj in objects:  # half the grasps start with the palm touching, half backed off
+        kinds = [c.kind for c in a if c.object == obj.name]
+        assert kinds.count("palm") == 3 and kinds.count("retreat") == 3
+    assert len({c.spread for c in a if c.kind == "palm"}) >= 3  # the spreads are mixed
+    # an object's grasps do not depend on the other objects of the set
+    assert same([c for c in a if c.object == "mug"], default_grasp_set(objects[2:], 6, seed=0, clearance=CLEARANCE,
+                                                                       hand=hand))
+
+
+def test_the_set_is_built_without_any_backend(objects, hand, monkeypatch):
+    import gkb.plugins
+
+    def refuse(*a, **k):
+        raise AssertionError("the grasp set must not consult a backend")
+
+    monkeypatch.setattr(gkb.plugins, "create_simulator", refuse)
+    monkeypatch.setattr(gkb.plugins, "backends", refuse)
+    assert len(default_grasp_set(objects, 4, seed=3, hand=hand)) == 12
+
+
+def test_the_margins_of_the_set(objects, hand):
+    cfg = GraspSetConfig()
+    cases = default_grasp_set(objects, 8, seed=2, clearance=CLEARANCE, hand=hand)
+    by = {o.name: o for o in objects}
+    for c in cases:
+        obj = by[c.object]
+        assert 2.0 * obj.weight * G - 1e-9 <= c.force <= cfg.force_range[1]
+        if c.kind == "palm":
+            assert c.retreat == 0.0
+            assert palm_support_margin(ObjectGeometry(obj), hand, c.X_OH, obj.com) >= cfg.min_support
+        else:
+            assert c.retreat > 0.0
+
+
+def test_the_palm_supports_the_box_on_a_face_not_on_an_end_edge(objects, hand):
+    box = objects[0]
+    geom = ObjectGeometry(box)
+    lines = {label: (d, p) for d, p, label in approach_lines(box, SearchConfig(face_positions=1))}
+
+    def margin(label):
+        d, p = lines[label]
+        X = palm_touching_pose(geom, hand, standoff_pose(box.mesh.vertices, d, 0.0, 0.0, through_O=p), 0.0)
+        return palm_support_margin(geom, hand, X, box.com)
+
+    assert margin("face+w(0,0)") > 0.02  # flat on a 60 x 150 mm face, the centre of mass over it
+    assert margin("edgelw(+1,+1)") < -0.02  # on an edge of the end face: it pivots about the edge
+    assert margin("edgewh(+1,+1)") >= 0.0  # on a long edge: the centre of mass right above it
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_every_backend_sees_the_palm_touching_and_the_fingers_clear(objects, hand, backend):
+    """The starts are where the set says in every backend: a palm grasp's palm is within the
+    close's stop tolerance of the object, every other link of the open hand clear of it, so
+    no backend backs the hand off; and the palm pose from numpy is the search's own."""
+    cases = default_grasp_set(objects, 4, seed=0, clearance=CLEARANCE, hand=hand)
+    others = [n for n in hand.link_names if n != hand.base_link]
+    sim = create_simulator(backend, hand)
+    with sim:
+        for obj in objects:
+            sim.load_object(obj)
+            for c in (c for c in cases if c.object == obj.name):
+                X_WH = sim.X_WO @ c.X_OH
+                assert not sim.hand_in_collision(X_WH, hand.open_configuration(c.spread))
+                sim.set_hand(X_WH, hand.open_configuration(c.spread))
+                assert sim.link_distances(others, distmax=0.01, obstacles=False).min() >= CLEARANCE - 1e-6
+                palm = float(sim.link_distances([hand.base_link], distmax=1.0, obstacles=False)[0])
+                if c.kind == "palm":
+                    assert 0.0 <= palm < TOL, (c.id, palm)
+                    X = palm_contact_pose(sim, X_WH)
+                    assert X is not None
+                    assert abs((X[:3, 3] - X_WH[:3, 3]) @ X_WH[:3, 2]) < TOL
+                else:
+                    assert palm >= c.retreat - TOL
+
+
+def test_compare_reports_agreement_held_fractions_and_time(hand):
+    def run(sim, held, t):
+        grasps = [{"id": f"g{i}", "kind": k, "start": np.eye(4).tolist(), "held": h, "joints": [0.0] * 8,
+                   "epsilon": 0.1, "displacement": 0.001, "centroids": {"palm": [0.0, 0.0, 0.0]}}
+                  for i, (k, h) in enumerate(zip(["palm", "palm", "retreat", "retreat"], held))]
+        return {"sim": sim, "available": True, "reason": "", "grasps": grasps, "time_s": t}
+
+    report = compare([run("a", [True, True, False, False], 1.0), run("b", [True, True, True, False], 2.0)], hand)
+    p = report["pairs"]["a-b"]
+    assert p["agreement"] == 0.75 and p["agreement_by_kind"] == {"palm": 1.0, "retreat": 0.5}
+    assert p["disagreements"] == ["g2"]
+    assert report["held"]["b"]["fraction"] == 0.75 and report["held"]["b"]["by_kind"]["retreat"] == [1, 2]
+    assert report["time_s"] == {"a": 1.0, "b": 2.0}
