@@ -11,7 +11,15 @@ from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.resources import conf_dir
 from gkb.tasks.common import output_dir, sim_choice, write_json
-from gkb.validation import build_objects, compare, default_grasp_set, format_table, run_grasp_set, write_report
+from gkb.validation import (
+    GraspSetConfig,
+    build_objects,
+    compare,
+    default_grasp_set,
+    format_table,
+    run_grasp_set,
+    write_report,
+)
 
 log = logging.getLogger(__name__)
 
@@ -26,7 +34,15 @@ def grasp_set_from(cfg: DictConfig, hand):
             raise ConfigError(f"task.objects: no object config '{name}' in {path.parent}")
         specs.append(spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True)))
     objects = build_objects(specs, hand, cfg.cache_dir)
-    cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance))
+    given = OmegaConf.to_container(cfg.task.get("set") or {}, resolve=True)
+    known = set(GraspSetConfig.__dataclass_fields__)
+    unknown = sorted(set(given) - known)
+    if unknown:
+        raise ConfigError(f"task.set: unknown keys {unknown}; known: {', '.join(sorted(known))}")
+    settings = GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
+    settings.validate()
+    cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),
+                              hand=hand, config=settings)
     return objects, cases
 
 
