@@ -11,7 +11,11 @@ epsilon, whether the chosen grasp holds, and the from-scratch evaluations and ti
 medians and the issue's targets.
 
     PYTHONPATH=. /work/venv/bin/python benchmarks/bench_novel.py [--sims mujoco,pybullet,dart]
-        [--store DIR] [--repeat 3] [--json out.json]
+        [--store DIR] [--repeat 3] [--json out.json] [--learn]
+
+``--learn`` runs the main job's setting: the novel objects in order, each grasped from the base
+as it stands and then teaching it (a copy of the trained store), the scenes with the grown
+base; an object the base does not grasp gets its new type's best grasp (held or not, said).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from gkb.catalog import build_object, spec_from_mapping
@@ -83,12 +88,47 @@ def run_one(sim_name, hand, obj, types, table, scene, settings, repeat, scratch:
     }
 
 
+def learning_rows(sim_name, hand, path, objects, settings, repeat):
+    """The novel objects in order, learning on (as the main job): each is grasped from the base
+    as it stands, then updates a copy of it. Where the base gave no good grasp, the chosen grasp
+    is the new type's best, executed and hold-tested again."""
+    import sqlite3
+
+    from gkb.novel import learn
+    from gkb.tasks.main import _new_type_grasp
+
+    copy = Path(tempfile.mkdtemp(prefix="gkb-bench-learn-")) / "kb.sqlite"
+    with sqlite3.connect(path) as src, sqlite3.connect(copy) as dst:
+        src.backup(dst)
+    rows = []
+    with GraspStore(copy) as st:
+        for i, obj in enumerate(objects.values()):
+            types, table = st.types(), st.force_table()
+            r = run_one(sim_name, hand, obj, types, table, Scene(), settings, repeat, True)
+            with create_simulator(sim_name, hand) as sim:
+                sim.load_object(obj)
+                res = grasp_novel(sim, obj, types, settings=settings, hold=HoldConfig(), force_table=table)
+            learned = learn(st, res, obj, types, hand=hand, train_sim=lambda: create_simulator(sim_name, hand),
+                            settings=settings, rng=np.random.default_rng([0, 1000 + i]))
+            r["learned"] = learned["action"]
+            r["grasp_source"] = "base" if r["good"] else None
+            if not r["good"] and learned.get("type_id") is not None:
+                chosen = _new_type_grasp(st.get_type(learned["type_id"]), obj,
+                                         lambda: create_simulator(sim_name, hand), HoldConfig(), copy.parent,
+                                         sim_name, False)
+                r["held"], r["grasp_source"] = chosen["held"], "new type's search"
+            rows.append(r)
+        return rows, st.types(), st.force_table()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sims", default="mujoco")
     ap.add_argument("--store", default=None, help="folder for the trained stores (default: a temporary one)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--learn", action="store_true",
+                    help="learning on, as the main job: each object teaches a copy of the base before the next")
     a = ap.parse_args()
     hand = get_hand("barrett")
     warm_up()
@@ -109,7 +149,10 @@ def main() -> int:
         path = trained_store(sim, folder, hand)
         with GraspStore(path) as st:
             types, table = st.types(), st.force_table()
-        rows = [run_one(sim, hand, o, types, table, Scene(), settings, a.repeat, True) for o in objects.values()]
+        if a.learn:
+            rows, types, table = learning_rows(sim, hand, path, objects, settings, a.repeat)
+        else:
+            rows = [run_one(sim, hand, o, types, table, Scene(), settings, a.repeat, True) for o in objects.values()]
         scenes = []
         for sc in doc.get("scenes", []):
             obj = objects[sc["object"]]
@@ -119,8 +162,9 @@ def main() -> int:
             r = run_one(sim, hand, obj, types, table, scene, settings, a.repeat, False)
             r["scene"] = sc["name"]
             scenes.append(r)
-        print(f"\n{sim}: {len(types)} types; novel objects from the trained base (learning off), "
-              f"median of {a.repeat} runs")
+        print(f"\n{sim}: {len(types)} types; novel objects "
+              + ("with learning on (each teaches the base before the next)" if a.learn
+                 else "from the trained base (learning off)") + f", median of {a.repeat} runs")
         print(f"  {'object':<14} {'type':<22} {'good':>4} {'held':>4} {'eps':>6} {'ms':>8} {'steps':>5} {'evals':>5} "
               f"{'holds':>5} {'scratch evals':>13} {'scratch ms':>10}")
         for r in rows + scenes:
