@@ -324,6 +324,12 @@ def test_cli_grasp_writes_result_and_picture_and_refuses_bad_input(base, tmp_pat
     assert np.asarray(doc["grasp"]["X_OH"]).shape == (4, 4) and len(doc["grasp"]["forces"]) == 3
     assert (tmp_path / "out" / "grasp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "time to the first good grasp" in r.stdout
+    # object.mesh alone means the mesh group: the default box's name, shape and weight do not apply
+    r = gkb("task=grasp", f"store.path={store}", f"object.mesh={mesh}", "object.scale=0.001",
+            "object.material=wood", "hydra.run.dir=out2", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc2 = json.loads((tmp_path / "out2" / "result.json").read_text())
+    assert doc2["object"]["name"] == "block" and doc2["object"]["weight"] != 0.3
     # bad input: one line, exit 2, the store untouched
     before = store.read_bytes()
     one_line_error(gkb("task=grasp", *common, "object.scale=0.005", cwd=tmp_path),

@@ -127,8 +127,31 @@ def summary_lines(r: dict) -> list[str]:
     return lines
 
 
+def object_spec(cfg: DictConfig):
+    """The object of the run. ``object.mesh=PATH`` without ``object=...`` means the mesh
+    group (conf/object/mesh.yaml) with the given ``object.*`` overrides, not the default box
+    with a mesh path in it."""
+    from gkb.catalog import spec_from_mapping
+    from gkb.resources import conf_dir
+
+    given = OmegaConf.to_container(cfg.object, resolve=True)
+    if given.get("mesh") and given.get("shape") != "mesh":
+        try:
+            from hydra.core.hydra_config import HydraConfig
+
+            overrides = list(HydraConfig.get().overrides.task)
+        except Exception:
+            overrides = []
+        if not any(o.split("=", 1)[0].lstrip("+~") == "object" for o in overrides):
+            base = OmegaConf.load(conf_dir() / "object" / "mesh.yaml")
+            mine = [o.lstrip("+") for o in overrides if o.lstrip("+").startswith("object.")]
+            merged = OmegaConf.merge(base, OmegaConf.from_dotlist([o[len("object."):] for o in mine]))
+            return spec_from_mapping(OmegaConf.to_container(merged, resolve=True))
+    return spec_from_mapping(given)
+
+
 def run_grasp(cfg: DictConfig) -> dict:
-    from gkb.catalog import build_object, spec_from_mapping
+    from gkb.catalog import build_object
     from gkb.hands import get_hand
     from gkb.hold import HoldConfig
     from gkb.novel import check_graspable, grasp_novel, learn
@@ -145,7 +168,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     settings = grasp_settings(cfg)
     search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
-    spec = spec_from_mapping(OmegaConf.to_container(cfg.object, resolve=True))
+    spec = object_spec(cfg)
     path = store_path(cfg)
     with open_base(path, float(cfg.store.timeout)) as store:
         types, table = store.types(), store.force_table()
