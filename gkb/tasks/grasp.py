@@ -2,7 +2,8 @@
 
 The object is ``object`` (``object=mesh object.mesh=PATH`` for a mesh file), placed at
 ``task.pose`` with ``task.obstacles`` around it and, with ``task.support=true``, a table under
-it. The base is the store at ``store.path``. The run prints a summary and writes
+it. The base is the store at ``store.path`` (or, when that file does not exist, the main
+job's base for the backend: ``gkb.mujoco.sqlite`` beside it). The run prints a summary and writes
 ``result.json`` and ``grasp.png`` into its directory; with ``grasp.learn=true`` the object
 then updates the store (one transaction).
 """
@@ -170,6 +171,9 @@ def run_grasp(cfg: DictConfig) -> dict:
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     spec = object_spec(cfg)
     path = store_path(cfg)
+    per_sim = path.with_name(f"{path.stem}.{name}{path.suffix or '.sqlite'}")
+    if not path.exists() and per_sim.exists():
+        path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout)) as store:
         types, table = store.types(), store.force_table()
         t0 = time.perf_counter()
