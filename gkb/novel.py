@@ -448,7 +448,6 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         an obstacle (with the approach behind it clear) nor the object; None when there is
         none or the execution failed. ``snap=False`` skips the palm contact (advancing or
         retreating is the adjustment then)."""
-        nonlocal evaluations
         q = hand.open_configuration(spread)
         forward = True
         if snap:
@@ -456,13 +455,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
             if Xs is not None:
                 X_WH, forward = Xs, False  # the palm touches: nearer is inside the object
                 if _start(scene, hand, Xs, q, s) == 0.0 and not sim.hand_in_collision(Xs, q):
-                    evaluations += 1
-                    try:
-                        out = sim.execute(Xs, spread, np.full(n_fingers, f_cap))
-                    except GkbError as exc:
-                        log.debug("grasp execution failed: %s", exc)
-                        return None
-                    return None if out.failed else out
+                    return execute_at(Xs, spread)
         d = _start(scene, hand, X_WH, q, s)
         if d is None:
             return None
@@ -480,8 +473,12 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
             if not sim.hand_in_collision(Xk, q):
                 X = Xk
                 break
-        if X is None:
-            return None
+        return None if X is None else execute_at(X, spread)
+
+    def execute_at(X, spread):
+        """One evaluation: the close from X (at the hand's force limit: epsilon does not depend
+        on the force); None when the engine fails it."""
+        nonlocal evaluations
         evaluations += 1
         try:
             out = sim.execute(X, spread, np.full(n_fingers, f_cap))
