@@ -86,8 +86,9 @@ from gkb.transforms import axis_angle, inv, make_pose
 
 log = logging.getLogger(__name__)
 
-__all__ = ["GraspSettings", "NovelResult", "Candidate", "candidates_for", "grasp_novel", "learn",
-           "transfer_grasp", "check_graspable", "planner_force"]
+__all__ = ["Candidate", "GraspSettings", "NovelResult", "box_symmetries", "candidates_for", "check_graspable",
+           "grasp_novel", "learn", "planner_force", "transfer_grasp"]
+
 
 def box_symmetries(extents, tol: float = 0.1) -> list[np.ndarray]:
     """The rotations (4x4) that map a box of ``extents`` onto itself, up to ``tol``.
