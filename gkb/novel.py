@@ -129,7 +129,7 @@ class GraspSettings:
     shift: float = 0.005  # m: one step along or across the approach
     tilt_deg: float = 8.0
     roll_deg: float = 15.0
-    force_step: float = 2.0  # N added when a grasp of good epsilon does not hold
+    force_step: float = 2.0  # N: the grid of more force for a grasp of good epsilon that does not hold
     force_safety: float = 1.5  # times the scaled least holding force
     snap_travel: float = 0.05  # m along the approach the palm may move to touch the object
     backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
@@ -505,14 +505,28 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         return sim.hold(out, np.full(n_fingers, force), hold)
 
     def judge(out, force):
-        """(good, hold result, force used): more force while epsilon is good and it does not hold."""
+        """(good, hold result, force used) of a grasp whose epsilon is good: held at the planned
+        force; else, if it holds at the hand's limit, the least force that holds on a grid of
+        ``force_step`` above the planned one (bisection, more force never hurting); else not
+        good (two hold tests)."""
         if out.epsilon < thr:
             return False, None, force
         h = holds(out, force)
-        while not h.held and force < f_cap - 1e-9:
-            force = min(force + s.force_step, f_cap)
-            h = holds(out, force)
-        return bool(h.held), h, force
+        if h.held or force >= f_cap - 1e-9:
+            return bool(h.held), h, force
+        h_cap = holds(out, f_cap)
+        if not h_cap.held:
+            return False, h_cap, f_cap
+        grid = list(np.arange(force + s.force_step, f_cap, s.force_step)) + [f_cap]
+        lo, hi, best_h = 0, len(grid) - 1, h_cap  # grid[hi] holds
+        while lo < hi:
+            mid = (lo + hi) // 2
+            hm = holds(out, float(grid[mid]))
+            if hm.held:
+                hi, best_h = mid, hm
+            else:
+                lo = mid + 1
+        return True, best_h, float(grid[hi])
 
     def note(out, spread):
         nonlocal best

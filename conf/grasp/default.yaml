@@ -10,7 +10,7 @@ spread_step_deg: 10.0    # adjustment steps: spread
 shift: 0.005             # m, along and across the approach
 tilt_deg: 8.0            # the approach tilted about the object's box centre
 roll_deg: 15.0           # the hand turned about its approach
-force_step: 2.0          # N more when a grasp of good epsilon does not hold
+force_step: 2.0          # N: grid of more force for a grasp of good epsilon that does not hold (bisected)
 force_safety: 1.5        # times the force scaled from the pregrasp's least holding force
 snap_travel: 0.05        # m along the approach the palm may move to touch the object (Algorithm 1's nearest pose)
 backoff_step: 0.005      # m: a start where the open hand touches something is moved along the approach by this
