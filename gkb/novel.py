@@ -134,7 +134,7 @@ class GraspSettings:
     snap_travel: float = 0.05  # m along the approach the palm may move to touch the object
     backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
     backoff_max: float = 0.03  # m at most back or forth along the approach to start clear of the object
-    obstacle_backoff: float = 0.15  # m at most to start clear of obstacles (reaching down to a table)
+    obstacle_backoff: float = 0.06  # m at most to start clear of obstacles: farther, the fingertips barely reach
     probe: int = 8  # pregrasps executed as they are before the climbs start from the best of them
     neighbour_types: int = 3  # types whose pregrasps are tried: the nearest, then the next by shape
     repair_shifts: list = field(default_factory=lambda: [0.01, 0.02, 0.03])  # m, for blocked pregrasps
