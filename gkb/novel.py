@@ -61,6 +61,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -134,7 +135,9 @@ class GraspSettings:
     snap_travel: float = 0.05  # m along the approach the palm may move to touch the object
     backoff_step: float = 0.005  # m: a start the open hand penetrates is backed off by this
     backoff_max: float = 0.03  # m at most back or forth along the approach to start clear of the object
-    obstacle_backoff: float = 0.06  # m at most to start clear of obstacles: farther, the fingertips barely reach
+    # m at most to start clear of obstacles; None: the open hand's reach to its distal joints
+    # (80 mm on the Barrett): from farther back only the distal links could reach the object
+    obstacle_backoff: float | None = None
     probe: int = 8  # pregrasps executed as they are before the climbs start from the best of them
     neighbour_types: int = 3  # types whose pregrasps are tried: the nearest, then the next by shape
     repair_shifts: list = field(default_factory=lambda: [0.01, 0.02, 0.03])  # m, for blocked pregrasps
@@ -146,8 +149,11 @@ class GraspSettings:
     def validate(self) -> None:
         if self.budget < 1:
             raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
+        b = self.obstacle_backoff
+        if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b) and b >= 0):
+            raise ConfigError(f"grasp.obstacle_backoff must be a number >= 0 or null, got {b!r}")
         for key in ("approach_check", "shift", "spread_step_deg", "tilt_deg", "roll_deg", "force_step",
-                    "force_safety", "backoff_step", "backoff_max", "obstacle_backoff", "min_length"):
+                    "force_safety", "backoff_step", "backoff_max", "min_length"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"grasp.{key} must be a number > 0, got {v!r}")
@@ -350,9 +356,21 @@ def _neighbours(X_WH: np.ndarray, spread: float, s: GraspSettings, spread_limits
     return out
 
 
+_REACH: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def distal_reach(hand) -> float:
+    """How far along the approach the open hand's distal joints stand from the palm (m)."""
+    if hand not in _REACH:
+        P = hand.fk(hand.open_configuration(hand.spread_limits[0]))
+        _REACH[hand] = max(float(P[link][2, 3]) for f in hand.fingers for link in f.distal_links)
+    return _REACH[hand]
+
+
 def _start(scene: Scene, hand, X_WH, q, s: GraspSettings) -> float | None:
+    back = s.obstacle_backoff if s.obstacle_backoff is not None else distal_reach(hand)
     return scene.free_start(hand, X_WH, q, approach=s.approach_check, step=s.backoff_step,
-                            max_backoff=s.obstacle_backoff, margin=s.obstacle_margin)
+                            max_backoff=back, margin=s.obstacle_margin)
 
 
 def _shifted(X_WH: np.ndarray, d: float):

@@ -15,7 +15,7 @@ force_safety: 1.5        # times the force scaled from the pregrasp's least hold
 snap_travel: 0.05        # m along the approach the palm may move to touch the object (Algorithm 1's nearest pose)
 backoff_step: 0.005      # m: a start where the open hand touches something is moved along the approach by this
 backoff_max: 0.03        # m at most back or forth along the approach to start clear of the object
-obstacle_backoff: 0.06   # m at most to start clear of obstacles (farther, the fingertips barely reach the object)
+obstacle_backoff: null   # m at most to start clear of obstacles; null: the open hand's reach to its distal joints (80 mm)
 probe: 8                # pregrasps executed as they are before climbing from the most promising
 neighbour_types: 3       # the nearest type's pregrasps, then those of the next types by shape distance
 repair_shifts: [0.01, 0.02, 0.03]  # m: a blocked pregrasp moved across its approach, tried last
