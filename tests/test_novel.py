@@ -5,10 +5,8 @@ meshes gkb did not make (pybullet_data's mug) and on generated ones, bad input, 
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
