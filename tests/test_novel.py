@@ -407,3 +407,21 @@ def replace_type_id(r, tid):
     from dataclasses import replace
 
     return replace(r, type={"id": tid})
+
+
+@needs_mujoco
+@pytest.mark.slow
+def test_main_job_on_the_paper_sets(tmp_path):
+    """Plain `gkb`: the paper's training set trained, every novel object grasped and held, both
+    scenes held, the report and a picture of every chosen grasp written (about 2 minutes)."""
+    r = gkb("train.progress=none", "hydra.run.dir=run", cwd=tmp_path, timeout=1800)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rep = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert len(rep["training"]) == 8 and all(t["train_s"] for t in rep["training"])
+    names = [n["object"]["name"] for n in rep["novel"]]
+    assert names == ["flask", "hammer", "icosahedron", "mug", "phone", "wine_glass"]
+    assert all(n["held"] for n in rep["novel"]) and rep["summary"]["novel_good_from_kb"] >= 4
+    assert all(sc["held"] for sc in rep["scenes"]) and len(rep["scenes"]) == 2
+    for n in rep["novel"]:
+        assert (tmp_path / "run" / n["picture"]).read_bytes()[:4] == b"\x89PNG"
+    assert rep["summary"]["types_after"] > rep["summary"]["types_before"]
