@@ -50,7 +50,6 @@ import argparse
 import dataclasses
 import json
 import math
-import sqlite3
 import statistics
 import subprocess
 import sys
@@ -106,14 +105,6 @@ def compose_config(sim: str, overrides: list[str]):
         cfg = compose(config_name="config", overrides=[f"+sim={sim}", *overrides])
     validate(cfg)
     return cfg
-
-
-def copy_store(src: Path, dst: Path) -> None:
-    """A consistent copy of an SQLite store (the backup API)."""
-    if dst.exists():
-        dst.unlink()
-    with sqlite3.connect(src) as a, sqlite3.connect(dst) as b:
-        a.backup(b)
 
 
 def parse_variations(text: str) -> list[tuple[str, float | None]]:
@@ -593,6 +584,7 @@ def main(argv=None) -> int:
 
     from gkb.catalog import spec_from_mapping
     from gkb.quality import warm_up
+    from gkb.store import copy_store
     from gkb.tasks.main import load_novel
 
     t_start = time.perf_counter()

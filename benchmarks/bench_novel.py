@@ -92,14 +92,11 @@ def learning_rows(sim_name, hand, path, objects, settings, repeat):
     """The novel objects in order, learning on (as the main job): each is grasped from the base
     as it stands, then updates a copy of it. Where the base gave no good grasp, the chosen grasp
     is the new type's best, executed and hold-tested again."""
-    import sqlite3
-
     from gkb.novel import learn
+    from gkb.store import copy_store
     from gkb.tasks.main import _new_type_grasp
 
-    copy = Path(tempfile.mkdtemp(prefix="gkb-bench-learn-")) / "kb.sqlite"
-    with sqlite3.connect(path) as src, sqlite3.connect(copy) as dst:
-        src.backup(dst)
+    copy = copy_store(path, Path(tempfile.mkdtemp(prefix="gkb-bench-learn-")) / "kb.sqlite")
     rows = []
     with GraspStore(copy) as st:
         for i, obj in enumerate(objects.values()):

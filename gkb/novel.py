@@ -424,11 +424,20 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         Xh, hh = hand_boxes(hand, X_WO @ c.X_OH, np.asarray(c.joints))
         return not bool(boxes_overlap(Xh, hh, *scene.boxes, s.obstacle_margin).any())
 
+    starts: dict[tuple, float | None] = {}
+
+    def start_of(c) -> float | None:
+        """The candidate's clear start (``_start``), checked once."""
+        key = (c.type_index, c.index, c.flip)
+        if key not in starts:
+            starts[key] = _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s)
+        return starts[key]
+
     def free_candidates():
         for ti in order:
             blocked_here, crowded, held_back = [], [], []
             for c in type_candidates(ti):
-                d = _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s)
+                d = start_of(c)
                 if d is None:
                     blocked_here.append(c)
                 elif d > 0.0:
@@ -607,7 +616,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
                 break
     elapsed = time.perf_counter() - t0
     n_cands = len(type_candidates(near.index))
-    blocked = sum(1 for c in type_candidates(near.index) if _start(scene, hand, X_WO @ c.X_OH, q_open_of(c), s) is None)
+    blocked = sum(1 for c in type_candidates(near.index) if start_of(c) is None)
     X_OW = inv(X_WO)
     if found is not None:
         out, spread, f_used, h, c = found

@@ -65,7 +65,7 @@ from gkb.errors import GkbError
 from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 
-__all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError"]
+__all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError", "copy_store"]
 
 #: The schema version this gkb writes and reads (``PRAGMA user_version``).
 SCHEMA_VERSION = 2
@@ -187,6 +187,27 @@ def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
         d["epsilon"],
         d["volume"],
     )
+
+
+def copy_store(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """A consistent copy of the store ``src`` at ``dst`` (SQLite's backup API: safe while
+    other processes write to ``src``), written to a temporary file and renamed over ``dst``."""
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.copy-{os.getpid()}")
+    tmp.unlink(missing_ok=True)
+    try:
+        a, b = sqlite3.connect(src), sqlite3.connect(tmp)
+        try:
+            a.backup(b)
+        finally:
+            b.close()
+            a.close()
+        tmp.replace(dst)
+    except sqlite3.Error as exc:
+        tmp.unlink(missing_ok=True)
+        raise StoreError(f"cannot copy store '{src}' to '{dst}': {_one_line(exc)}") from None
+    return dst
 
 
 class GraspStore:

@@ -1,8 +1,6 @@
 """The gkb command: configs, tasks, outputs and one-line errors for bad input."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 import trimesh
@@ -13,9 +11,7 @@ from gkb.plugins import available_backends
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
-
-def gkb(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+from clihelp import gkb
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,6 @@ meshes gkb did not make (pybullet_data's mug) and on generated ones, bad input, 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -37,6 +35,8 @@ from gkb.sim import Obstacle
 from gkb.store import GraspStore
 from gkb.train import ClusterConfig, train_object
 from gkb.transforms import look_at, make_pose, rot_x, rot_z
+
+from clihelp import gkb, one_line_error
 
 HAND = get_hand("barrett")
 needs_mujoco = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
@@ -209,10 +209,17 @@ def base(tmp_path_factory):
     return path
 
 
-@needs_mujoco
-def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(base, tmp_path):
+@pytest.fixture
+def kb(base, tmp_path):
+    """A copy of the trained base that a test may change."""
     path = tmp_path / "kb.sqlite"
     path.write_bytes(base.read_bytes())
+    return path
+
+
+@needs_mujoco
+def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
+    path = kb
     block = build_object(ObjectSpec(name="block", shape="box", extents=[0.075, 0.068, 0.066], weight=0.32,
                                     material="wood"), HAND)
     with GraspStore(path) as st:
@@ -237,9 +244,8 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(base, tmp_pa
 
 
 @needs_mujoco
-def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(base, tmp_path):
-    path = tmp_path / "kb.sqlite"
-    path.write_bytes(base.read_bytes())
+def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(kb):
+    path = kb
     mug = build_object(ObjectSpec(name="mug", shape="mug", weight=0.25, material="ceramic"), HAND)  # pybullet_data's
     X_WO = make_pose(p=[0.0, 0.0, 0.0])
     wall = Obstacle("wall", make_pose(p=[0.0, 0.0, -0.12]), extents=(0.4, 0.4, 0.02))  # below, clear of the mug
@@ -265,9 +271,8 @@ def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(base, 
 
 
 @needs_mujoco
-def test_a_failing_learning_leaves_the_store_as_it_was(base, tmp_path):
-    path = tmp_path / "kb.sqlite"
-    path.write_bytes(base.read_bytes())
+def test_a_failing_learning_leaves_the_store_as_it_was(kb):
+    path = kb
     block = build_object(ObjectSpec(name="block", shape="box", extents=[0.06, 0.06, 0.07], weight=0.3,
                                     material="wood"), HAND)
     with GraspStore(path) as st:
@@ -291,17 +296,6 @@ def test_a_failing_learning_leaves_the_store_as_it_was(base, tmp_path):
 
 # ----------------------------------------------------------------------------------------
 # The CLI
-
-
-def gkb(*args, cwd, timeout=300):
-    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def one_line_error(r, needle):
-    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
 @needs_mujoco

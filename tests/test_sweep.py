@@ -2,16 +2,16 @@
 cross-simulator report the sweep callback writes."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from gkb.plugins import available_backends
 
+from clihelp import gkb as run_gkb
+
 
 def gkb(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    return run_gkb(*args, cwd=cwd, timeout=600)
 
 
 @pytest.fixture(scope="module")

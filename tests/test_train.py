@@ -27,6 +27,8 @@ from gkb.search import SearchConfig, least_holding_force, search
 from gkb.store import SCHEMA_VERSION, GraspStore
 from gkb.train import ClusterConfig, TrainConfig, load_training_set, train_object, train_set, training_specs
 
+from clihelp import gkb, one_line_error
+
 pytestmark = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
 
 #: A search about 4x cheaper than the default (every second retreat step, 30 deg spreads):
@@ -36,17 +38,6 @@ QUICK = ["search.retreat_step=0.01", "search.max_steps=13", "search.spread_step_
 
 def quick_search(**kw) -> SearchConfig:
     return SearchConfig(retreat_step=0.01, max_steps=13, spread_step_deg=30.0, **kw)
-
-
-def gkb(*args, cwd, timeout=300):
-    return subprocess.run([sys.executable, "-m", "gkb", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def one_line_error(r, needle):
-    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
 def paper() -> dict:

@@ -160,7 +160,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     from gkb.quality import warm_up
     from gkb.search import SearchConfig
     from gkb.tasks.common import output_dir, sim_choice, write_json
-    from gkb.tasks.train import store_path
+    from gkb.tasks.train import per_sim_path, store_path
     from gkb.train import ClusterConfig
 
     task = cfg.task
@@ -171,7 +171,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     spec = object_spec(cfg)
     path = store_path(cfg)
-    per_sim = path.with_name(f"{path.stem}.{name}{path.suffix or '.sqlite'}")
+    per_sim = per_sim_path(path, name)
     if not path.exists() and per_sim.exists():
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout)) as store:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sqlite3
 import statistics
 import time
 from pathlib import Path
@@ -66,17 +65,6 @@ def load_novel(name: str) -> tuple[dict, Path]:
     return doc, p
 
 
-def _copy_store(src: Path, dst: Path) -> None:
-    """A consistent copy of an SQLite store (the backup API: safe while others write)."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_suffix(".tmp")
-    if tmp.exists():
-        tmp.unlink()
-    with sqlite3.connect(src) as a, sqlite3.connect(tmp) as b:
-        a.backup(b)
-    tmp.replace(dst)
-
-
 def _median(xs):
     xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
     return statistics.median(xs) if xs else None
@@ -91,10 +79,10 @@ def run_main(cfg: DictConfig) -> dict:
     from gkb.quality import warm_up
     from gkb.scene import Scene
     from gkb.search import SearchConfig, search
-    from gkb.store import GraspStore
+    from gkb.store import GraspStore, copy_store
     from gkb.tasks.common import output_dir, sim_choice, write_json
     from gkb.tasks.grasp import build_scene, grasp_settings, picture
-    from gkb.tasks.train import _cwd, make_progress, store_path
+    from gkb.tasks.train import _cwd, make_progress, per_sim_path, store_path
     from gkb.train import build_training_objects, load_training_set, train_set
 
     t_start = time.perf_counter()
@@ -112,7 +100,7 @@ def run_main(cfg: DictConfig) -> dict:
     out_dir = output_dir()
     base = store_path(cfg)
     if task.store_per_sim:  # gkb.sqlite -> gkb.mujoco.sqlite: a sweep's backends keep their own bases
-        base = base.with_name(f"{base.stem}.{backend}{base.suffix or '.sqlite'}")
+        base = per_sim_path(base, backend)
     warm_up()
 
     def new_sim():
@@ -137,7 +125,7 @@ def run_main(cfg: DictConfig) -> dict:
         trained_now = [r.name for r in res.results if r.type_id is not None]
     kb = out_dir / "gkb.sqlite" if task.learn_into == "run" else base
     if kb != base:
-        _copy_store(base, kb)
+        copy_store(base, kb)
 
     with GraspStore(kb, timeout=float(cfg.store.timeout)) as store:
         types = store.types()

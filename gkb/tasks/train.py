@@ -53,6 +53,11 @@ def store_path(cfg: DictConfig) -> Path:
     return _abs(cfg.store.path)
 
 
+def per_sim_path(path: Path, backend: str) -> Path:
+    """The store of one backend beside ``path``: gkb.sqlite -> gkb.mujoco.sqlite (the main job's)."""
+    return path.with_name(f"{path.stem}.{backend}{path.suffix or '.sqlite'}")
+
+
 def _multirun() -> bool:
     try:
         from hydra.core.hydra_config import HydraConfig
