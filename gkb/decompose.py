@@ -175,6 +175,31 @@ def is_convex(mesh: trimesh.Trimesh, rtol: float = CONVEX_RTOL) -> bool:
     return hull_volume > 0.0 and abs(hull_volume - volume) <= rtol * hull_volume
 
 
+def box_pose(piece: trimesh.Trimesh, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray] | None:
+    """(pose X_OB, full extents) when a convex piece is a box, else None.
+
+    A box is 8 vertices whose hull fills its oriented bounding box to ``rtol``. Backends use
+    it to give such a piece the engine's box primitive: the same solid, and cheaper and
+    steadier contacts than a general convex mesh. The pose is right-handed.
+    """
+    v = np.asarray(piece.vertices, dtype=np.float64)
+    if len(v) != 8 or not np.all(np.isfinite(v)):
+        return None
+    try:
+        obb = piece.bounding_box_oriented
+        T = np.array(obb.primitive.transform, dtype=np.float64)
+        ext = np.array(obb.primitive.extents, dtype=np.float64)
+        volume = abs(float(piece.volume))
+    except Exception:  # flat or degenerate input
+        return None
+    full = float(np.prod(ext))
+    if not full > 0.0 or abs(volume - full) > rtol * full:
+        return None
+    if np.linalg.det(T[:3, :3]) < 0:
+        T[:3, 2] = -T[:3, 2]
+    return T, ext
+
+
 def _boundary_loops(mesh: trimesh.Trimesh) -> list[list[tuple[int, int]]]:
     """The open boundary of ``mesh`` as loops of directed edges ``(a, b)``.
 

@@ -175,10 +175,12 @@ class HoldJudge:
         return HoldResult(True, self.worst_d, self.worst_r, "", "", self.phases, self.steps)
 
 
-def _com_pose(X: np.ndarray, com_O: np.ndarray):
-    if not np.all(np.isfinite(X)):
+def com_pose(X_WO: np.ndarray, com_O: np.ndarray):
+    """(centre of mass in W, unit quaternion w, x, y, z) of an object at ``X_WO``; None when
+    the pose is not finite. What :class:`HoldJudge` samples."""
+    if not np.all(np.isfinite(X_WO)):
         return None
-    return tuple(X[:3, :3] @ com_O + X[:3, 3]), tuple(quat_wxyz(X[:3, :3]))
+    return tuple(X_WO[:3, :3] @ com_O + X_WO[:3, 3]), tuple(quat_wxyz(X_WO[:3, :3]))
 
 
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
@@ -194,14 +196,14 @@ def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = No
     sim.dynamics_begin(target, limits, cfg.timestep)
     try:
         sim.dynamics_step(cfg.settle_steps, np.zeros(3), gravity=False)
-        P0 = _com_pose(sim.object_pose(), com_O)
+        P0 = sim.object_com_pose(com_O)
         if P0 is None:
             return HoldJudge.unstable_at_settle(cfg.settle_steps)
         judge = HoldJudge(cfg, *P0, cfg.settle_steps)
         for name, n, direction in cfg.phases():
             force = direction * cfg.disturbance * weight_N
             failed = judge.run_phase(name, n, lambda k: sim.dynamics_step(k, force, gravity=True),
-                                     lambda: _com_pose(sim.object_pose(), com_O))
+                                     lambda: sim.object_com_pose(com_O))
             if failed is not None:
                 return failed
         return judge.held()

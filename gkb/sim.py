@@ -163,6 +163,16 @@ class Simulator(abc.ABC):
     def object_pose(self) -> np.ndarray:
         """The object's current pose X_WO (its mesh frame, not its inertial frame)."""
 
+    def object_com_pose(self, com_O: np.ndarray):
+        """What the hold test samples: the object's centre of mass ``com_O`` (in O) in W, and
+        the orientation of a frame fixed in the object as a unit quaternion (w, x, y, z); None
+        when the pose is not finite. The default derives both from :meth:`object_pose`; a
+        backend may answer from its engine's state directly, and its quaternion may be of any
+        frame fixed in the object (the test compares orientations only with each other)."""
+        from gkb.hold import com_pose
+
+        return com_pose(self.object_pose(), np.asarray(com_O, dtype=float))
+
     @abc.abstractmethod
     def dynamics_end(self) -> None:
         """End the episode: the object static again at the pose it was loaded at."""

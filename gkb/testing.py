@@ -63,6 +63,25 @@ def support_under_box() -> Obstacle:
     return Obstacle("table", make_pose(p=(0.0, 0.0, -0.06)), extents=(0.4, 0.4, 0.02))
 
 
+def box_grasp_holds(backend: str, hand, obj, options: dict | None = None) -> list[tuple[bool, float]]:
+    """(held, displacement) of a fixed set of side grasps of a box-like object, one fresh
+    simulator of ``backend`` with ``options``: firm and weak, at three spreads and two
+    heights. For tests that compare two settings of a backend on the same grasps."""
+    from gkb.plugins import create_simulator
+
+    half = 0.5 * float(np.max(np.abs(obj.mesh.vertices[:, 0])) * 2.0)
+    out = []
+    with create_simulator(backend, hand, options) as s:
+        s.load_object(obj)
+        for spread in (0.0, 0.3, 0.6):
+            for dz in (0.0, 0.02):
+                for force in (10.0, 0.3):
+                    X_WH = side_pose(half, 0.02) @ make_pose(p=(dz, 0.0, 0.0))
+                    res = s.hold(s.execute(X_WH, spread, np.full(3, force)), np.full(3, force), HoldConfig())
+                    out.append((bool(res.held), float(res.displacement)))
+    return out
+
+
 class BackendContract:
     """Subclass with ``backend = "<name>"`` (and optionally ``options``) to run the contract."""
 
@@ -264,6 +283,30 @@ class BackendContract:
             assert out.epsilon > 0.0
 
     # -- the hold test ---------------------------------------------------------------------
+    def test_object_com_pose_agrees_with_object_pose(self, sim, box):
+        """A backend's own answer to what the hold test samples (its centre of mass and its
+        orientation) is the one :meth:`object_pose` implies: the same point, and the same turn
+        between two moments (its quaternion may be of another frame fixed in the object)."""
+        from gkb.hold import com_pose, drive_targets
+
+        out = self._grasp_box(sim)
+        target, limits = drive_targets(sim, out, np.full(3, 10.0), 0.3)
+        sim.set_hand(out.X_WH, out.joints)
+        com = np.asarray(box.com, float)
+        sim.dynamics_begin(target, limits, 0.004)
+        try:
+            seen = []
+            for force in ((0.0, 0.0, 0.0), (30.0, 0.0, 0.0)):  # the second pushes the box off
+                sim.dynamics_step(25, np.array(force), gravity=True)
+                fast, ref = sim.object_com_pose(com), com_pose(sim.object_pose(), com)
+                np.testing.assert_allclose(fast[0], ref[0], atol=1e-9)
+                seen.append((np.array(fast[1]), np.array(ref[1])))
+            (f0, r0), (f1, r1) = seen
+            assert abs(np.dot(f0, f1)) == pytest.approx(abs(np.dot(r0, r1)), abs=1e-9)
+            assert abs(np.dot(r0, r1)) < 1.0 - 1e-9, "the push must have turned the box"
+        finally:
+            sim.dynamics_end()
+
     def test_firm_grasp_holds(self, sim):
         out = self._grasp_box(sim)
         res = sim.hold(out, np.full(3, 15.0), HoldConfig())

@@ -378,3 +378,28 @@ def test_simplify_hull_of_smooth_convex_shapes(mesh, min_kept):
     assert len(simplify_hull(small, 16).vertices) == 8  # already small enough
     with pytest.raises(MeshError):
         simplify_hull(small, 3)
+
+
+def test_box_pose_finds_a_turned_box_and_nothing_else():
+    R = Rotation.from_euler("xyz", [0.3, -0.7, 1.1]).as_matrix()
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, [0.01, -0.02, 0.03]
+    box = box_mesh([0.05, 0.02, 0.08])
+    box.apply_transform(X)
+    found = dec.box_pose(box)
+    assert found is not None
+    X_OB, ext = found
+    assert sorted(ext) == pytest.approx([0.02, 0.05, 0.08], abs=1e-9)
+    assert np.linalg.det(X_OB[:3, :3]) == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(X_OB[:3, 3], X[:3, 3], atol=1e-9)
+    # the box the pose and extents describe has the mesh's corners
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * 0.5 * ext
+    placed = corners @ X_OB[:3, :3].T + X_OB[:3, 3]
+    d = np.linalg.norm(placed[:, None, :] - box.vertices[None, :, :], axis=2)
+    assert d.min(axis=1).max() < 1e-9
+    # eight vertices that are not a box: a frustum; fewer or more: a tetrahedron, a cylinder
+    square = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    frustum = trimesh.convex.convex_hull(np.vstack([0.02 * square + [0, 0, -0.02], 0.01 * square + [0, 0, 0.02]]))
+    assert len(frustum.vertices) == 8 and dec.box_pose(frustum) is None
+    assert dec.box_pose(trimesh.convex.convex_hull(np.eye(3).tolist() + [[0, 0, 0]])) is None
+    assert dec.box_pose(cylinder_mesh(0.03, 0.1)) is None

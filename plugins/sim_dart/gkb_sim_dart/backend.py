@@ -38,6 +38,7 @@ from typing import Any
 import dartpy as dart
 import numpy as np
 
+from gkb.decompose import box_pose
 from gkb.errors import BackendError
 from gkb.grasp import Contact
 from gkb.hand import HandModel
@@ -66,25 +67,6 @@ DEFAULTS: dict[str, Any] = {
 
 def _isometry(X: np.ndarray):
     return dart.math.Isometry3(np.asarray(X, dtype=np.float64))
-
-
-def _box_pose(piece) -> tuple[np.ndarray, np.ndarray] | None:
-    """(pose, full extents) when a convex piece is a box, else None."""
-    v = np.asarray(piece.vertices, dtype=np.float64)
-    if len(v) != 8:
-        return None
-    try:
-        obb = piece.bounding_box_oriented
-        T = np.asarray(obb.primitive.transform, dtype=np.float64)
-        ext = np.asarray(obb.primitive.extents, dtype=np.float64)
-    except Exception:  # flat or degenerate input
-        return None
-    if abs(float(piece.volume) - float(np.prod(ext))) > 1e-6 * float(np.prod(ext)):
-        return None
-    if np.linalg.det(T[:3, :3]) < 0:
-        T = T.copy()
-        T[:3, 2] = -T[:3, 2]
-    return T, ext
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
@@ -265,7 +247,7 @@ class DartSimulator(Simulator):
         d = tempfile.mkdtemp(prefix=f"{name}_", dir=self._tmp)
         cols = []
         for i, piece in enumerate(pieces):
-            box = _box_pose(piece)
+            box = box_pose(piece)
             if box is not None:
                 T, ext = box
                 cols.append(f'<collision>{_origin(T)}<geometry><box size="{ext[0]:.12g} {ext[1]:.12g} '
@@ -356,7 +338,7 @@ class DartSimulator(Simulator):
         X = np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=np.float64)
         for i, piece in enumerate(obj.pieces):
             v = np.asarray(piece.vertices, dtype=np.float64)
-            if self.opt["kinematic_pieces"] == "simplified" and _box_pose(piece) is None:
+            if self.opt["kinematic_pieces"] == "simplified" and box_pose(piece) is None:
                 v = np.asarray(self._dynamics_hull(piece).vertices)
             self.targets.add(v, X, OBJECT, i)
         self.set_object_pose(X)

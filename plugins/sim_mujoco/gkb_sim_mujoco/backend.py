@@ -42,6 +42,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
@@ -63,6 +64,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "tolerance": 1e-8,
     "noslip_iterations": 0,
     "multiccd": True,
+    "primitive_boxes": True,
     "armature": 0.005,
     "damping": 0.05,
     "kp": 20.0,
@@ -127,7 +129,7 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
         if len(v) != n or not all(math.isfinite(x) for x in v):
             raise ConfigError(f"sim.{key} must be {n} finite numbers, not {opts[key]!r}")
         opts[key] = v
-    for key in ("hand_gravcomp", "multiccd"):
+    for key in ("hand_gravcomp", "multiccd", "primitive_boxes"):
         if not isinstance(opts[key], (bool, np.bool_)):
             raise ConfigError(f"sim.{key} must be true or false, not {opts[key]!r}")
         opts[key] = bool(opts[key])
@@ -403,12 +405,18 @@ class MujocoSimulator(Simulator):
                 if len(v) < 4 or not np.all(np.isfinite(v)):
                     raise BackendError(f"mujoco: object '{obj.name}': convex piece {k} is degenerate "
                                        f"({len(v)} vertices)")
-                spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
-                              inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
-                body.add_geom(name=f"gkb_piece{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"gkb_piece{k}",
-                              contype=1, conaffinity=0, condim=4, priority=1,
+                common = dict(name=f"gkb_piece{k}", contype=1, conaffinity=0, condim=4, priority=1,
                               friction=[mu, o["torsional_friction"], 1e-4], solref=o["solref"],
                               solimp=o["solimp"], density=0.0, group=1)
+                box = box_pose(piece) if o["primitive_boxes"] else None
+                if box is not None:  # the same solid as MuJoCo's box: analytic box-box contacts
+                    X_OB, ext = box
+                    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.5 * ext).tolist(),
+                                  pos=X_OB[:3, 3].tolist(), quat=_quat(X_OB[:3, :3]).tolist(), **common)
+                else:
+                    spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
+                                  inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+                    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"gkb_piece{k}", **common)
                 planes.append(_planes(piece))
         for k, ob in enumerate(self.obstacles):
             X = np.asarray(ob.X_WB, float)

@@ -358,3 +358,20 @@ def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path
         ref = sim.hold(out, np.full(3, 1e4), cfg)
         assert not got.held and "unstable" in got.reason
         assert (got.failed_phase, got.reason, got.steps) == (ref.failed_phase, ref.reason, ref.steps)
+
+
+def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
+    from gkb.testing import box_grasp_holds
+
+    for prim, kind in ((True, mujoco.mjtGeom.mjGEOM_BOX), (False, mujoco.mjtGeom.mjGEOM_MESH)):
+        with create_simulator("mujoco", hand, {"primitive_boxes": prim}) as s:
+            s.load_object(box)
+            m = s.model
+            body = m.body("gkb_object").id
+            assert {int(m.geom_type[g]) for g in range(m.ngeom) if m.geom_bodyid[g] == body} == {int(kind)}
+    as_box = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": True})
+    as_mesh = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": False})
+    assert [h for h, _ in as_box] == [h for h, _ in as_mesh]
+    assert any(h for h, _ in as_box) and not all(h for h, _ in as_box)
+    held = [(a, b) for (h, a), (_, b) in zip(as_box, as_mesh) if h]  # and they move alike
+    assert max(abs(a - b) for a, b in held) < 0.25 * HoldConfig().max_displacement

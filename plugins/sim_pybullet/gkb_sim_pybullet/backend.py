@@ -86,6 +86,7 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
+from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
@@ -106,6 +107,7 @@ DEFAULTS: dict[str, Any] = {
     "contact_breaking_threshold": 0.005,
     "polyhedral_features": True,
     "enable_sat": False,
+    "primitive_boxes": True,
     "friction_anchor": True,
     "object_linear_damping": 0.0,
     "object_angular_damping": 0.0,
@@ -151,7 +153,7 @@ def _options(options: dict[str, Any]) -> dict[str, Any]:
     number("contact_breaking_threshold", strict=True)
     number("max_joint_velocity", allow_none=True, strict=True)
     number("distance_cutoff", allow_none=True, strict=True)
-    for key in ("enable_sat", "polyhedral_features", "friction_anchor", "correct_margins"):
+    for key in ("enable_sat", "polyhedral_features", "friction_anchor", "correct_margins", "primitive_boxes"):
         if not isinstance(opts[key], bool):
             raise ConfigError(f"sim.{key} must be true or false, got {opts[key]!r}")
     return opts
@@ -261,6 +263,15 @@ def _write_obj(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
     with open(path, "w", encoding="ascii") as fh:
         fh.write("\n".join(lines) + "\n")
+
+
+def _as_box(vertices: np.ndarray, faces: np.ndarray):
+    """(pose, full extents) when a convex piece is a box (:func:`gkb.decompose.box_pose`)."""
+    if len(vertices) != 8:
+        return None
+    import trimesh  # noqa: PLC0415
+
+    return box_pose(trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=False))
 
 
 class _Body:
@@ -411,6 +422,12 @@ class _World:
         try:
             cols = []
             for k, (v, f) in enumerate(body.pieces):
+                box = _as_box(v, f) if dynamic and self.opts["primitive_boxes"] else None
+                if box is not None:  # Bullet's box: the same solid, analytic box-box contacts
+                    X, ext = box
+                    cols.append(f'    <collision><origin xyz="{_fmt(X[:3, 3])}" rpy="{_fmt(_rpy(X[:3, :3]))}"/>'
+                                f'<geometry><box size="{_fmt(ext)}"/></geometry></collision>')
+                    continue
                 fn = os.path.join(tmp, f"piece_{k}.obj")
                 _write_obj(fn, v, f)
                 cols.append(f'    <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="{fn}"/>'
@@ -536,6 +553,7 @@ class PybulletSimulator(Simulator):
         self._kin: _World | None = None
         self._dyn: _World | None = None
         self._body: _Body | None = None  # the object's pieces and mass properties
+        self._com_seen = None  # the last centre of mass object_com_pose found to be the body's
         self._in_dynamics = False
         self._gravity_on = False
         self._version = 0  # bumped whenever the base, the object or the obstacles move
@@ -631,7 +649,7 @@ class PybulletSimulator(Simulator):
             w.set_object(None, dynamic=False)  # neither world keeps half an object
             self._dyn.set_object(None, dynamic=True)
             raise
-        self._body = body
+        self._body, self._com_seen = body, None
         self.obj = obj
         self.set_object_pose(np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=float))
 
@@ -896,6 +914,20 @@ class PybulletSimulator(Simulator):
             return self._dyn.object_pose()
         w = self._world()
         return w.object_pose() if w.obj_id is not None else self.X_WO.copy()
+
+    def object_com_pose(self, com_O: np.ndarray):
+        """In a hold test, the base pose as pybullet reports it: its position is the inertial
+        frame's origin, which the object's URDF puts at its centre of mass, and its orientation
+        that of the inertial frame, fixed in the object."""
+        w, body = self._dyn, self._body
+        if not (self._in_dynamics and w is not None and w.obj_id is not None and body is not None) or not (
+                com_O is self._com_seen or np.array_equal(np.asarray(com_O, dtype=float), body.com)):
+            return super().object_com_pose(com_O)
+        self._com_seen = com_O  # the hold test asks with the same array every sample
+        pos, (x, y, z, qw) = p.getBasePositionAndOrientation(w.obj_id, physicsClientId=w.cid)
+        if not all(map(math.isfinite, (*pos, x, y, z, qw))):
+            return None
+        return pos, (qw, x, y, z)
 
     def hand_joints(self) -> np.ndarray:
         if not (self._in_dynamics and self._dyn is not None):

@@ -25,6 +25,11 @@ polyhedral_features: true
 # by GJK/EPA: the same verdicts on 98 % of the sampled grasps, 2x slower on the mug's pieces.
 enable_sat: false
 
+# In the hold test, an object piece that is a box (8 vertices filling its bounding box) is
+# Bullet's box shape: the same solid, with Bullet's analytic box-box contacts instead of
+# clipped polyhedra (a hold test on a box about 1.5x faster). The distance queries keep hulls.
+primitive_boxes: true
+
 # Friction anchors (Bullet's frictionAnchor) on the hand's links and the object: a contact's
 # friction holds on to where it started instead of being solved afresh every step. Without
 # them, at 20 iterations, a box held by edge contacts crept 17 deg in 250 steps (0.2 deg with
