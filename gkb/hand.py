@@ -13,11 +13,10 @@ link in the hand frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from gkb.transforms import axis_angle, make_pose
 
 
 @dataclass(frozen=True)
@@ -135,6 +134,17 @@ class HandModel:
                 known.add(j.child)
                 pending.remove(j)
         self._order = order
+        # forward kinematics, per joint in that order: parent, child, the joint frame in the
+        # parent, its rotation, and the cross-product matrix of its unit axis and its square
+        # (Rodrigues: R(a) = I + sin a K + (1 - cos a) K^2); the index of a moving joint
+        self._fk_terms = []
+        for j in order:
+            X_PJ = np.array(j.X_PJ, dtype=float)
+            k = np.asarray(j.axis, dtype=float)
+            k = k / np.linalg.norm(k)
+            K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+            self._fk_terms.append((j.parent, j.child, X_PJ, X_PJ[:3, :3].copy(), K, K @ K,
+                                   None if j.fixed else self._joint_index[j.name]))
 
     # -- joint vectors ---------------------------------------------------------------------
     @property
@@ -171,9 +181,15 @@ class HandModel:
     def fk(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Poses ``X_HL`` of every link for the joint vector ``q``."""
         X = {self.base_link: np.eye(4)}
-        for j in self._order:
-            angle = 0.0 if j.fixed else float(q[self._joint_index[j.name]])
-            X[j.child] = X[j.parent] @ j.X_PJ @ make_pose(axis_angle(j.axis, angle))
+        eye3 = np.eye(3)
+        for parent, child, X_PJ, R_PJ, K, K2, i in self._fk_terms:
+            if i is None:
+                X[child] = X[parent] @ X_PJ
+                continue
+            a = float(q[i])
+            T = X_PJ.copy()
+            T[:3, :3] = R_PJ @ (eye3 + math.sin(a) * K + (1.0 - math.cos(a)) * K2)
+            X[child] = X[parent] @ T
         return X
 
     def joint_axis_H(self, q: np.ndarray, joint: str, poses=None) -> tuple[np.ndarray, np.ndarray]:

@@ -65,6 +65,24 @@ class HoldConfig:
         return out
 
 
+def _drive_plan(hand) -> list[list[tuple]]:
+    """Per finger, for its proximal and its distal joint: the joint's name, index, effort,
+    upper limit, the links it moves and the lever used when none of them touches (half the
+    links' reach). Fixed by the hand, so computed once per hand."""
+    plan = hand.__dict__.get("_gkb_drive_plan")
+    if plan is None:
+        plan = []
+        for f in hand.fingers:
+            rows = []
+            for jname, moved in ((f.proximal_joint, f.proximal_links + f.distal_links), (f.distal_joint, f.distal_links)):
+                j = hand.joint(jname)
+                rows.append((jname, hand.joint_index(jname), float(j.effort), float(j.upper), frozenset(moved),
+                             0.5 * max(hand.origin_reach(l) for l in moved)))
+            plan.append(rows)
+        hand.__dict__["_gkb_drive_plan"] = plan
+    return plan
+
+
 def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
     """Joint targets and torque limits that make each finger push at its grasp force.
 
@@ -77,22 +95,26 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
     forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(hand.fingers),))
     target = q.copy()
     limits = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
-    poses = hand.fk(q)
-    X_HW = np.linalg.inv(outcome.X_WH)
-    links = [c.link for c in outcome.contacts]
-    pts_H = (np.array([c.point for c in outcome.contacts]).reshape(-1, 3) @ X_HW[:3, :3].T) + X_HW[:3, 3]
-    for k, f in enumerate(hand.fingers):
-        for jname, moved in ((f.proximal_joint, f.proximal_links + f.distal_links), (f.distal_joint, f.distal_links)):
-            j, i = hand.joint(jname), hand.joint_index(jname)
-            mine = np.fromiter((l in moved for l in links), bool, len(links))
-            if mine.any():
+    by_link: dict[str, list[int]] = {}
+    for n, c in enumerate(outcome.contacts):
+        by_link.setdefault(c.link, []).append(n)
+    poses = pts_H = None
+    for k, rows in enumerate(_drive_plan(hand)):
+        force = max(float(forces[k]), 0.0)
+        for jname, i, effort, upper, moved, fallback in rows:
+            mine = sorted(n for l in moved.intersection(by_link) for n in by_link[l])
+            if mine:
+                if poses is None:
+                    poses = hand.fk(q)
+                    X_HW = np.linalg.inv(outcome.X_WH)
+                    pts_H = np.array([c.point for c in outcome.contacts]).reshape(-1, 3) @ X_HW[:3, :3].T + X_HW[:3, 3]
                 p, a = hand.joint_axis_H(q, jname, poses)
                 v = pts_H[mine] - p  # distance to the axis: |v - (v.a) a|
                 lever = float(np.mean(np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - (v @ a) ** 2, 0.0))))
             else:
-                lever = 0.5 * max(hand.origin_reach(l) for l in moved)
-            limits[i] = min(j.effort, max(float(forces[k]), 0.0) * max(lever, 0.01))
-            target[i] = min(q[i] + squeeze, j.upper)
+                lever = fallback
+            limits[i] = min(effort, force * max(lever, 0.01))
+            target[i] = min(q[i] + squeeze, upper)
     return target, limits
 
 
