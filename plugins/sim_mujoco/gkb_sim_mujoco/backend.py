@@ -87,6 +87,7 @@ _JACOBIANS = {"dense": mujoco.mjtJacobian.mjJAC_DENSE, "sparse": mujoco.mjtJacob
               "auto": mujoco.mjtJacobian.mjJAC_AUTO}
 
 _OBJECT_BODY = "gkb_object"
+_BOX_PREFIX = "gkb_dynbox"  # the box geom a box piece has in the dynamics, beside its mesh
 _DIRECT_PAIRS = 12  # queries with at most this many pairs skip the bounds (calling is cheaper)
 _DISTMAX = 0.05  # m: bounds are kept for queries this far at least (gkb.closing's cut-off)
 _SKIN = 0.02  # m: a link moving more than this since the cached distance bounds refreshes them
@@ -405,18 +406,20 @@ class MujocoSimulator(Simulator):
                 if len(v) < 4 or not np.all(np.isfinite(v)):
                     raise BackendError(f"mujoco: object '{obj.name}': convex piece {k} is degenerate "
                                        f"({len(v)} vertices)")
-                common = dict(name=f"gkb_piece{k}", contype=1, conaffinity=0, condim=4, priority=1,
-                              friction=[mu, o["torsional_friction"], 1e-4], solref=o["solref"],
-                              solimp=o["solimp"], density=0.0, group=1)
+                common = dict(condim=4, priority=1, friction=[mu, o["torsional_friction"], 1e-4],
+                              solref=o["solref"], solimp=o["solimp"], density=0.0, group=1)
                 box = box_pose(piece) if o["primitive_boxes"] else None
-                if box is not None:  # the same solid as MuJoCo's box: analytic box-box contacts
+                spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
+                              inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+                # the mesh answers the distance queries of the close; in the dynamics a box piece
+                # is MuJoCo's box instead (the same solid, analytic box-box contacts)
+                body.add_geom(name=f"gkb_piece{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"gkb_piece{k}",
+                              contype=0 if box is not None else 1, conaffinity=0, **common)
+                if box is not None:
                     X_OB, ext = box
-                    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.5 * ext).tolist(),
-                                  pos=X_OB[:3, 3].tolist(), quat=_quat(X_OB[:3, :3]).tolist(), **common)
-                else:
-                    spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
-                                  inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
-                    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"gkb_piece{k}", **common)
+                    body.add_geom(name=f"{_BOX_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                  size=(0.5 * ext).tolist(), pos=X_OB[:3, 3].tolist(),
+                                  quat=_quat(X_OB[:3, :3]).tolist(), contype=1, conaffinity=0, **common)
                 planes.append(_planes(piece))
         for k, ob in enumerate(self.obstacles):
             X = np.asarray(ob.X_WB, float)
@@ -494,7 +497,10 @@ class MujocoSimulator(Simulator):
             jid = int(m.body_jntadr[self._obj_body])
             self._obj_qadr = int(m.jnt_qposadr[jid])
             self._obj_dof = int(m.jnt_dofadr[jid])
-            self._pieces = np.flatnonzero(m.geom_bodyid == self._obj_body).astype(np.intp)
+            self._pieces = np.array(
+                [g for g in np.flatnonzero(m.geom_bodyid == self._obj_body)
+                 if not (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "").startswith(_BOX_PREFIX)],
+                dtype=np.intp)  # the geoms the distance queries measure: one per piece
             self._piece_of_geom = {int(g): k for k, g in enumerate(self._pieces)}
             self._obj_qpos = d.qpos[self._obj_qadr:self._obj_qadr + 7]
         self._obstacle_geoms = np.asarray(

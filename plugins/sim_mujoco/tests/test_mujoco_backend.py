@@ -113,7 +113,9 @@ def test_hand_links_never_collide_with_each_other(hand, box):
         for i in hand_geoms:
             for j in hand_geoms:
                 assert not (m.geom_contype[i] & m.geom_conaffinity[j])
-            for t in sim._pieces:
+            obj = [t for t in range(m.ngeom) if m.geom_bodyid[t] == m.body("gkb_object").id and m.geom_contype[t]]
+            assert len(obj) == len(sim._pieces)  # each piece collides through one geom (its box or its mesh)
+            for t in obj:
                 assert (m.geom_contype[i] & m.geom_conaffinity[t]) or (m.geom_contype[t] & m.geom_conaffinity[i])
 
 
@@ -363,12 +365,15 @@ def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path
 def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
     from gkb.testing import box_grasp_holds
 
-    for prim, kind in ((True, mujoco.mjtGeom.mjGEOM_BOX), (False, mujoco.mjtGeom.mjGEOM_MESH)):
+    box_t, mesh_t = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_MESH)
+    for prim, colliding in ((True, box_t), (False, mesh_t)):
         with create_simulator("mujoco", hand, {"primitive_boxes": prim}) as s:
             s.load_object(box)
             m = s.model
-            body = m.body("gkb_object").id
-            assert {int(m.geom_type[g]) for g in range(m.ngeom) if m.geom_bodyid[g] == body} == {int(kind)}
+            mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("gkb_object").id]
+            # what collides in the dynamics; the mesh stays for the distance queries
+            assert {int(m.geom_type[g]) for g in mine if m.geom_contype[g]} == {colliding}
+            assert [int(m.geom_type[g]) for g in s._pieces] == [mesh_t]
     as_box = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": True})
     as_mesh = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": False})
     assert [h for h, _ in as_box] == [h for h, _ in as_mesh]
