@@ -65,7 +65,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "noslip_iterations": 0,
     "multiccd": True,
     "primitive_boxes": True,
-    "armature": 0.005,
+    "armature": 0.0005,
     "damping": 0.05,
     "kp": 20.0,
     "kv": 0.5,

@@ -23,7 +23,9 @@ primitive_boxes: true      # in the hold test, an object piece that is a box (8 
                            # box-box contacts; the close's distance queries keep its mesh
 
 # -- the hand -------------------------------------------------------------------------------
-armature: 0.005            # kg m^2 added to every hand joint: light finger links oscillate without it
+armature: 0.0005           # kg m^2 added to every hand joint: light finger links oscillate without it;
+                           # more makes a finger at a small grasp force close slowly (0.005 let
+                           # objects slide out of low-force grasps that pybullet and DART hold)
 damping: 0.05              # N m s/rad at every hand joint
 kp: 20.0                   # position servo gain (N m/rad); with the hold test's 0.3 rad squeeze a
                            # finger pushes at its torque limit (kp * squeeze > every joint effort)
