@@ -502,15 +502,20 @@ def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[t
                 log.warning("this CoACD does not accept %s=%r: ignored", k, kwargs[k])
             del kwargs[k]
 
-    cmesh = coacd.Mesh(
-        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-        np.ascontiguousarray(mesh.faces, dtype=np.int32),
-    )
+    from gkb import coacd_worker  # noqa: PLC0415
+
     t0 = time.perf_counter()
-    try:
-        parts = coacd.run_coacd(cmesh, **kwargs)
-    except Exception as exc:
-        raise DecompositionError(f"CoACD failed on {label}: {exc}") from exc
+    try:  # in a child process under a memory cap and a time limit (gkb.coacd_worker)
+        parts = coacd_worker.run(mesh.vertices, mesh.faces, kwargs, label)
+    except DecompositionError:
+        if kwargs["preprocess_mode"] != "off":
+            raise
+        # a closed but self-intersecting mesh (overlapping hulls, say) can send CoACD's cutting
+        # astray; its manifold preprocessing rebuilds the surface first
+        log.warning("CoACD failed on %s as it is: trying again with preprocess_mode='on' (resolution %d)",
+                    label, params.preprocess_resolution)
+        kwargs["preprocess_mode"] = "on"
+        parts = coacd_worker.run(mesh.vertices, mesh.faces, kwargs, label)
     log.debug("CoACD: %s in %.2f s, %d pieces", label, time.perf_counter() - t0, len(parts))
 
     pieces = []

@@ -226,15 +226,17 @@ def test_mug_decomposition_keeps_cavity_and_handle_hole_empty(mug, mug_run):
 
 
 def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path, small_object):
-    coacd = pytest.importorskip("coacd")
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
+
     seen = []
-    real = coacd.run_coacd
+    real = coacd_worker.run
 
-    def spy(mesh, **kwargs):
-        seen.append(kwargs)
-        return real(mesh, **kwargs)
+    def spy(vertices, faces, kwargs, label, **kw):
+        seen.append(dict(kwargs))
+        return real(vertices, faces, kwargs, label, **kw)
 
-    monkeypatch.setattr(coacd, "run_coacd", spy)
+    monkeypatch.setattr(coacd_worker, "run", spy)
     mesh = load_mesh(DATA / "objects/mug_col.obj")
     pieces = decompose(mesh, cache_dir=tmp_path)
     assert seen and seen[0]["preprocess_mode"] == "on"
@@ -247,15 +249,14 @@ def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path, sm
 
 
 def test_coacd_failure_is_a_decomposition_error(monkeypatch, tmp_path, random_object):
-    coacd = pytest.importorskip("coacd")
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
 
-    def boom(mesh, **kwargs):
-        raise RuntimeError("qhull exploded")
-
-    monkeypatch.setattr(coacd, "run_coacd", boom)
-    with pytest.raises(DecompositionError, match="CoACD failed on 010.obj: qhull exploded"):
-        decompose(random_object, cache_dir=tmp_path)
-    monkeypatch.setattr(coacd, "run_coacd", lambda mesh, **kw: [])
+    m = repair_mesh(random_object)
+    # the child's own failure, reported with its last line
+    with pytest.raises(DecompositionError, match="CoACD failed on 010.obj: TypeError: .*no_such_setting"):
+        coacd_worker.run(m.vertices, m.faces, {**CoacdParams().as_dict(), "no_such_setting": 1}, "010.obj")
+    monkeypatch.setattr(coacd_worker, "run", lambda *a, **kw: [])
     with pytest.raises(DecompositionError, match="no convex piece for my object"):
         decompose(random_object, cache_dir=tmp_path, name="my object")
 
@@ -403,3 +404,66 @@ def test_box_pose_finds_a_turned_box_and_nothing_else():
     assert len(frustum.vertices) == 8 and dec.box_pose(frustum) is None
     assert dec.box_pose(trimesh.convex.convex_hull(np.eye(3).tolist() + [[0, 0, 0]])) is None
     assert dec.box_pose(cylinder_mesh(0.03, 0.1)) is None
+
+
+# ---------------------------------------------------------------------------------------
+# CoACD in a capped child process
+
+
+def test_coacd_runs_out_of_memory_as_an_error_not_a_crash(small_object):
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
+
+    m = repair_mesh(small_object)
+    with pytest.raises(DecompositionError, match=r"ran out of memory on tiny \(limit"):
+        coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", budget=1 << 20)
+    parts = coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny")  # and with room it works
+    assert len(parts) >= 2 and all(len(v) >= 4 for v, _ in parts)
+
+
+def test_coacd_time_limit(small_object):
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
+
+    m = repair_mesh(small_object)
+    with pytest.raises(DecompositionError, match=r"did not finish tiny within 0 s"):
+        coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", timeout=0.01)
+
+
+@pytest.mark.parametrize("var,value", [("GKB_COACD_MEMORY", "lots"), ("GKB_COACD_MEMORY", "-1"),
+                                       ("GKB_COACD_TIMEOUT", "soon"), ("GKB_COACD_TIMEOUT", "0")])
+def test_coacd_limits_from_the_environment_are_checked(monkeypatch, var, value):
+    from gkb import coacd_worker
+
+    monkeypatch.setenv(var, value)
+    with pytest.raises(DecompositionError, match=var):
+        coacd_worker.memory_budget() if "MEMORY" in var else coacd_worker.time_limit()
+
+
+def test_a_failed_decomposition_is_tried_again_with_preprocessing(monkeypatch, small_object, tmp_path):
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
+
+    real, modes = coacd_worker.run, []
+
+    def once_out_of_memory(vertices, faces, kwargs, label, **kw):
+        modes.append(kwargs["preprocess_mode"])
+        if kwargs["preprocess_mode"] == "off":
+            raise DecompositionError(f"CoACD ran out of memory on {label}")
+        return real(vertices, faces, kwargs, label, **kw)
+
+    monkeypatch.setattr(coacd_worker, "run", once_out_of_memory)
+    pieces = decompose(small_object, cache_dir=tmp_path)
+    assert modes == ["off", "on"] and len(pieces) >= 1
+
+
+@pytest.mark.slow
+def test_self_intersecting_hulls_decompose_after_preprocessing(tmp_path):
+    """pybullet_data's teddy is V-HACD's hulls in one OBJ: closed, but its hulls overlap. CoACD
+    as such allocated until the machine had no memory left; now the capped child fails and the
+    manifold preprocessing decomposes it."""
+    pytest.importorskip("coacd")
+    teddy = load_mesh(DATA / "teddy2_VHACD_CHs.obj", scale=0.1)
+    pieces = decompose(teddy, cache_dir=tmp_path)
+    assert len(pieces) >= 2
+    assert sum(p.volume for p in pieces) == pytest.approx(teddy.convex_hull.volume, rel=0.6)
