@@ -29,6 +29,12 @@ from gkb.decompose import CoacdParams, coverage, decompose, repair_mesh, simplif
 from gkb.objects import load_mesh, mug_mesh_path
 
 
+
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (CoACD runs in a child)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
 def _meshes():
     import pybullet_data
 
@@ -77,9 +83,9 @@ def bench(samples: int) -> list[str]:
     with tempfile.TemporaryDirectory() as cache:
         for label, path, scale in _meshes():
             mesh = load_mesh(path, scale=scale)
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0 = time.perf_counter(), _cpu()
             pieces = decompose(mesh, use_cache=False, name=label)
-            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            seconds, cpu = time.perf_counter() - t0, _cpu() - c0
             again = decompose(mesh, cache_dir=cache, name=label)  # computes and writes
             t0 = time.perf_counter()
             cached = decompose(mesh, cache_dir=cache, name=label)
@@ -113,9 +119,9 @@ def alternatives(samples: int) -> list[str]:
     ]
     print("\n".join(rows), flush=True)
     coacd.set_log_level("error")
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), _cpu()
     parts = coacd.run_coacd(coacd.Mesh(mug.vertices, mug.faces))  # CoACD's own defaults
-    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    seconds, cpu = time.perf_counter() - t0, _cpu() - c0
     pieces = [trimesh.convex.convex_hull(v) for v, _ in parts]
     cases = [("CoACD defaults, unrepaired mesh (preprocess auto)", seconds, cpu, pieces)]
     for label, params in [
@@ -125,7 +131,7 @@ def alternatives(samples: int) -> list[str]:
         ("threshold=0.2", CoacdParams(threshold=0.2)),
         ("decimate=True, max_ch_vertex=16", CoacdParams(decimate=True, max_ch_vertex=16)),
     ]:
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu()
         pieces = decompose(mug, params, use_cache=False)
         cases.append((label, time.perf_counter() - t0, time.process_time() - c0, pieces))
     for label, seconds, cpu, pieces in cases:

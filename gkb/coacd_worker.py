@@ -73,11 +73,9 @@ def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,
     buf = io.BytesIO()
     np.savez(buf, vertices=np.ascontiguousarray(vertices, np.float64), faces=np.ascontiguousarray(faces, np.int32),
              kwargs=np.array(json.dumps(kwargs)), budget=np.array(budget, np.int64))
-    env = dict(os.environ)
-    env.setdefault("OMP_NUM_THREADS", "1")
     try:
         proc = subprocess.run([sys.executable, "-m", "gkb.coacd_worker"], input=buf.getvalue(), capture_output=True,
-                              timeout=timeout, env=env)
+                              timeout=timeout)
     except subprocess.TimeoutExpired:
         raise DecompositionError(f"CoACD did not finish {label} within {timeout:.0f} s (GKB_COACD_TIMEOUT): "
                                  "decompose it with coarser settings or supply convex pieces") from None
