@@ -30,6 +30,8 @@ import numpy as np
 from gkb.errors import DecompositionError
 
 _GIB = 1024**3
+#: what a child that hit its address-space cap says (C++, Python, OpenMP's thread stacks)
+_OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed")
 
 
 def memory_budget() -> int:
@@ -82,7 +84,8 @@ def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,
     err = proc.stderr.decode("utf-8", "replace").strip().splitlines()
     if proc.returncode != 0:
         last = err[-1] if err else f"exit status {proc.returncode}"
-        if "bad_alloc" in "\n".join(err) or "MemoryError" in last or proc.returncode in (-9, 137):
+        text = "\n".join(err)
+        if any(k in text for k in _OUT_OF_MEMORY) or proc.returncode in (-9, 137):
             raise DecompositionError(f"CoACD ran out of memory on {label} (limit {budget / _GIB:.1f} GiB, "
                                      "GKB_COACD_MEMORY): decompose it with coarser settings or supply convex pieces")
         raise DecompositionError(f"CoACD failed on {label}: {last}")
