@@ -271,6 +271,29 @@ def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(kb):
 
 
 @needs_mujoco
+@pytest.mark.parametrize("mesh,scale,material", [("duck.obj", 0.05, "plastic"), ("soccerball.obj", 0.08, "plastic"),
+                                                 ("teddy2_VHACD_CHs.obj", 0.1, "wood")])
+def test_meshes_gkb_did_not_make_are_grasped_from_the_base(base, mesh, scale, material, monkeypatch, tmp_path):
+    """pybullet_data's duck (texture seams), soccer ball (many faces) and teddy (V-HACD's
+    overlapping hulls in one file), at hand size: decomposed, classified to the cube, and a
+    carried pregrasp holds."""
+    data = pytest.importorskip("pybullet_data")
+    monkeypatch.setenv("GKB_CACHE_DIR", str(tmp_path))  # decomposed here, whatever the user's cache holds
+    monkeypatch.setenv("GKB_COACD_MEMORY", "1")  # the teddy's first attempt fails sooner (the others need < 0.1 GiB)
+    obj = build_object(ObjectSpec(name=mesh.split(".")[0], shape="mesh", mesh=f"{data.getDataPath()}/{mesh}",
+                                  scale=scale, material=material), HAND)
+    assert len(obj.pieces) >= 1
+    with GraspStore(base, readonly=True) as st:
+        with create_simulator("mujoco", HAND) as sim:
+            sim.load_object(obj)
+            r = grasp_novel(sim, obj, st.types(), settings=GraspSettings(), hold=HoldConfig(),
+                            force_table=st.force_table())
+            assert r.good and r.held, r.reason
+            out = sim.execute(sim.X_WO @ r.grasp.X_OH, r.grasp.spread, r.grasp.forces)
+            assert out.epsilon == pytest.approx(r.epsilon, rel=1e-6) and sim.hold(out, r.grasp.forces, HoldConfig()).held
+
+
+@needs_mujoco
 def test_a_failing_learning_leaves_the_store_as_it_was(kb):
     path = kb
     block = build_object(ObjectSpec(name="block", shape="box", extents=[0.06, 0.06, 0.07], weight=0.3,
