@@ -282,6 +282,7 @@ class _Body:
         self.pieces = pieces  # [(vertices, faces)]
         self.mass = float(mass)
         self.com = np.zeros(3) if com is None else np.asarray(com, float)
+        self.com_key = tuple(float(v) for v in self.com)  # the inertial frame's origin, as plain floats
         self.R_OI = np.eye(3) if R_OI is None else np.asarray(R_OI, float)
         self.I_diag = np.zeros(3) if I_diag is None else np.asarray(I_diag, float)
         self.friction = float(friction)
@@ -553,7 +554,6 @@ class PybulletSimulator(Simulator):
         self._kin: _World | None = None
         self._dyn: _World | None = None
         self._body: _Body | None = None  # the object's pieces and mass properties
-        self._com_seen = None  # the last centre of mass object_com_pose found to be the body's
         self._in_dynamics = False
         self._gravity_on = False
         self._version = 0  # bumped whenever the base, the object or the obstacles move
@@ -649,7 +649,7 @@ class PybulletSimulator(Simulator):
             w.set_object(None, dynamic=False)  # neither world keeps half an object
             self._dyn.set_object(None, dynamic=True)
             raise
-        self._body, self._com_seen = body, None
+        self._body = body
         self.obj = obj
         self.set_object_pose(np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=float))
 
@@ -920,10 +920,9 @@ class PybulletSimulator(Simulator):
         frame's origin, which the object's URDF puts at its centre of mass, and its orientation
         that of the inertial frame, fixed in the object."""
         w, body = self._dyn, self._body
-        if not (self._in_dynamics and w is not None and w.obj_id is not None and body is not None) or not (
-                com_O is self._com_seen or np.array_equal(np.asarray(com_O, dtype=float), body.com)):
+        if not (self._in_dynamics and w is not None and w.obj_id is not None and body is not None) \
+                or tuple(map(float, com_O)) != body.com_key:
             return super().object_com_pose(com_O)
-        self._com_seen = com_O  # the hold test asks with the same array every sample
         pos, (x, y, z, qw) = p.getBasePositionAndOrientation(w.obj_id, physicsClientId=w.cid)
         if not all(map(math.isfinite, (*pos, x, y, z, qw))):
             return None
