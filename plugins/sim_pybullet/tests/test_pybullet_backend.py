@@ -368,3 +368,22 @@ def test_a_box_piece_is_a_box_shape_in_the_hold_test_and_holds_as_its_hull(hand,
     assert any(h for h, _ in as_box) and not all(h for h, _ in as_box)
     held = [(a, b) for (h, a), (_, b) in zip(as_box, as_hull) if h]  # and they move alike
     assert max(abs(a - b) for a, b in held) < 0.25 * HoldConfig().max_displacement
+
+
+def test_a_flat_faced_hull_is_held_firmly(hand):
+    """A box with chamfered corners is a 24-vertex hull, not a box shape: its pads lie flat on
+    its faces, and only with polyhedral features does Bullet give them whole contact patches
+    (without them one of these six firm grasps slipped out, another moved 7.5 mm)."""
+    import trimesh
+
+    from gkb.objects import make_object
+    from gkb.testing import box_grasp_holds
+
+    a, c = np.array([0.025, 0.025, 0.05]), 0.004
+    pts = [s * a - (s * c) * np.eye(3)[k] for s in (np.array([x, y, z]) for x in (-1, 1) for y in (-1, 1)
+                                                    for z in (-1, 1)) for k in range(3)]
+    mesh = trimesh.convex.convex_hull(np.array(pts))
+    obj = make_object(mesh, name="chamfered", weight=0.2, material="wood", max_volume=hand.max_graspable_volume)
+    obj.pieces = [mesh]
+    firm = box_grasp_holds("pybullet", hand, obj)[0::2]  # 10 N a finger
+    assert all(h for h, _ in firm) and max(d for _, d in firm) < 0.5 * HoldConfig().max_displacement
