@@ -34,16 +34,24 @@ _GIB = 1024**3
 _OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed")
 
 
+def _env_positive(name: str, unit: str) -> float | None:
+    """The positive number in environment variable ``name``, or None when it is not set."""
+    raw = os.environ.get(name)
+    if not raw:
+        return None
+    try:
+        value = float(raw)
+    except ValueError:
+        raise DecompositionError(f"{name} must be a number of {unit}, not {raw!r}") from None
+    if not value > 0:
+        raise DecompositionError(f"{name} must be > 0 {unit}, not {raw!r}")
+    return value
+
+
 def memory_budget() -> int:
     """Bytes of address space a CoACD child may take (``GKB_COACD_MEMORY`` in GiB)."""
-    raw = os.environ.get("GKB_COACD_MEMORY")
-    if raw:
-        try:
-            gib = float(raw)
-        except ValueError:
-            raise DecompositionError(f"GKB_COACD_MEMORY must be a number of GiB, not {raw!r}") from None
-        if not gib > 0:
-            raise DecompositionError(f"GKB_COACD_MEMORY must be > 0 GiB, not {raw!r}")
+    gib = _env_positive("GKB_COACD_MEMORY", "GiB")
+    if gib is not None:
         return int(gib * _GIB)
     try:
         total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -53,17 +61,9 @@ def memory_budget() -> int:
 
 
 def time_limit() -> float:
-    """Seconds a CoACD child may run (``GKB_COACD_TIMEOUT``)."""
-    raw = os.environ.get("GKB_COACD_TIMEOUT")
-    if not raw:
-        return 600.0
-    try:
-        t = float(raw)
-    except ValueError:
-        raise DecompositionError(f"GKB_COACD_TIMEOUT must be a number of seconds, not {raw!r}") from None
-    if not t > 0:
-        raise DecompositionError(f"GKB_COACD_TIMEOUT must be > 0 s, not {raw!r}")
-    return t
+    """Seconds a CoACD child may run (``GKB_COACD_TIMEOUT``, default 600)."""
+    t = _env_positive("GKB_COACD_TIMEOUT", "seconds")
+    return 600.0 if t is None else t
 
 
 def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,

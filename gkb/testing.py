@@ -69,17 +69,25 @@ def box_grasp_holds(backend: str, hand, obj, options: dict | None = None) -> lis
     heights. For tests that compare two settings of a backend on the same grasps."""
     from gkb.plugins import create_simulator
 
-    half = 0.5 * float(np.max(np.abs(obj.mesh.vertices[:, 0])) * 2.0)
+    face_x = float(np.max(obj.mesh.vertices[:, 0]))  # the side the hand comes from (+x of W)
     out = []
     with create_simulator(backend, hand, options) as s:
         s.load_object(obj)
         for spread in (0.0, 0.3, 0.6):
             for dz in (0.0, 0.02):
                 for force in (10.0, 0.3):
-                    X_WH = side_pose(half, 0.02) @ make_pose(p=(dz, 0.0, 0.0))
+                    X_WH = side_pose(face_x, 0.02) @ make_pose(p=(dz, 0.0, 0.0))
                     res = s.hold(s.execute(X_WH, spread, np.full(3, force)), np.full(3, force), HoldConfig())
                     out.append((bool(res.held), float(res.displacement)))
     return out
+
+
+def assert_holds_alike(a: list[tuple[bool, float]], b: list[tuple[bool, float]], tolerance: float) -> None:
+    """Two runs of :func:`box_grasp_holds` (two settings of a backend) agree: the same verdicts,
+    some grasps held and some not, and the held ones moved alike (within ``tolerance`` m)."""
+    assert [h for h, _ in a] == [h for h, _ in b]
+    assert any(h for h, _ in a) and not all(h for h, _ in a)
+    assert max(abs(da - db) for (h, da), (_, db) in zip(a, b) if h) < tolerance
 
 
 class BackendContract:

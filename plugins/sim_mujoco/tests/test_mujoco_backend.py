@@ -363,7 +363,7 @@ def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path
 
 
 def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
-    from gkb.testing import box_grasp_holds
+    from gkb.testing import assert_holds_alike, box_grasp_holds
 
     box_t, mesh_t = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_MESH)
     for prim, colliding in ((True, box_t), (False, mesh_t)):
@@ -376,7 +376,4 @@ def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
             assert [int(m.geom_type[g]) for g in s._pieces] == [mesh_t]
     as_box = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": True})
     as_mesh = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": False})
-    assert [h for h, _ in as_box] == [h for h, _ in as_mesh]
-    assert any(h for h, _ in as_box) and not all(h for h, _ in as_box)
-    held = [(a, b) for (h, a), (_, b) in zip(as_box, as_mesh) if h]  # and they move alike
-    assert max(abs(a - b) for a, b in held) < 0.25 * HoldConfig().max_displacement
+    assert_holds_alike(as_box, as_mesh, 0.25 * HoldConfig().max_displacement)

@@ -353,7 +353,7 @@ def test_plugin_imports_without_pybullet():
 
 
 def test_a_box_piece_is_a_box_shape_in_the_hold_test_and_holds_as_its_hull(hand, box):
-    from gkb.testing import box_grasp_holds
+    from gkb.testing import assert_holds_alike, box_grasp_holds
 
     for prim, kind in ((True, p.GEOM_BOX), (False, p.GEOM_MESH)):
         with create_simulator("pybullet", hand, {"primitive_boxes": prim}) as s:
@@ -364,10 +364,7 @@ def test_a_box_piece_is_a_box_shape_in_the_hold_test_and_holds_as_its_hull(hand,
             assert {sh[2] for sh in p.getCollisionShapeData(kin.obj_id, -1, physicsClientId=kin.cid)} == {p.GEOM_MESH}
     as_box = box_grasp_holds("pybullet", hand, box, {"primitive_boxes": True})
     as_hull = box_grasp_holds("pybullet", hand, box, {"primitive_boxes": False})
-    assert [h for h, _ in as_box] == [h for h, _ in as_hull]
-    assert any(h for h, _ in as_box) and not all(h for h, _ in as_box)
-    held = [(a, b) for (h, a), (_, b) in zip(as_box, as_hull) if h]  # and they move alike
-    assert max(abs(a - b) for a, b in held) < 0.25 * HoldConfig().max_displacement
+    assert_holds_alike(as_box, as_hull, 0.25 * HoldConfig().max_displacement)
 
 
 def test_a_flat_faced_hull_is_held_firmly(hand):
