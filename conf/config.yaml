@@ -16,6 +16,11 @@ default_sim: mujoco   # the fastest and most consistent on meshes (benchmarks/RE
 seed: 0
 # where CoACD's convex pieces are cached (null: $GKB_CACHE_DIR or ~/.cache/gkb/coacd)
 cache_dir: null
+# CoACD runs in a child process under these limits; a mesh that exceeds them is an error
+# (null: $GKB_COACD_MEMORY / $GKB_COACD_TIMEOUT, else 4 GiB and 600 s)
+decompose:
+  memory_gib: null
+  timeout_s: null
 
 # The grasping knowledge base: one SQLite file (gkb/store.py). A relative path is taken from
 # the directory gkb is started in (not Hydra's run directory), so runs and the jobs of a

@@ -12,7 +12,8 @@ Protocol: the parent writes an ``.npz`` with ``vertices``, ``faces``, ``kwargs``
 ``budget`` (bytes of address space the child may add to what it has after importing CoACD) to
 the child's stdin; the child answers with an ``.npz`` of ``v0, f0, v1, f1, ...`` on stdout.
 
-Limits: ``GKB_COACD_MEMORY`` (GiB; default 4, or half the machine's memory if that is less; CoACD took
+Limits: ``decompose.memory_gib`` and ``decompose.timeout_s`` in the Hydra config, which set
+``GKB_COACD_MEMORY`` (GiB; default 4, or half the machine's memory if that is less; CoACD took
 90 MB for the 29 pieces of pybullet_data's mug) and
 ``GKB_COACD_TIMEOUT`` (s; default 600) in the environment.
 """
@@ -30,6 +31,11 @@ import numpy as np
 from gkb.errors import DecompositionError
 
 _GIB = 1024**3
+
+
+class CoacdTimeout(DecompositionError):
+    """CoACD did not finish within its time limit (not worth a second, longer try)."""
+
 #: what a child that hit its address-space cap says (C++, Python, OpenMP's thread stacks)
 _OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed")
 
@@ -79,15 +85,16 @@ def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,
         proc = subprocess.run([sys.executable, "-m", "gkb.coacd_worker"], input=buf.getvalue(), capture_output=True,
                               timeout=timeout)
     except subprocess.TimeoutExpired:
-        raise DecompositionError(f"CoACD did not finish {label} within {timeout:.0f} s (GKB_COACD_TIMEOUT): "
-                                 "decompose it with coarser settings or supply convex pieces") from None
+        raise CoacdTimeout(f"CoACD did not finish {label} within {timeout:.3g} s (decompose.timeout_s or "
+                           "GKB_COACD_TIMEOUT): decompose it with coarser settings or supply convex pieces") from None
     err = proc.stderr.decode("utf-8", "replace").strip().splitlines()
     if proc.returncode != 0:
         last = err[-1] if err else f"exit status {proc.returncode}"
         text = "\n".join(err)
         if any(k in text for k in _OUT_OF_MEMORY) or proc.returncode in (-9, 137):
-            raise DecompositionError(f"CoACD ran out of memory on {label} (limit {budget / _GIB:.1f} GiB, "
-                                     "GKB_COACD_MEMORY): decompose it with coarser settings or supply convex pieces")
+            raise DecompositionError(f"CoACD ran out of memory on {label} (limit {budget / _GIB:.3g} GiB, "
+                                     "decompose.memory_gib or GKB_COACD_MEMORY): decompose it with coarser settings "
+                                     "or supply convex pieces")
         raise DecompositionError(f"CoACD failed on {label}: {last}")
     with np.load(io.BytesIO(proc.stdout)) as z:
         n = len(z.files) // 2

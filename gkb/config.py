@@ -20,10 +20,20 @@ class HandConfig:
 
 
 @dataclass
+class DecomposeLimits:
+    """Limits of the CoACD child process (``gkb.coacd_worker``); None: the environment's
+    ``GKB_COACD_MEMORY`` / ``GKB_COACD_TIMEOUT``, else 4 GiB and 600 s."""
+
+    memory_gib: Optional[float] = None
+    timeout_s: Optional[float] = None
+
+
+@dataclass
 class GkbSchema:
     default_sim: str = "mujoco"
     seed: int = 0
     cache_dir: Optional[str] = None
+    decompose: DecomposeLimits = field(default_factory=DecomposeLimits)
     hand: HandConfig = field(default_factory=HandConfig)
     object: ObjectSpec = field(default_factory=ObjectSpec)
     hold: HoldConfig = field(default_factory=HoldConfig)
@@ -69,6 +79,11 @@ def validate(cfg) -> None:
         OmegaConf.to_object(cfg.train).validate()
     if cfg.get("store") is not None and not str(cfg.store.path or "").strip():
         raise ConfigError("store.path must name a file")
+    limits = cfg.get("decompose") or {}
+    for key, unit in (("memory_gib", "GiB"), ("timeout_s", "s")):
+        v = limits.get(key)
+        if v is not None and not (_finite(v) and v > 0):
+            raise ConfigError(f"decompose.{key} must be a number > 0 {unit} or null, got {v}")
     task = cfg.task or {}
     for key in ("force", "clearance"):
         if key in task and not (_finite(task[key]) and task[key] >= 0):

@@ -507,8 +507,8 @@ def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[t
     t0 = time.perf_counter()
     try:  # in a child process under a memory cap and a time limit (gkb.coacd_worker)
         parts = coacd_worker.run(mesh.vertices, mesh.faces, kwargs, label)
-    except DecompositionError:
-        if kwargs["preprocess_mode"] != "off":
+    except DecompositionError as exc:
+        if kwargs["preprocess_mode"] != "off" or isinstance(exc, coacd_worker.CoacdTimeout):
             raise
         # a closed but self-intersecting mesh (overlapping hulls, say) can send CoACD's cutting
         # astray; its manifold preprocessing rebuilds the surface first

@@ -415,7 +415,7 @@ def test_coacd_runs_out_of_memory_as_an_error_not_a_crash(small_object):
     from gkb import coacd_worker
 
     m = repair_mesh(small_object)
-    with pytest.raises(DecompositionError, match=r"ran out of memory on tiny \(limit"):
+    with pytest.raises(DecompositionError, match=r"ran out of memory on tiny \(limit 0.000977 GiB"):
         coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", budget=1 << 20)
     parts = coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny")  # and with room it works
     assert len(parts) >= 2 and all(len(v) >= 4 for v, _ in parts)
@@ -426,7 +426,7 @@ def test_coacd_time_limit(small_object):
     from gkb import coacd_worker
 
     m = repair_mesh(small_object)
-    with pytest.raises(DecompositionError, match=r"did not finish tiny within 0 s"):
+    with pytest.raises(DecompositionError, match=r"did not finish tiny within 0.01 s"):
         coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", timeout=0.01)
 
 
@@ -467,3 +467,32 @@ def test_self_intersecting_hulls_decompose_after_preprocessing(tmp_path):
     pieces = decompose(teddy, cache_dir=tmp_path)
     assert len(pieces) >= 2
     assert sum(p.volume for p in pieces) == pytest.approx(teddy.convex_hull.volume, rel=0.6)
+
+
+def test_a_timeout_is_not_tried_again(monkeypatch, small_object, tmp_path):
+    pytest.importorskip("coacd")
+    from gkb import coacd_worker
+
+    modes = []
+
+    def too_slow(vertices, faces, kwargs, label, **kw):
+        modes.append(kwargs["preprocess_mode"])
+        raise coacd_worker.CoacdTimeout(f"CoACD did not finish {label}")
+
+    monkeypatch.setattr(coacd_worker, "run", too_slow)
+    with pytest.raises(DecompositionError, match="did not finish"):
+        decompose(small_object, cache_dir=tmp_path)
+    assert modes == ["off"]
+
+
+def test_cli_decompose_limits(tmp_path):
+    pytest.importorskip("coacd")
+    from clihelp import gkb, one_line_error
+
+    mesh = DATA / "duck.obj"
+    common = ["task=execute", "object=mesh", f"object.mesh={mesh}", "object.scale=0.05",
+              f"cache_dir={tmp_path / 'cache'}"]
+    one_line_error(gkb(*common, "decompose.timeout_s=0.01", cwd=tmp_path),
+                   "CoACD did not finish duck within 0.01 s (decompose.timeout_s")
+    one_line_error(gkb(*common, "decompose.memory_gib=0", cwd=tmp_path), "decompose.memory_gib must be a number > 0")
+    assert not list((tmp_path / "cache").glob("*.npz"))  # nothing half-decomposed was cached

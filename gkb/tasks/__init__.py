@@ -26,4 +26,16 @@ def run_task(cfg: DictConfig):
         raise ConfigError(f"unknown task '{name}'; known: {', '.join(sorted(tasks))}")
     if name != "info":
         validate(cfg)
+        _decompose_limits(cfg)
     return tasks[name](cfg)
+
+
+def _decompose_limits(cfg: DictConfig) -> None:
+    """``decompose.memory_gib`` / ``decompose.timeout_s``, when set, for the CoACD child
+    processes of this run (``gkb.coacd_worker`` reads them from the environment)."""
+    import os
+
+    limits = cfg.get("decompose") or {}
+    for key, var in (("memory_gib", "GKB_COACD_MEMORY"), ("timeout_s", "GKB_COACD_TIMEOUT")):
+        if limits.get(key) is not None:
+            os.environ[var] = repr(float(limits[key]))
