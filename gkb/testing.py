@@ -315,6 +315,22 @@ class BackendContract:
         finally:
             sim.dynamics_end()
 
+    def test_execute_and_hold_agree_with_the_core(self, sim):
+        """A backend may override ``execute`` and ``hold`` (to run them faster); they must give
+        what the core's kinematic close and hold test give on its primitives."""
+        from gkb.closing import close_hand
+        from gkb.hold import hold_test
+
+        for spread, force in ((0.0, 10.0), (0.3, 0.3)):  # a firm grasp and a weak one
+            forces = np.full(3, force)
+            X_WH = side_pose(0.025, 0.02)
+            mine, core = sim.execute(X_WH, spread, forces), close_hand(sim, X_WH, spread, forces)
+            np.testing.assert_allclose(mine.joints, core.joints, atol=1e-9)
+            assert mine.epsilon == pytest.approx(core.epsilon, rel=1e-6, abs=1e-12)
+            a, b = sim.hold(core, forces, HoldConfig()), hold_test(sim, core, forces, HoldConfig())
+            assert (a.held, a.failed_phase, a.steps) == (b.held, b.failed_phase, b.steps)
+            assert a.displacement == pytest.approx(b.displacement, abs=1e-6)
+
     def test_firm_grasp_holds(self, sim):
         out = self._grasp_box(sim)
         res = sim.hold(out, np.full(3, 15.0), HoldConfig())
