@@ -101,9 +101,22 @@ def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,
         return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
 
 
-def _child() -> int:
-    import resource  # noqa: PLC0415
+def _cap_address_space(budget: int) -> None:
+    """Cap this process's address space at what it uses now plus ``budget`` bytes. Where the
+    platform cannot tell what it uses or cannot cap it (no ``/proc``, no ``resource``), the
+    time limit is the only limit."""
+    try:
+        import resource  # noqa: PLC0415
 
+        with open("/proc/self/statm") as f:  # the address space CoACD starts from
+            used = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        limit = used + budget
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    except (ImportError, OSError, ValueError):
+        pass
+
+
+def _child() -> int:
     import coacd  # noqa: PLC0415
 
     if hasattr(coacd, "set_log_level"):
@@ -112,10 +125,7 @@ def _child() -> int:
         vertices, faces = z["vertices"], z["faces"]
         kwargs = json.loads(str(z["kwargs"]))
         budget = int(z["budget"])
-    with open("/proc/self/statm") as f:  # the address space CoACD starts from
-        used = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-    limit = used + budget
-    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    _cap_address_space(budget)
     parts = coacd.run_coacd(coacd.Mesh(vertices, faces), **kwargs)
     out = io.BytesIO()
     np.savez(out, **{k: v for i, (vs, fs) in enumerate(parts)
