@@ -60,6 +60,10 @@ def test_info_lists_backends_hands_materials_objects(tmp_path):
         assert word in r.stdout
     for name in available_backends():
         assert f"{name}" in r.stdout
+    r = gkb("task=info", "decompose.timeout_s=30", "hydra.run.dir=run", cwd=tmp_path)
+    assert "decomposition: CoACD" in r.stdout and "and 30 s a mesh" in r.stdout
+    d = json.loads((tmp_path / "run" / "info.json").read_text())["decomposition"]
+    assert d["timeout_s"] == 30.0 and d["memory_gib"] > 0 and d["cache_dir"]
 
 
 def test_execute_on_a_box_writes_result_json(tmp_path, backend):

@@ -19,6 +19,7 @@ def run(cfg: DictConfig) -> dict:
         rows.append({"name": name, "plugin": b.plugin, "available": ok, "reason": b.reason,
                      "install_hint": b.spec.install_hint, "description": b.spec.description})
     objects = sorted(p.stem for p in (conf_dir() / "object").glob("*.yaml"))
+    decomposition = _decomposition(cfg)
     info = {
         "default_sim": default,
         "backends": rows,
@@ -26,6 +27,7 @@ def run(cfg: DictConfig) -> dict:
         "hands": {n: get_hand(n).description for n in hand_names()},
         "materials": {n: {"friction": m.friction, "density": m.density} for n, m in MATERIALS.items()},
         "objects": objects,
+        "decomposition": decomposition,
     }
     out = ["backends:"]
     for r in rows:
@@ -41,6 +43,25 @@ def run(cfg: DictConfig) -> dict:
     out.append("materials (friction against the finger pads, density kg/m^3):")
     out += [f"  {n:<10} mu {m['friction']:.2f}  {m['density']:.0f}" for n, m in info["materials"].items()]
     out.append("objects: " + ", ".join(objects) + "   (object=mesh object.mesh=PATH for any mesh)")
+    d = decomposition
+    limits = d.get("error") or f"at most {d['memory_gib']:.3g} GiB and {d['timeout_s']:.0f} s a mesh"
+    out.append(f"decomposition: CoACD {d['coacd']}, cache {d['cache_dir']}, {limits}")
     print("\n".join(out))
     write_json(output_dir() / "info.json", info)
     return info
+
+
+def _decomposition(cfg: DictConfig) -> dict:
+    """CoACD's version, where its pieces are cached, and the limits of its child process."""
+    from gkb import coacd_worker
+    from gkb.decompose import coacd_version, default_cache_dir
+    from gkb.errors import DecompositionError
+
+    out = {"coacd": coacd_version(), "cache_dir": str(cfg.get("cache_dir") or default_cache_dir())}
+    limits = cfg.get("decompose") or {}
+    try:
+        out["memory_gib"] = float(limits.get("memory_gib") or coacd_worker.memory_budget() / 1024**3)
+        out["timeout_s"] = float(limits.get("timeout_s") or coacd_worker.time_limit())
+    except DecompositionError as exc:
+        out["error"] = str(exc)
+    return out
