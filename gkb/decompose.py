@@ -534,6 +534,20 @@ def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[t
     return pieces
 
 
+def _cached(path: Path, key: str, label: str, what: str) -> list[trimesh.Trimesh] | None:
+    """The pieces in a cache file, or None when there is none or it cannot be read (a
+    corrupt, truncated or foreign file is logged and recomputed)."""
+    if not path.exists():
+        return None
+    try:
+        pieces = _load_pieces(path, key)
+    except Exception as exc:
+        log.warning("ignoring unreadable %s %s (%s): recomputing", what, path, exc)
+        return None
+    log.debug("%s for %s: %s", what, label, path)
+    return pieces
+
+
 def decompose(
     mesh: trimesh.Trimesh,
     params: CoacdParams = CoacdParams(),
@@ -583,21 +597,14 @@ def decompose(
     path = None
     if use_cache:
         path = _cache_path(Path(cache_dir) if cache_dir is not None else default_cache_dir(), key)
-        if path.exists():
-            try:
-                pieces = _load_pieces(path, key)
-                log.debug("CoACD cache hit for %s: %s", label, path)
-                return pieces
-            except Exception as exc:  # corrupt, truncated or foreign file
-                log.warning("ignoring unreadable CoACD cache file %s (%s): recomputing", path, exc)
+        pieces = _cached(path, key, label, "CoACD cache file")
+        if pieces is not None:
+            return pieces
         shipped = _cache_path(shipped_cache_dir(), key) if use_shipped else None
-        if shipped is not None and shipped != path and shipped.exists():
-            try:
-                pieces = _load_pieces(shipped, key)
-                log.debug("shipped CoACD pieces for %s: %s", label, shipped)
+        if shipped is not None and shipped != path:
+            pieces = _cached(shipped, key, label, "shipped CoACD file")
+            if pieces is not None:
                 return pieces
-            except Exception as exc:  # corrupt, truncated or foreign file
-                log.warning("ignoring unreadable shipped CoACD file %s (%s): recomputing", shipped, exc)
 
     repaired = repair_mesh(mesh)
     if is_convex(repaired):

@@ -32,3 +32,14 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, fsync: bool = Fals
         except OSError:
             pass
         raise
+
+
+def sync_text(path: str | os.PathLike, text: str, *, check: bool) -> bool:
+    """A generated text file (UTF-8, ``\\n`` line ends) brought up to date: with ``check`` only
+    compared, True when it is missing or differs; otherwise written, and False."""
+    target = Path(path)
+    if check:
+        return not target.is_file() or target.read_text(encoding="utf-8") != text
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(text, encoding="utf-8", newline="\n")
+    return False

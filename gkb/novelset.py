@@ -32,6 +32,8 @@ from typing import Callable
 import numpy as np
 import trimesh
 
+from gkb.fileio import sync_text
+
 __all__ = [
     "NOVEL_OBJECTS",
     "flask",
@@ -553,12 +555,8 @@ def main(argv=None) -> int:
     for name, build in NOVEL_OBJECTS.items():
         text = obj_text(build(), name)
         path = out / f"{name}.obj"
-        if args.check:
-            if not path.is_file() or path.read_text(encoding="utf-8") != text:
-                stale.append(str(path))
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text, encoding="utf-8", newline="\n")
+        if sync_text(path, text, check=args.check):
+            stale.append(str(path))
     if args.decompositions:
         if args.check:
             stale += write_decompositions(check=True)

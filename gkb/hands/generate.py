@@ -20,6 +20,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from gkb.fileio import sync_text
 from gkb.hand import HandModel
 from gkb.hands import get_hand, hand_names
 from gkb.transforms import matrix_rpy, quat_wxyz
@@ -136,12 +137,8 @@ def main(argv=None) -> int:
     for name in hand_names():
         for fname, text in generated_files(get_hand(name)).items():
             path = args.out / name / fname
-            if args.check:
-                if not path.exists() or path.read_text() != text:
-                    stale.append(str(path))
-            else:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(text)
+            if sync_text(path, text, check=args.check):
+                stale.append(str(path))
     if stale:
         sys.stderr.write("out of date (run python -m gkb.hands.generate): " + ", ".join(stale) + "\n")
         return 1
