@@ -39,6 +39,7 @@ import hashlib
 import inspect
 import json
 import logging
+import math
 import os
 import time
 from collections import defaultdict
@@ -198,6 +199,63 @@ def box_pose(piece: trimesh.Trimesh, rtol: float = 1e-6) -> tuple[np.ndarray, np
     if np.linalg.det(T[:3, :3]) < 0:
         T[:3, 2] = -T[:3, 2]
     return T, ext
+
+
+def cylinder_pose(piece: trimesh.Trimesh, max_deviation: float = 0.005,
+                  rtol: float = 1e-6) -> tuple[np.ndarray, float, float] | None:
+    """(pose X_OC with z along the axis, radius, length) when a convex piece is a cylinder,
+    else None.
+
+    A cylinder here is a right prism over a regular polygon whose sides depart from the
+    circle of the same area by at most ``max_deviation`` of its radius (at 0.5 %: 26 sides
+    or more). The radius returned is that circle's, so the engine's cylinder has the
+    piece's volume, and its surface stays within the deviation of the piece's.
+    """
+    v = np.asarray(piece.vertices, dtype=np.float64)
+    n = len(v) // 2
+    if len(v) % 2 or n < 8 or not np.all(np.isfinite(v)):
+        return None
+    try:
+        normals = np.asarray(piece.face_normals, dtype=np.float64)
+    except Exception:  # flat or degenerate input
+        return None
+    scale = float(np.ptp(v, axis=0).max())
+    if not scale > 0.0:
+        return None
+    centre = v.mean(axis=0)
+    seen: list[np.ndarray] = []
+    for axis in normals:
+        if any(abs(float(axis @ s)) > 1.0 - 1e-9 for s in seen):
+            continue
+        seen.append(axis)
+        h = (v - centre) @ axis
+        top = h > 0.0
+        if int(top.sum()) != n or np.ptp(h[top]) > rtol * scale or np.ptp(h[~top]) > rtol * scale:
+            continue
+        length = float(h[top].mean() - h[~top].mean())
+        radial = (v - centre) - np.outer(h, axis)
+        r = np.linalg.norm(radial, axis=1)
+        R = float(r.mean())
+        if not (length > 0.0 and R > 0.0) or np.ptp(r) > rtol * scale:
+            continue
+        # a regular polygon: the angles of each cap's corners are evenly spaced
+        e1 = radial[int(np.argmax(r))] / r.max()
+        e2 = np.cross(axis, e1)
+        ang = [np.sort(np.arctan2(radial[m] @ e2, radial[m] @ e1) % (2 * np.pi)) for m in (top, ~top)]
+        if any(np.ptp(np.diff(np.r_[a, a[0] + 2 * np.pi])) > 1e3 * rtol for a in ang):
+            continue
+        # a right prism: every corner of one cap over a corner of the other
+        gap = np.linalg.norm(radial[top][:, None, :] - radial[~top][None, :, :], axis=2).min(axis=1)
+        if gap.max() > 1e3 * rtol * R:
+            continue
+        radius = R * math.sqrt(n * math.sin(2 * math.pi / n) / (2 * math.pi))  # the circle of the same area
+        if max(R - radius, radius - R * math.cos(math.pi / n)) > max_deviation * radius:
+            return None
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2] = e1, e2, axis
+        T[:3, 3] = centre + axis * 0.5 * (h[top].mean() + h[~top].mean())
+        return T, radius, length
+    return None
 
 
 def _boundary_loops(mesh: trimesh.Trimesh) -> list[list[tuple[int, int]]]:

@@ -64,9 +64,9 @@ def support_under_box() -> Obstacle:
 
 
 def box_grasp_holds(backend: str, hand, obj, options: dict | None = None) -> list[tuple[bool, float]]:
-    """(held, displacement) of a fixed set of side grasps of a box-like object, one fresh
-    simulator of ``backend`` with ``options``: firm and weak, at three spreads and two
-    heights. For tests that compare two settings of a backend on the same grasps."""
+    """(held, displacement) of a fixed set of side grasps of a box or an upright cylinder,
+    one fresh simulator of ``backend`` with ``options``: firm and weak, at three spreads and
+    two heights. For tests that compare two settings of a backend on the same grasps."""
     from gkb.plugins import create_simulator
 
     face_x = float(np.max(obj.mesh.vertices[:, 0]))  # the side the hand comes from (+x of W)

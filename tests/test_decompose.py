@@ -406,6 +406,51 @@ def test_box_pose_finds_a_turned_box_and_nothing_else():
     assert dec.box_pose(cylinder_mesh(0.03, 0.1)) is None
 
 
+def _prism(radius, length, sides, top_scale=1.0, phase=None):
+    a = np.arange(sides) * 2 * np.pi / sides if phase is None else phase
+    ring = np.c_[np.cos(a), np.sin(a)]
+    v = np.vstack([np.c_[radius * ring, np.full(sides, -0.5 * length)],
+                   np.c_[top_scale * radius * ring, np.full(sides, 0.5 * length)]])
+    return trimesh.convex.convex_hull(v)
+
+
+def test_cylinder_pose_finds_a_turned_cylinder_of_the_pieces_volume():
+    R = Rotation.from_euler("xyz", [0.4, 1.2, -0.3]).as_matrix()
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, [0.02, 0.01, -0.05]
+    for sides in (32, 64):
+        piece = trimesh.convex.convex_hull(cylinder_mesh(0.03, 0.12, sections=sides).vertices)
+        piece.apply_transform(X)
+        found = dec.cylinder_pose(piece)
+        assert found is not None, sides
+        X_OC, radius, length = found
+        assert length == pytest.approx(0.12, abs=1e-9)
+        assert np.pi * radius ** 2 * length == pytest.approx(piece.volume, rel=1e-9)  # the same solid volume
+        assert 0.03 * np.cos(np.pi / sides) < radius < 0.03
+        assert np.linalg.det(X_OC[:3, :3]) == pytest.approx(1.0, abs=1e-9)
+        assert abs(X_OC[:3, 2] @ R[:, 2]) == pytest.approx(1.0, abs=1e-9)  # along the axis
+        np.testing.assert_allclose(X_OC[:3, 3], X[:3, 3], atol=1e-9)
+        # every vertex of the piece on the cylinder's rim, within the deviation
+        local = (piece.vertices - X_OC[:3, 3]) @ X_OC[:3, :3]
+        np.testing.assert_allclose(np.abs(local[:, 2]), 0.5 * length, atol=1e-9)
+        assert np.abs(np.linalg.norm(local[:, :2], axis=1) - radius).max() <= 0.005 * radius
+
+
+def test_cylinder_pose_rejects_what_is_not_a_fine_right_cylinder():
+    assert dec.cylinder_pose(_prism(0.03, 0.1, 26)) is not None
+    assert dec.cylinder_pose(_prism(0.03, 0.1, 16)) is None  # too coarse: 1.3 % off the circle
+    assert dec.cylinder_pose(_prism(0.03, 0.1, 32, top_scale=0.9)) is None  # a frustum
+    uneven = np.arange(32) * 2 * np.pi / 32 + 0.02 * np.sin(np.arange(32))
+    assert dec.cylinder_pose(_prism(0.03, 0.1, 32, phase=uneven)) is None  # not a regular polygon
+    twisted = _prism(0.03, 0.1, 32).vertices.copy()
+    top = twisted[:, 2] > 0
+    c, s = np.cos(0.05), np.sin(0.05)
+    twisted[top, :2] = twisted[top, :2] @ np.array([[c, s], [-s, c]])
+    assert dec.cylinder_pose(trimesh.convex.convex_hull(twisted)) is None  # caps turned: not a right prism
+    assert dec.cylinder_pose(box_mesh([0.05, 0.05, 0.05])) is None
+    assert dec.cylinder_pose(trimesh.creation.icosphere(subdivisions=2, radius=0.03)) is None
+
+
 # ---------------------------------------------------------------------------------------
 # CoACD in a capped child process
 

@@ -38,7 +38,7 @@ from typing import Any
 import dartpy as dart
 import numpy as np
 
-from gkb.decompose import box_pose
+from gkb.decompose import box_pose, cylinder_pose
 from gkb.errors import BackendError
 from gkb.grasp import Contact
 from gkb.hand import HandModel
@@ -57,6 +57,7 @@ DEFAULTS: dict[str, Any] = {
     "contact_solver": "dantzig",  # dantzig (DART's boxed LCP, PGS fallback) | matrix_free (DART 6.20's iterative solver)
     "max_hull_vertices": 16,  # each convex piece is simplified to at most this many hull vertices for the dynamics
     "hull_tolerance": 0.0015,  # m: ... and to the fewest (>= 8) whose surface stays this close to the piece
+    "primitive_cylinders": True,  # a piece that is a cylinder collides as DART's cylinder in the dynamics
     "kinematic_pieces": "full",  # full | simplified: which pieces the distance queries measure
     "servo_gain": 20.0,  # 1/s: joint velocity command = gain * (target - q), clamped
     "max_joint_velocity": 3.0,  # rad/s of the servos in the hold test; None: the hand's joint velocity limits
@@ -117,6 +118,8 @@ class DartSimulator(Simulator):
         self.opt = {**DEFAULTS, **{k: v for k, v in self.options.items() if k != "name"}}
         if self.opt["kinematic_pieces"] not in ("full", "simplified"):
             raise BackendError(f"sim dart: kinematic_pieces must be full or simplified, not {self.opt['kinematic_pieces']!r}")
+        if not isinstance(self.opt["primitive_cylinders"], bool):
+            raise BackendError(f"sim dart: primitive_cylinders must be true or false, not {self.opt['primitive_cylinders']!r}")
         if not convex.HAVE_NUMBA:
             log.warning("gkb-sim-dart: numba is not installed: distance queries run in plain Python (slow)")
         self._closed = False
@@ -243,7 +246,7 @@ class DartSimulator(Simulator):
 
     # -- scene -----------------------------------------------------------------------------
     def _write_urdf(self, name: str, pieces, mass: float | None, com=None, inertia=None) -> str:
-        """A URDF of one link whose collisions are the pieces (boxes or simplified hulls)."""
+        """A URDF of one link whose collisions are the pieces (boxes, cylinders or simplified hulls)."""
         d = tempfile.mkdtemp(prefix=f"{name}_", dir=self._tmp)
         cols = []
         for i, piece in enumerate(pieces):
@@ -252,6 +255,12 @@ class DartSimulator(Simulator):
                 T, ext = box
                 cols.append(f'<collision>{_origin(T)}<geometry><box size="{ext[0]:.12g} {ext[1]:.12g} '
                             f'{ext[2]:.12g}"/></geometry></collision>')
+                continue
+            cyl = cylinder_pose(piece) if self.opt["primitive_cylinders"] else None
+            if cyl is not None:  # ODE's cylinder: the solid the piece's facets approximate
+                T, radius, length = cyl
+                cols.append(f'<collision>{_origin(T)}<geometry><cylinder radius="{radius:.12g}" '
+                            f'length="{length:.12g}"/></geometry></collision>')
                 continue
             hull = self._dynamics_hull(piece)
             fn = os.path.join(d, f"piece_{i}.stl")

@@ -204,3 +204,26 @@ def test_close_is_idempotent_and_final(hand):
     sim.close()
     with pytest.raises(BackendError):
         sim.set_hand(np.eye(4), hand.open_configuration(0.0))
+
+
+def test_a_cylinder_piece_is_a_cylinder_in_the_dynamics_that_holds_as_its_hull(hand):
+    from gkb.hold import HoldConfig
+    from gkb.testing import assert_holds_alike, box_grasp_holds
+
+    can = build_object(ObjectSpec(name="can", shape="cylinder", radius=0.03, height=0.15, material="metal",
+                                  weight=0.15), hand)
+    for prim, kind in ((True, "CylinderShape"), (False, "MeshShape")):
+        with _sim(hand, {"primitive_cylinders": prim}) as sim:
+            sim.load_object(can)
+            body = sim.object_body
+            assert [body.getShapeNode(k).getShape().getType() for k in range(body.getNumShapeNodes())] == [kind]
+            if prim:  # the piece's volume
+                assert body.getShapeNode(0).getShape().getVolume() == pytest.approx(can.pieces[0].volume, rel=1e-9)
+    as_cyl = box_grasp_holds("dart", hand, can, {"primitive_cylinders": True})
+    as_hull = box_grasp_holds("dart", hand, can, {"primitive_cylinders": False})
+    # the same verdicts; the displacements differ more than MuJoCo's box and mesh do: the hull
+    # is an 8-sided prism, 2.3 mm inside the cylinder at its corners, and ODE's cylinder
+    # contacts let one firm grasp turn the can 5 deg (and stay so)
+    assert_holds_alike(as_cyl, as_hull, 0.6 * HoldConfig().max_displacement)
+    with pytest.raises(BackendError, match="primitive_cylinders must be true or false"):
+        _sim(hand, {"primitive_cylinders": "yes"})

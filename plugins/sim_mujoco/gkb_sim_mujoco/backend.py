@@ -42,7 +42,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gkb.decompose import box_pose
+from gkb.decompose import box_pose, cylinder_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
@@ -65,6 +65,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "noslip_iterations": 0,
     "multiccd": True,
     "primitive_boxes": True,
+    "primitive_cylinders": True,
     "armature": 0.0005,
     "damping": 0.05,
     "kp": 20.0,
@@ -87,7 +88,7 @@ _JACOBIANS = {"dense": mujoco.mjtJacobian.mjJAC_DENSE, "sparse": mujoco.mjtJacob
               "auto": mujoco.mjtJacobian.mjJAC_AUTO}
 
 _OBJECT_BODY = "gkb_object"
-_BOX_PREFIX = "gkb_dynbox"  # the box geom a box piece has in the dynamics, beside its mesh
+_PRIM_PREFIX = "gkb_dynprim"  # the box or cylinder geom a piece has in the dynamics, beside its mesh
 _DIRECT_PAIRS = 12  # queries with at most this many pairs skip the bounds (calling is cheaper)
 _DISTMAX = 0.05  # m: bounds are kept for queries this far at least (gkb.closing's cut-off)
 _SKIN = 0.02  # m: a link moving more than this since the cached distance bounds refreshes them
@@ -130,7 +131,7 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
         if len(v) != n or not all(math.isfinite(x) for x in v):
             raise ConfigError(f"sim.{key} must be {n} finite numbers, not {opts[key]!r}")
         opts[key] = v
-    for key in ("hand_gravcomp", "multiccd", "primitive_boxes"):
+    for key in ("hand_gravcomp", "multiccd", "primitive_boxes", "primitive_cylinders"):
         if not isinstance(opts[key], (bool, np.bool_)):
             raise ConfigError(f"sim.{key} must be true or false, not {opts[key]!r}")
         opts[key] = bool(opts[key])
@@ -409,15 +410,23 @@ class MujocoSimulator(Simulator):
                 common = dict(condim=4, priority=1, friction=[mu, o["torsional_friction"], 1e-4],
                               solref=o["solref"], solimp=o["solimp"], density=0.0, group=1)
                 box = box_pose(piece) if o["primitive_boxes"] else None
+                cyl = cylinder_pose(piece) if o["primitive_cylinders"] and box is None else None
+                prim = box is not None or cyl is not None
                 spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
                               inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
                 # the mesh answers the distance queries of the close; in the dynamics a box piece
-                # is MuJoCo's box instead (the same solid, analytic box-box contacts)
+                # is MuJoCo's box instead (the same solid, analytic box-box contacts) and a
+                # cylinder piece MuJoCo's cylinder (the solid its facets approximate)
                 body.add_geom(name=f"gkb_piece{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"gkb_piece{k}",
-                              contype=0 if box is not None else 1, conaffinity=0, **common)
+                              contype=0 if prim else 1, conaffinity=0, **common)
+                if cyl is not None:
+                    X_OC, radius, length = cyl
+                    body.add_geom(name=f"{_PRIM_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                  size=[radius, 0.5 * length, 0], pos=X_OC[:3, 3].tolist(),
+                                  quat=_quat(X_OC[:3, :3]).tolist(), contype=1, conaffinity=0, **common)
                 if box is not None:
                     X_OB, ext = box
-                    body.add_geom(name=f"{_BOX_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                    body.add_geom(name=f"{_PRIM_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
                                   size=(0.5 * ext).tolist(), pos=X_OB[:3, 3].tolist(),
                                   quat=_quat(X_OB[:3, :3]).tolist(), contype=1, conaffinity=0, **common)
                 planes.append(_planes(piece))
@@ -499,7 +508,7 @@ class MujocoSimulator(Simulator):
             self._obj_dof = int(m.jnt_dofadr[jid])
             self._pieces = np.array(
                 [g for g in np.flatnonzero(m.geom_bodyid == self._obj_body)
-                 if not (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "").startswith(_BOX_PREFIX)],
+                 if not (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "").startswith(_PRIM_PREFIX)],
                 dtype=np.intp)  # the geoms the distance queries measure: one per piece
             self._piece_of_geom = {int(g): k for k, g in enumerate(self._pieces)}
             self._obj_qpos = d.qpos[self._obj_qadr:self._obj_qadr + 7]

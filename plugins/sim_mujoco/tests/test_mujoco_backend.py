@@ -377,3 +377,24 @@ def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
     as_box = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": True})
     as_mesh = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": False})
     assert_holds_alike(as_box, as_mesh, 0.25 * HoldConfig().max_displacement)
+
+
+def test_a_cylinder_piece_is_a_cylinder_geom_that_holds_as_its_mesh(hand):
+    from gkb.testing import assert_holds_alike, box_grasp_holds
+
+    can = build_object(ObjectSpec(name="can", shape="cylinder", radius=0.03, height=0.15, material="metal",
+                                  weight=0.15), hand)
+    cyl_t, mesh_t = int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_MESH)
+    for prim, colliding in ((True, cyl_t), (False, mesh_t)):
+        with create_simulator("mujoco", hand, {"primitive_cylinders": prim}) as s:
+            s.load_object(can)
+            m = s.model
+            mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("gkb_object").id]
+            assert {int(m.geom_type[g]) for g in mine if m.geom_contype[g]} == {colliding}
+            assert [int(m.geom_type[g]) for g in s._pieces] == [mesh_t]  # the close measures the mesh
+            if prim:
+                g = next(g for g in mine if m.geom_type[g] == cyl_t)
+                assert np.pi * m.geom_size[g][0] ** 2 * 2 * m.geom_size[g][1] == pytest.approx(can.pieces[0].volume)
+    as_cyl = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": True})
+    as_mesh = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": False})
+    assert_holds_alike(as_cyl, as_mesh, 0.25 * HoldConfig().max_displacement)

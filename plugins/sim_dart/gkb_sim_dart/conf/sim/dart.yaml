@@ -11,6 +11,10 @@ max_hull_vertices: 16
 # ... and to the fewest (from 8) whose surface stays within this many metres of the piece
 # (ODE makes about one contact a touched triangle; the solver's cost follows the contacts)
 hull_tolerance: 0.0015
+# a piece that is a cylinder (a prism of 26 or more sides, within 0.5 % of the circle) is
+# ODE's cylinder in the dynamics, the solid its facets approximate, instead of a hull of
+# max_hull_vertices (an 8-sided prism)
+primitive_cylinders: true
 # which pieces the kinematic distance and contact queries measure: full (the object's
 # convex pieces as they are) or simplified (the same hulls as the dynamics)
 kinematic_pieces: full

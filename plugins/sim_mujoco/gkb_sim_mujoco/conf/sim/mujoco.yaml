@@ -18,6 +18,9 @@ noslip_iterations: 0       # extra no-slip iterations (0: off); costly, rarely n
 multiccd: true             # several contact points per convex pair (a finger pad flat on a face gets
                            # a patch, not a point); false is 10-30 % cheaper a step but changed
                            # 10-15 % of the hold verdicts on box and cylinder grasps
+primitive_cylinders: true  # a piece that is a cylinder (a prism of 26 or more sides, within 0.5 % of
+                           # the circle) collides as a cylinder geom, the solid its facets
+                           # approximate; the close keeps its mesh
 primitive_boxes: true      # in the hold test, an object piece that is a box (8 vertices filling
                            # its bounding box) collides as a box geom: the same solid, analytic
                            # box-box contacts; the close's distance queries keep its mesh
