@@ -2,7 +2,10 @@
 
 Objects: a box 0.06 x 0.06 x 0.15 m, a cylinder r 0.03 h 0.15 m and pybullet_data's mug
 (CoACD pieces). Grasps: a fixed set of approaches (from above and from four sides) and
-spreads. Prints a markdown table of medians; ``--json`` writes the raw figures.
+spreads. Every execution and every hold test runs ``--repeat`` times. Prints a markdown
+table of medians over all runs, and for the hold test also the median over the grasps of
+each grasp's fastest run (the least disturbed by other work on the machine); ``--json``
+writes the raw figures.
 
     python benchmarks/bench_sim.py --sims pybullet,mujoco,dart --repeat 5
 """
@@ -52,7 +55,7 @@ def grasp_set(sim, obj):
 
 def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces, options=None) -> dict:
     hand = get_hand("barrett")
-    ex_ms, hold_ms, iters, held, fc = [], [], [], [], []
+    ex_ms, iters, held, fc = [], [], [], []
     with create_simulator(sim_name, hand, options) as sim:
         sim.load_object(obj)
         grasps = grasp_set(sim, obj)
@@ -64,20 +67,28 @@ def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces, options
                 out = sim.execute(X_OH, spread, forces)
                 ex_ms.append(1e3 * (time.perf_counter() - t))
                 iters.append(out.iterations)
+        closed = []
         for X_OH, spread in grasps:
             out = sim.execute(X_OH, spread, forces)
             fc.append(out.epsilon > 0)
-            if out.failed or not out.contacts:
-                continue
-            t = time.perf_counter()
-            res = sim.hold(out, forces, hold_cfg)
-            hold_ms.append(1e3 * (time.perf_counter() - t))
-            held.append(res.held)
+            if not (out.failed or not out.contacts):
+                closed.append(out)
+        per_grasp = [[] for _ in closed]  # every hold test is repeated: the machine is noisy
+        for rep in range(max(repeat, 1)):
+            for k, out in enumerate(closed):
+                t = time.perf_counter()
+                res = sim.hold(out, forces, hold_cfg)
+                per_grasp[k].append(1e3 * (time.perf_counter() - t))
+                if rep == 0:
+                    held.append(res.held)
+        hold_ms = [x for ms in per_grasp for x in ms]
     return {
         "execute_ms": statistics.median(ex_ms),
         "execute_p90_ms": float(np.percentile(ex_ms, 90)),
         "iterations": statistics.median(iters),
         "hold_ms": statistics.median(hold_ms) if hold_ms else float("nan"),
+        # the median over the grasps of each grasp's fastest repetition: the least disturbed
+        "hold_best_ms": statistics.median(min(ms) for ms in per_grasp) if per_grasp else float("nan"),
         "held": f"{sum(held)}/{len(held)}",
         "force_closure": f"{sum(fc)}/{len(fc)}",
         "grasps": len(fc),
@@ -112,11 +123,13 @@ def main(argv=None) -> int:
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?") \
         if os.path.exists("/proc/cpuinfo") else platform.processor()
     print(f"\n{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}\n")
-    print("| backend | object | execute median (ms) | p90 | close iterations | hold test median (ms) | force closure | held |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"load average {' / '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print("| backend | object | execute median (ms) | p90 | close iterations | hold test median (ms) "
+          "| hold, best of each grasp (ms) | force closure | held |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['sim']} | {r['object']} | {r['execute_ms']:.2f} | {r['execute_p90_ms']:.2f} | {r['iterations']:.0f} "
-              f"| {r['hold_ms']:.1f} | {r['force_closure']} | {r['held']} |")
+              f"| {r['hold_ms']:.1f} | {r['hold_best_ms']:.1f} | {r['force_closure']} | {r['held']} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

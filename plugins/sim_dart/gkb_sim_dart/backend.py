@@ -29,6 +29,7 @@ limit and is not pushed back by less.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import shutil
 import tempfile
@@ -344,6 +345,7 @@ class DartSimulator(Simulator):
         self.object_skel, self.object_body = skel, body
         self._object_meets_obstacles(self._obstacle_skels, True)
         self.obj = obj
+        self._com_key = tuple(float(v) for v in obj.com)  # the centre of mass the URDF's inertial frame has
         X = np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=np.float64)
         for i, piece in enumerate(obj.pieces):
             v = np.asarray(piece.vertices, dtype=np.float64)
@@ -544,6 +546,21 @@ class DartSimulator(Simulator):
         if self.object_body is None:
             return self.X_WO.copy()
         return self.object_body.getWorldTransform().matrix()
+
+    def object_com_pose(self, com_O: np.ndarray):
+        """In a hold test, DART's centre of mass of the object body and the orientation of its
+        free joint (a rotation vector, turned into a quaternion here): two cheap reads instead
+        of the body's 4x4 world transform."""
+        body = self.object_body
+        if not self._in_dynamics or body is None or tuple(map(float, com_O)) != self._com_key:
+            return super().object_com_pose(com_O)
+        x, y, z = (float(v) for v in body.getCOM())
+        rx, ry, rz = (float(v) for v in self.object_skel.getPositions()[:3])
+        if not all(map(math.isfinite, (x, y, z, rx, ry, rz))):
+            return None
+        angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+        s = 0.5 if angle < 1e-12 else math.sin(0.5 * angle) / angle
+        return (x, y, z), (math.cos(0.5 * angle), s * rx, s * ry, s * rz)
 
     def dynamics_end(self) -> None:
         if self._closed:
