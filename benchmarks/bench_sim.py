@@ -4,8 +4,9 @@ Objects: a box 0.06 x 0.06 x 0.15 m, a cylinder r 0.03 h 0.15 m and pybullet_dat
 (CoACD pieces). Grasps: a fixed set of approaches (from above and from four sides) and
 spreads. Every execution and every hold test runs ``--repeat`` times. Prints a markdown
 table of medians over all runs, and for the hold test also the median over the grasps of
-each grasp's fastest run (the least disturbed by other work on the machine); ``--json``
-writes the raw figures.
+each grasp's fastest run (the least disturbed by other work on the machine), and a CPU
+probe (a fixed pure-Python loop, the better of before and after the row) that tells the
+rows measured in a slow moment of a shared machine; ``--json`` writes the raw figures.
 
     python benchmarks/bench_sim.py --sims pybullet,mujoco,dart --repeat 5
 """
@@ -95,6 +96,24 @@ def bench(sim_name: str, obj, repeat: int, hold_cfg: HoldConfig, forces, options
     }
 
 
+def cpu_probe_ms() -> float:
+    """The fastest of three runs of a fixed pure-Python loop: how fast the machine is right
+    now. On a shared machine it varies by 1.5x from one minute to the next; printed beside
+    each row so that rows measured in a slow moment can be told apart."""
+    def loop():
+        s = 0
+        for i in range(500_000):
+            s += i * i
+        return s
+
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        loop()
+        best = min(best, time.perf_counter() - t)
+    return 1e3 * best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sims", default=",".join(backends()), help="comma-separated backends")
@@ -117,19 +136,21 @@ def main(argv=None) -> int:
             print(f"skipping {s}: not available", file=sys.stderr)
             continue
         for n, obj in objs.items():
+            probe = cpu_probe_ms()
             r = bench(s, obj, args.repeat, HoldConfig(), np.full(3, args.force), options)
-            rows.append({"sim": s, "object": n, **r})
+            rows.append({"sim": s, "object": n, **r, "cpu_probe_ms": min(probe, cpu_probe_ms())})
             print(f"{s:9} {n:9} execute {r['execute_ms']:.2f} ms  hold {r['hold_ms']:.1f} ms", file=sys.stderr)
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?") \
         if os.path.exists("/proc/cpuinfo") else platform.processor()
     print(f"\n{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}\n")
     print(f"load average {' / '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     print("| backend | object | execute median (ms) | p90 | close iterations | hold test median (ms) "
-          "| hold, best of each grasp (ms) | force closure | held |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| hold, best of each grasp (ms) | force closure | held | CPU probe (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['sim']} | {r['object']} | {r['execute_ms']:.2f} | {r['execute_p90_ms']:.2f} | {r['iterations']:.0f} "
-              f"| {r['hold_ms']:.1f} | {r['hold_best_ms']:.1f} | {r['force_closure']} | {r['held']} |")
+              f"| {r['hold_ms']:.1f} | {r['hold_best_ms']:.1f} | {r['force_closure']} | {r['held']} "
+              f"| {r['cpu_probe_ms']:.1f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)
