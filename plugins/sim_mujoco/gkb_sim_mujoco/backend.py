@@ -512,6 +512,7 @@ class MujocoSimulator(Simulator):
                 dtype=np.intp)  # the geoms the distance queries measure: one per piece
             self._piece_of_geom = {int(g): k for k, g in enumerate(self._pieces)}
             self._obj_qpos = d.qpos[self._obj_qadr:self._obj_qadr + 7]
+            self._com_key = tuple(float(v) for v in m.body_ipos[self._obj_body])  # the centre of mass in O
         self._obstacle_geoms = np.asarray(
             [g for g in range(m.ngeom) if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("gkb_obstacle")],
             dtype=np.intp)
@@ -822,6 +823,26 @@ class MujocoSimulator(Simulator):
         X[:3, :3] = R.reshape(3, 3)
         X[:3, 3] = qp[:3]
         return X
+
+    def object_com_pose(self, com_O: np.ndarray):
+        """In a hold test, straight from the free joint's coordinates (the position of O and its
+        quaternion): the centre of mass is O's position plus the quaternion's turn of the
+        body's inertial offset, with no 4x4 matrices."""
+        if not (self._in_dynamics and self.obj is not None and self._obj_qpos is not None) \
+                or tuple(map(float, com_O)) != self._com_key:
+            return super().object_com_pose(com_O)
+        if self._d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > self._badqacc0:
+            return None  # the step went unstable
+        x, y, z, w, a, b, c = self._obj_qpos.tolist()
+        n = math.sqrt(w * w + a * a + b * b + c * c)
+        if not (math.isfinite(x + y + z) and math.isfinite(n) and n > 0.0):
+            return None
+        w, a, b, c = w / n, a / n, b / n, c / n
+        px, py, pz = self._com_key
+        # v + 2 w (u x v) + 2 u x (u x v), u = (a, b, c)
+        tx, ty, tz = 2.0 * (b * pz - c * py), 2.0 * (c * px - a * pz), 2.0 * (a * py - b * px)
+        return ((x + px + w * tx + b * tz - c * ty, y + py + w * ty + c * tx - a * tz, z + pz + w * tz + a * ty - b * tx),
+                (w, a, b, c))
 
     def dynamics_end(self) -> None:
         m, d = self._model()
