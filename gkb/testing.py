@@ -338,6 +338,35 @@ class BackendContract:
         assert res.displacement < HoldConfig().max_displacement
         np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-9, err_msg="dynamics_end must restore")
 
+    def test_hold_is_reproducible_in_any_order(self, hand, cylinder):
+        """A hold test depends on its grasp only: the same grasp held twice in a row, or after
+        others, gives the very same figures (the search holds one grasp at several forces,
+        one test after the other, and must not carry an engine's contact cache from one
+        test into the next). Side grasps of the cylinder from four sides at two spreads: in
+        pybullet two of them once moved differently the second time."""
+        from gkb.approach import back_off, standoff_pose
+        from gkb.plugins import create_simulator
+
+        forces, cfg = np.full(3, 10.0), HoldConfig()
+        with create_simulator(self.backend, hand, self.options) as s:
+            s.load_object(cylinder)
+
+            def figures(out):
+                r = s.hold(out, forces, cfg)
+                return r.held, r.displacement, r.rotation, r.steps, r.failed_phase
+
+            outs, seen = [], []
+            for side in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)):
+                for spread in (0.0, 0.5):
+                    X = back_off(s, standoff_pose(cylinder.mesh.vertices, side, 0.002, np.pi / 2), spread,
+                                 step=0.002)
+                    outs.append(s.execute(X, spread, forces))
+                    first = figures(outs[-1])
+                    assert figures(outs[-1]) == first, f"held twice in a row from {side} at spread {spread}"
+                    seen.append(first)
+            assert figures(outs[0]) == seen[0], "held again after other grasps"
+            assert any(held for held, *_ in seen)
+
     def test_no_grasp_does_not_hold(self, sim, hand):
         # the hand far from the object: nothing holds it and gravity takes it
         out = sim.execute(make_pose(p=(0.0, 0.0, -0.4)), 0.0, np.full(3, 10.0))

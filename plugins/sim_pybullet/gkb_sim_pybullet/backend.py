@@ -64,9 +64,15 @@ Other pitfalls handled here
 ---------------------------
 * ``createCollisionShapeArray`` keeps at most 16 children and drops the rest silently (the
   CoACD mug has 29 pieces): objects come from a URDF instead, which has no such cap.
-* A maximal-coordinates rigid body carried state from one hold test into the next (the same
-  grasp held twice moved differently, from the first step on); the object is a one-link
-  multibody, and a hold test is bit-reproducible episode after episode.
+* Contact manifolds (with their warm-start impulses) survive a reset of a body's pose, so
+  the same grasp held twice in a row moved differently the second time (0.12 then 0.17 mm
+  on a cylinder grasp; after another grasp the manifolds no longer matched and the first
+  figure came back). Each hold test drops the object's manifolds first (its collision filter
+  set anew takes it out of the broadphase and back): a hold test is bit-reproducible episode
+  after episode, in any order.
+* A maximal-coordinates rigid body is 10 % cheaper a step, but ``getDynamicsInfo`` reports a
+  wrong inertial frame for it, and it carried state from one hold test into the next even
+  with its manifolds dropped: the object is a one-link multibody.
 * OBJ file caching is keyed by file name: it is switched off and every object gets fresh files.
 * Friction of two bodies is multiplied: hand links get 1.0, the object its material's.
 * Bodies may fall asleep (the sleeping timer survives episodes): sleeping is disabled.
@@ -869,6 +875,12 @@ class PybulletSimulator(Simulator):
         self._gravity_on = False
         # the object free where it is, at rest; the hand at its kinematic state, at rest
         w.place_object(self.X_WO)
+        # and no contact cache from the last episode: Bullet keeps its contact manifolds (and
+        # their warm-start impulses) over a reset of the pose, so the same grasp held twice in a
+        # row moved differently the second time. Filtering the object anew (its default group
+        # and mask: a dynamic body that meets everything) takes it out of the broadphase and
+        # back, which drops every manifold it had.
+        p.setCollisionFilterGroupMask(w.obj_id, -1, 1, -1, physicsClientId=cid)
         w.set_hand(self.X_WH, self._qlist)
         q_target = np.asarray(q_target, dtype=float).reshape(-1)
         limits = np.asarray(torque_limits, dtype=float).reshape(-1)
