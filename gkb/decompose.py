@@ -215,22 +215,33 @@ def cylinder_pose(piece: trimesh.Trimesh, max_deviation: float = 0.005,
     n = len(v) // 2
     if len(v) % 2 or n < 8 or not np.all(np.isfinite(v)):
         return None
-    try:
-        normals = np.asarray(piece.face_normals, dtype=np.float64)
-    except Exception:  # flat or degenerate input
-        return None
     scale = float(np.ptp(v, axis=0).max())
     if not scale > 0.0:
         return None
     centre = v.mean(axis=0)
+    if np.ptp(np.linalg.norm(v - centre, axis=1)) > 1e3 * rtol * scale:
+        return None  # a prism's corners are all as far from its centre
+    try:
+        normals = np.asarray(piece.face_normals, dtype=np.float64)
+        normals = normals[np.argsort(-np.asarray(piece.area_faces, dtype=np.float64))]  # the caps' widest first
+    except Exception:  # flat or degenerate input
+        return None
     seen: list[np.ndarray] = []
     for axis in normals:
-        if any(abs(float(axis @ s)) > 1.0 - 1e-9 for s in seen):
+        if any(abs(float(axis @ s)) > 1.0 - 1e-6 for s in seen):
             continue
         seen.append(axis)
+        top = (v - centre) @ axis > 0.0
+        if int(top.sum()) != n:
+            continue
+        # the axis through both caps' planes (a face's own normal is off by the rounding of
+        # its corners, much off on a sliver of a fine polygon's triangulation)
+        caps = np.vstack([v[top] - v[top].mean(axis=0), v[~top] - v[~top].mean(axis=0)])
+        axis = np.linalg.svd(caps, full_matrices=False)[2][-1]
         h = (v - centre) @ axis
-        top = h > 0.0
-        if int(top.sum()) != n or np.ptp(h[top]) > rtol * scale or np.ptp(h[~top]) > rtol * scale:
+        if h[top].mean() < 0.0:
+            axis, h = -axis, -h
+        if np.ptp(h[top]) > rtol * scale or np.ptp(h[~top]) > rtol * scale:
             continue
         length = float(h[top].mean() - h[~top].mean())
         radial = (v - centre) - np.outer(h, axis)

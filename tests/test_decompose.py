@@ -436,6 +436,22 @@ def test_cylinder_pose_finds_a_turned_cylinder_of_the_pieces_volume():
         assert np.abs(np.linalg.norm(local[:, :2], axis=1) - radius).max() <= 0.005 * radius
 
 
+def test_cylinder_pose_survives_rounded_corners():
+    """A can stored in float32 (STL) or with 8 digits (OBJ), its axis slanted: its caps'
+    triangulation has slivers whose normals are far off the axis, and it is still found."""
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    X = trimesh.geometry.align_vectors([0, 0, 1], axis)
+    X[:3, 3] = [0.2, -0.1, 0.05]
+    piece = trimesh.convex.convex_hull(cylinder_mesh(0.025, 0.11, sections=64).vertices)
+    piece.apply_transform(X)
+    for rounded in (piece.vertices.astype(np.float32).astype(np.float64), np.round(piece.vertices, 8)):
+        found = dec.cylinder_pose(trimesh.Trimesh(rounded, piece.faces, process=False))
+        assert found is not None
+        X_OC, radius, length = found
+        assert abs(X_OC[:3, 2] @ axis) == pytest.approx(1.0, abs=1e-6)
+        assert length == pytest.approx(0.11, abs=1e-6) and 0.025 * np.cos(np.pi / 64) < radius < 0.025
+
+
 def test_cylinder_pose_rejects_what_is_not_a_fine_right_cylinder():
     assert dec.cylinder_pose(_prism(0.03, 0.1, 26)) is not None
     assert dec.cylinder_pose(_prism(0.03, 0.1, 16)) is None  # too coarse: 1.3 % off the circle

@@ -398,3 +398,26 @@ def test_a_cylinder_piece_is_a_cylinder_geom_that_holds_as_its_mesh(hand):
     as_cyl = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": True})
     as_mesh = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": False})
     assert_holds_alike(as_cyl, as_mesh, 0.25 * HoldConfig().max_displacement)
+
+
+def test_a_cylinder_piece_on_its_side_gets_its_pose(hand, tmp_path):
+    """A user's can mesh lying along a slanted axis, off the origin: the cylinder geom has
+    the piece's axis, centre, radius and length."""
+    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    X = trimesh.geometry.align_vectors([0, 0, 1], axis)
+    X[:3, 3] = [0.01, -0.02, 0.03]
+    can = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
+    can.apply_transform(X)
+    path = tmp_path / "can.obj"
+    can.export(path)
+    obj = build_object(ObjectSpec(name="can", shape="mesh", mesh=str(path), material="metal", weight=0.2), hand)
+    with create_simulator("mujoco", hand) as s:
+        s.load_object(obj)
+        m = s.model
+        g = next(g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER)
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        assert abs(R.reshape(3, 3)[:, 2] @ axis) == pytest.approx(1.0, abs=1e-9)
+        np.testing.assert_allclose(m.geom_pos[g], X[:3, 3], atol=1e-6)
+        assert m.geom_size[g][1] == pytest.approx(0.06, abs=1e-6)
+        assert 0.03 * np.cos(np.pi / 48) < m.geom_size[g][0] < 0.03
