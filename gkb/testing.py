@@ -45,6 +45,23 @@ def side_pose(face_x: float, clearance: float) -> np.ndarray:
     return make_pose(np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), (face_x + clearance, 0.0, 0.0))
 
 
+def slanted_can(hand, directory) -> tuple:
+    """A user's can: a 48-sided cylinder mesh (r 30 mm, 120 mm long) written to an OBJ file in
+    ``directory``, lying along a slanted axis off the origin, and loaded as a mesh object.
+    Returns the object and the can's pose in its frame (z along the can's axis), for tests
+    that check a backend gives such a piece its engine's cylinder in the right place."""
+    import trimesh
+
+    X_OC = trimesh.geometry.align_vectors([0, 0, 1], np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0))
+    X_OC[:3, 3] = [0.01, -0.02, 0.03]
+    can = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
+    can.apply_transform(X_OC)
+    path = f"{directory}/can.obj"
+    can.export(path)
+    obj = build_object(ObjectSpec(name="can", shape="mesh", mesh=path, material="metal", weight=0.2), hand)
+    return obj, X_OC
+
+
 def cube_behind_box() -> Obstacle:
     """A 40 mm cube 15 mm behind the box (on the far side from :func:`side_pose`'s hand): the
     open hand's distal links reach 6-9 mm into it at ``side_pose(0.025, 0.02)``."""

@@ -232,23 +232,16 @@ def test_a_cylinder_piece_is_a_cylinder_in_the_dynamics_that_holds_as_its_hull(h
 def test_a_cylinder_piece_on_its_side_gets_its_pose(hand, tmp_path):
     """A user's can mesh lying along a slanted axis, off the origin: DART's cylinder has the
     piece's axis, centre, radius and length (DART's cylinders lie along their z)."""
-    import trimesh
+    from gkb.testing import slanted_can
 
-    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    X = trimesh.geometry.align_vectors([0, 0, 1], axis)
-    X[:3, 3] = [0.01, -0.02, 0.03]
-    can = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
-    can.apply_transform(X)
-    path = tmp_path / "can.obj"
-    can.export(path)
-    obj = build_object(ObjectSpec(name="can", shape="mesh", mesh=str(path), material="metal", weight=0.2), hand)
+    obj, X_OC = slanted_can(hand, tmp_path)
     with _sim(hand) as sim:
         sim.load_object(obj)
         node = sim.object_body.getShapeNode(0)
         shape = node.getShape()
         assert shape.getType() == "CylinderShape"
         T = node.getRelativeTransform().matrix()
-        assert abs(T[:3, 2] @ axis) == pytest.approx(1.0, abs=1e-9)
-        np.testing.assert_allclose(T[:3, 3], X[:3, 3], atol=1e-6)
+        assert abs(T[:3, 2] @ X_OC[:3, 2]) == pytest.approx(1.0, abs=1e-9)
+        np.testing.assert_allclose(T[:3, 3], X_OC[:3, 3], atol=1e-6)
         assert shape.getHeight() == pytest.approx(0.12, abs=1e-6)
         assert 0.03 * np.cos(np.pi / 48) < shape.getRadius() < 0.03

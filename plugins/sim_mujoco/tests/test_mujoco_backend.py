@@ -362,62 +362,45 @@ def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path
         assert (got.failed_phase, got.reason, got.steps) == (ref.failed_phase, ref.reason, ref.steps)
 
 
-def test_a_box_piece_is_a_box_geom_that_holds_as_its_mesh(hand, box):
+@pytest.mark.parametrize("option,geom", [("primitive_boxes", "mjGEOM_BOX"), ("primitive_cylinders", "mjGEOM_CYLINDER")])
+def test_a_box_or_cylinder_piece_is_its_geom_and_holds_as_its_mesh(hand, box, option, geom):
+    """What collides in the dynamics is the primitive; the mesh stays for the distance
+    queries; the primitive has the piece's volume and holds as the mesh does."""
     from gkb.testing import assert_holds_alike, box_grasp_holds
 
-    box_t, mesh_t = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_MESH)
-    for prim, colliding in ((True, box_t), (False, mesh_t)):
-        with create_simulator("mujoco", hand, {"primitive_boxes": prim}) as s:
-            s.load_object(box)
-            m = s.model
-            mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("gkb_object").id]
-            # what collides in the dynamics; the mesh stays for the distance queries
-            assert {int(m.geom_type[g]) for g in mine if m.geom_contype[g]} == {colliding}
-            assert [int(m.geom_type[g]) for g in s._pieces] == [mesh_t]
-    as_box = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": True})
-    as_mesh = box_grasp_holds("mujoco", hand, box, {"primitive_boxes": False})
-    assert_holds_alike(as_box, as_mesh, 0.25 * HoldConfig().max_displacement)
-
-
-def test_a_cylinder_piece_is_a_cylinder_geom_that_holds_as_its_mesh(hand):
-    from gkb.testing import assert_holds_alike, box_grasp_holds
-
-    can = build_object(ObjectSpec(name="can", shape="cylinder", radius=0.03, height=0.15, material="metal",
-                                  weight=0.15), hand)
-    cyl_t, mesh_t = int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_MESH)
-    for prim, colliding in ((True, cyl_t), (False, mesh_t)):
-        with create_simulator("mujoco", hand, {"primitive_cylinders": prim}) as s:
-            s.load_object(can)
+    obj = box if option == "primitive_boxes" else build_object(
+        ObjectSpec(name="can", shape="cylinder", radius=0.03, height=0.15, material="metal", weight=0.15), hand)
+    prim_t, mesh_t = int(getattr(mujoco.mjtGeom, geom)), int(mujoco.mjtGeom.mjGEOM_MESH)
+    for on, colliding in ((True, prim_t), (False, mesh_t)):
+        with create_simulator("mujoco", hand, {option: on}) as s:
+            s.load_object(obj)
             m = s.model
             mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("gkb_object").id]
             assert {int(m.geom_type[g]) for g in mine if m.geom_contype[g]} == {colliding}
             assert [int(m.geom_type[g]) for g in s._pieces] == [mesh_t]  # the close measures the mesh
-            if prim:
-                g = next(g for g in mine if m.geom_type[g] == cyl_t)
-                assert np.pi * m.geom_size[g][0] ** 2 * 2 * m.geom_size[g][1] == pytest.approx(can.pieces[0].volume)
-    as_cyl = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": True})
-    as_mesh = box_grasp_holds("mujoco", hand, can, {"primitive_cylinders": False})
-    assert_holds_alike(as_cyl, as_mesh, 0.25 * HoldConfig().max_displacement)
+            if on:
+                g = next(g for g in mine if m.geom_type[g] == prim_t)
+                size = m.geom_size[g]
+                volume = 8 * np.prod(size) if option == "primitive_boxes" else np.pi * size[0] ** 2 * 2 * size[1]
+                assert volume == pytest.approx(obj.pieces[0].volume)
+    as_prim = box_grasp_holds("mujoco", hand, obj, {option: True})
+    as_mesh = box_grasp_holds("mujoco", hand, obj, {option: False})
+    assert_holds_alike(as_prim, as_mesh, 0.25 * HoldConfig().max_displacement)
 
 
 def test_a_cylinder_piece_on_its_side_gets_its_pose(hand, tmp_path):
     """A user's can mesh lying along a slanted axis, off the origin: the cylinder geom has
     the piece's axis, centre, radius and length."""
-    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    X = trimesh.geometry.align_vectors([0, 0, 1], axis)
-    X[:3, 3] = [0.01, -0.02, 0.03]
-    can = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
-    can.apply_transform(X)
-    path = tmp_path / "can.obj"
-    can.export(path)
-    obj = build_object(ObjectSpec(name="can", shape="mesh", mesh=str(path), material="metal", weight=0.2), hand)
+    from gkb.testing import slanted_can
+
+    obj, X_OC = slanted_can(hand, tmp_path)
     with create_simulator("mujoco", hand) as s:
         s.load_object(obj)
         m = s.model
         g = next(g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER)
         R = np.empty(9)
         mujoco.mju_quat2Mat(R, m.geom_quat[g])
-        assert abs(R.reshape(3, 3)[:, 2] @ axis) == pytest.approx(1.0, abs=1e-9)
-        np.testing.assert_allclose(m.geom_pos[g], X[:3, 3], atol=1e-6)
+        assert abs(R.reshape(3, 3)[:, 2] @ X_OC[:3, 2]) == pytest.approx(1.0, abs=1e-9)
+        np.testing.assert_allclose(m.geom_pos[g], X_OC[:3, 3], atol=1e-6)
         assert m.geom_size[g][1] == pytest.approx(0.06, abs=1e-6)
         assert 0.03 * np.cos(np.pi / 48) < m.geom_size[g][0] < 0.03
