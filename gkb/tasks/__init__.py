@@ -26,7 +26,7 @@ def run_task(cfg: DictConfig):
         raise ConfigError(f"unknown task '{name}'; known: {', '.join(sorted(tasks))}")
     if name != "info":
         validate(cfg)
-        _decompose_limits(cfg)
+    _decompose_limits(cfg)
     return tasks[name](cfg)
 
 

@@ -58,10 +58,9 @@ def _decomposition(cfg: DictConfig) -> dict:
     from gkb.errors import DecompositionError
 
     out = {"coacd": coacd_version(), "cache_dir": str(cfg.get("cache_dir") or default_cache_dir())}
-    limits = cfg.get("decompose") or {}
-    try:
-        out["memory_gib"] = float(limits.get("memory_gib") or coacd_worker.memory_budget() / 1024**3)
-        out["timeout_s"] = float(limits.get("timeout_s") or coacd_worker.time_limit())
+    try:  # the config's limits are in the environment already (gkb.tasks.run_task)
+        out["memory_gib"] = coacd_worker.memory_budget() / 1024**3
+        out["timeout_s"] = coacd_worker.time_limit()
     except DecompositionError as exc:
         out["error"] = str(exc)
     return out
