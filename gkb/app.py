@@ -8,13 +8,14 @@ ends with a one-line error and exit code 2 (``hydra.verbose=true`` shows the tra
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 import hydra
 from omegaconf import DictConfig
 
 from gkb.config import register_schema
-from gkb.errors import GkbError
+from gkb.errors import ConfigError, GkbError
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
@@ -33,6 +34,68 @@ def _verbose() -> bool:
         return False
 
 
+def _verbose_argv(argv: list[str]) -> bool:
+    """``hydra.verbose=...`` on the command line, read before Hydra has a config (true, a
+    logger's name or a list of them: anything but false and an empty list)."""
+    for a in argv:
+        if a.lstrip("+~").startswith("hydra.verbose="):
+            return a.split("=", 1)[1].strip().lower() not in ("false", "[]", "", "null")
+    return False
+
+
+_GROUP_WORDS = {"sim": "backend"}
+
+
+def config_error_line(exc: BaseException) -> str:
+    """One line for an error Hydra or OmegaConf raises on the command line's config (an
+    unknown backend or config option, a value of the wrong type, an override that does not
+    parse): what Hydra prints over several lines, without its search path."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(exc, MissingConfigException) and exc.missing_cfg_file and "/" in exc.missing_cfg_file:
+        group, name = exc.missing_cfg_file.rsplit("/", 1)
+        what = _GROUP_WORDS.get(group, f"{group} config")
+        line = f"unknown {what} '{name}' ({group}={name})"
+        if exc.options:
+            line += f"; {'installed' if group == 'sim' else 'available'}: {', '.join(sorted(exc.options))}"
+        return line
+    lines = str(exc).splitlines()
+    if isinstance(exc, OverrideParseException) and len(lines) >= 2 and lines[1].strip() == "^" and ": " in lines[0]:
+        override = lines[0].split(": ", 1)[1]
+        at = lines[0][lines[1].index("^"):]
+        key, _, value = override.partition("=")
+        return f"cannot parse the override '{override}' at '{at}': quote the value for Hydra, as in '{key}=\"{value}\"'"
+    parts: list[str] = []
+    key = ""
+    for e in (exc, exc.__cause__):
+        if e is None:
+            continue
+        for raw in str(e).splitlines():
+            text = raw.strip()
+            if text.startswith(("Config search path", "See https://", "Available options")):
+                break
+            if text.startswith("full_key:"):
+                key = text.split(":", 1)[1].strip()
+                continue
+            if text and not text.startswith(("object_type=", "reference_type=")) and text not in parts:
+                parts.append(text)
+    if parts and parts[0].startswith("Error merging override "):
+        return f"{parts[0][len('Error merging override '):]}: {'; '.join(parts[1:]) or 'invalid value'}"
+    line = ""
+    for text in parts:
+        line += (" " if line.endswith(".") else "; ") + text if line else text
+    if key and key not in line:
+        line += f" ({key})"
+    return line or type(exc).__name__
+
+
+def _config_errors() -> tuple[type[BaseException], ...]:
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return HydraException, OmegaConfBaseException
+
+
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
 def _hydra_main(cfg: DictConfig):
     from gkb.tasks import run_task
@@ -48,8 +111,32 @@ def _hydra_main(cfg: DictConfig):
 
 
 def main() -> None:
-    """Console entry point."""
-    _hydra_main()
+    """Console entry point.
+
+    Hydra reports a bad config (``+sim=nosuch``, ``object.weight=abc``) over several lines
+    and exits 1; gkb lets Hydra raise such errors instead and reports them as its own bad
+    input: one line, exit code 2 (``hydra.verbose=true`` or ``HYDRA_FULL_ERROR=1`` shows
+    the traceback). Ctrl-C ends a run with one line and exit code 130.
+    """
+    user_full = os.environ.get("HYDRA_FULL_ERROR", "") not in ("", "0")
+    verbose = user_full or _verbose_argv(sys.argv[1:])
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing and exiting 1
+    try:
+        _hydra_main()
+    except KeyboardInterrupt:
+        sys.stderr.write("gkb: interrupted\n")
+        sys.exit(130)
+    except (GkbError, *_config_errors()) as exc:  # a GkbError comes here when verbose
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        else:
+            sys.stderr.write(f"gkb: error: {exc if isinstance(exc, GkbError) else config_error_line(exc)}\n")
+        sys.exit(exc.exit_code if isinstance(exc, GkbError) else ConfigError.exit_code)
+    finally:
+        if not user_full:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
 
 
 if __name__ == "__main__":

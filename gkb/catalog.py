@@ -56,7 +56,10 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
     if spec.shape not in SHAPES:
         raise ConfigError(f"object '{spec.name}': unknown shape '{spec.shape}'; known: {', '.join(SHAPES)}")
     if spec.shape == "box":
-        source = objects.box_mesh(spec.extents)
+        try:
+            source = objects.box_mesh(spec.extents)
+        except ConfigError as exc:
+            raise ConfigError(f"object '{spec.name}': {exc}") from None
     elif spec.shape == "cylinder":
         source = objects.cylinder_mesh(spec.radius, spec.height)
     elif spec.shape == "mug":

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import Any, Optional
 
 from gkb.catalog import ObjectSpec
@@ -85,8 +86,22 @@ def validate(cfg) -> None:
         if v is not None and not (_finite(v) and v > 0):
             raise ConfigError(f"decompose.{key} must be a number > 0 {unit} or null, got {v}")
     task = cfg.task or {}
-    for key in ("force", "clearance"):
-        if key in task and not (_finite(task[key]) and task[key] >= 0):
-            raise ConfigError(f"task.{key} must be a number >= 0, got {task[key]}")
-    if "force" in task and task["force"] <= 0:
-        raise ConfigError(f"task.force must be > 0 N, got {task['force']}")
+    if "clearance" in task and not (_finite(task.clearance) and task.clearance >= 0):
+        raise ConfigError(f"task.clearance must be a number >= 0 m, got {task.clearance}")
+    if "force" in task and not (_finite(task.force) and task.force > 0):
+        raise ConfigError(f"task.force must be a number > 0 N, got {task.force}")
+    if "roll" in task and not _finite(task.roll):
+        raise ConfigError(f"task.roll must be a finite angle in rad, got {task.roll}")
+    if "spread" in task:
+        from gkb.hands import get_hand
+
+        j = get_hand(cfg.hand.name).spread_limits
+        if not (_finite(task.spread) and j[0] <= task.spread <= j[1]):
+            raise ConfigError(f"task.spread must be an angle in [{j[0]:.3f}, {j[1]:.3f}] rad (the hand's spread), "
+                              f"got {task.spread}")
+    if "approach" in task:
+        a = task.approach
+        ok = isinstance(a, Sequence) and len(a) == 3 and all(_finite(v) for v in a)
+        if not ok or math.sqrt(sum(float(v) ** 2 for v in a)) == 0.0:
+            raise ConfigError(f"task.approach must be a direction of 3 finite numbers, not all 0, got "
+                              f"{list(a) if isinstance(a, Sequence) else a}")

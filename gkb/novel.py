@@ -244,8 +244,8 @@ def check_graspable(obj, hand, min_length: float = 0.015) -> None:
     if e[0] < min_length:
         raise ConfigError(
             f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
-            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? object.scale=1000 for km-scaled "
-            "or 1 for metres")
+            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? check object.scale "
+            "(1 for a mesh in metres)")
 
 
 def planner_force(t: ObjectType, cand: Candidate, obj, *, weight_known: bool, material_known: bool,

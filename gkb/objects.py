@@ -245,6 +245,8 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     label = p.name
     if not _positive_finite(scale):
         raise MeshError(f"mesh '{label}': scale must be a finite number > 0, not {scale!r}")
+    if p.is_dir():
+        raise MeshError(f"mesh file '{path}' is a directory, not a mesh file")
     if not p.is_file():
         raise MeshError(f"mesh file '{path}' does not exist")
     suffix = p.suffix.lower().lstrip(".")
@@ -264,6 +266,8 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
         detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
         raise MeshError(f"mesh '{label}' cannot be read as .{suffix}: {detail}") from None
     if len(raw.faces) == 0:
+        if p.stat().st_size > 0:  # a file with bytes in it that gave no triangle
+            raise MeshError(f"mesh '{label}' has no faces: it is not a .{suffix} mesh, or one without triangles")
         raise MeshError(f"mesh '{label}' is empty: it has no faces")
     vertices = np.asarray(raw.vertices, dtype=np.float64)
     if not np.all(np.isfinite(vertices)):
@@ -440,7 +444,11 @@ def _check_lengths(what: str, values) -> None:
 
 def box_mesh(extents) -> trimesh.Trimesh:
     """A box with full side lengths ``extents`` (metres) along x, y, z, centred at the origin."""
-    e = [float(x) for x in np.asarray(extents, dtype=np.float64).reshape(3)]
+    try:
+        e = [float(x) for x in np.asarray(extents, dtype=np.float64).reshape(3)]
+    except (TypeError, ValueError):
+        given = ", ".join(str(x) for x in extents) if isinstance(extents, (list, tuple)) else str(extents)
+        raise ConfigError(f"box extents must be 3 lengths in m (x, y, z), got [{given}]") from None
     _check_lengths("box extents", e)
     return trimesh.creation.box(extents=e)
 

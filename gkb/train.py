@@ -240,6 +240,8 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
             raise _entry_error(i, None, source, f"must be a mapping of {', '.join(ENTRY_KEYS)}, not {e!r}")
         e = dict(e)
         name = e.get("name")
+        if name is not None and (not isinstance(name, str) or not name.strip()):
+            raise _entry_error(i, None, source, f"name must be a non-empty text, got {name!r}")
         unknown = sorted(set(e) - set(ENTRY_KEYS))
         if unknown:
             raise _entry_error(i, name, source, f"unknown keys {unknown}; known: {', '.join(ENTRY_KEYS)}")
@@ -255,6 +257,8 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
             p = Path(os.path.expanduser(str(e["mesh"])))
             if not p.is_absolute():
                 p = base / p
+            if p.is_dir():
+                raise _entry_error(i, name, source, f"mesh file '{p}' is a directory, not a mesh file")
             if not p.is_file():
                 raise _entry_error(i, name, source, f"mesh file '{p}' does not exist")
             mesh = str(p)
@@ -354,16 +358,21 @@ def load_training_set(settings: TrainConfig, *, cwd: str | os.PathLike | None = 
 
 
 def build_training_objects(specs, hand, *, cache_dir=None, source: str = "the training set") -> list:
-    """Build every object (mesh read and checked, convex pieces); the first failure is a
-    one-line :class:`ConfigError` naming the entry."""
+    """Build every object (mesh read and checked, the hand able to grasp it, convex pieces);
+    the first failure is a one-line :class:`ConfigError` naming the entry."""
     from gkb.catalog import build_object
+    from gkb.decompose import decompose
+    from gkb.novel import check_graspable
 
     objects = []
     for i, spec in enumerate(specs):
         try:
-            objects.append(build_object(spec, hand, cache_dir=cache_dir))
+            obj = build_object(spec, hand, decompose=False)
+            check_graspable(obj, hand)  # before CoACD: an object out of the hand's range is an error
+            obj.pieces = decompose(obj.mesh, cache_dir=cache_dir, name=obj.name)
+            objects.append(obj)
         except GkbError as exc:
-            text = str(exc).replace("set object.scale=", "set scale: ")  # an entry's key, not the object group's
+            text = str(exc).replace("object.scale=", "scale: ")  # an entry's key, not the object group's
             raise _entry_error(i, spec.name, source, text) from None
     return objects
 

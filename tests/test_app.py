@@ -1,6 +1,8 @@
 """The gkb command: configs, tasks, outputs and one-line errors for bad input."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 import trimesh
@@ -11,7 +13,7 @@ from gkb.plugins import available_backends
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
-from clihelp import gkb
+from clihelp import gkb, one_line_error
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +50,21 @@ def test_structured_config_rejects_a_wrong_type():
     assert "object.weight" in str(e.value.__cause__)
 
 
-def test_a_wrong_type_on_the_command_line_fails_before_running(tmp_path):
-    r = gkb("object.weight=heavy", cwd=tmp_path)
-    assert r.returncode != 0 and "object.weight" in r.stderr and "heavy" in r.stderr
+@pytest.mark.parametrize(
+    "overrides, needle",
+    [
+        (["object.weight=heavy"], "object.weight=heavy: Value 'heavy'"),
+        (["object.material=null"], "object.material=null"),
+        (["seed=abc"], "seed=abc"),
+        (["nosuch=1"], "+nosuch=1"),
+        (["hand=nosuch"], "unknown hand config 'nosuch' (hand=nosuch); available: barrett"),
+        (["task=nosuch"], "unknown task config 'nosuch'"),
+        (["store.path=~/kb.sqlite"], "cannot parse the override 'store.path=~/kb.sqlite'"),
+    ],
+)
+def test_a_config_hydra_rejects_is_one_line_and_exit_2(tmp_path, overrides, needle):
+    """Hydra's own errors (composition, types, the override grammar) come out as gkb's."""
+    one_line_error(gkb(*overrides, cwd=tmp_path), needle)
 
 
 def test_info_lists_backends_hands_materials_objects(tmp_path):
@@ -84,6 +98,13 @@ def test_execute_on_a_box_writes_result_json(tmp_path, backend):
         (["task.force=-5"], "task.force"),
         (["default_sim=nope"], "unknown backend 'nope'"),
         (["object=mesh", "object.mesh=/no/such/mesh.obj"], "mesh.obj"),
+        (["task.spread=nan"], "task.spread must be an angle in [0.000, 3.142] rad"),
+        (["task.spread=5"], "task.spread"),
+        (["task.roll=nan"], "task.roll"),
+        (["task.approach=[1,0]"], "task.approach must be a direction of 3"),
+        (["task.approach=[0,0,0]"], "task.approach"),
+        (["object.extents=[0.06,0.06]"], "object 'box': box extents must be 3 lengths"),
+        (["object=mesh", "object.mesh=."], "is a directory"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, overrides, needle):
@@ -101,17 +122,38 @@ def test_a_mesh_in_millimetres_is_caught(tmp_path):
     assert r.returncode == 2 and "millimetres" in r.stderr and "mug_mm.stl" in r.stderr, r.stderr
 
 
-def test_an_unknown_backend_choice_names_the_options(tmp_path):
-    r = gkb("+sim=nope", cwd=tmp_path)
-    assert r.returncode != 0
-    assert "sim/nope" in r.stderr
+@pytest.mark.parametrize("args", [("+sim=nope",), ("-m", "+sim=mujoco,nope", "task=info")])
+def test_an_unknown_backend_choice_names_the_installed_ones(tmp_path, args):
+    r = gkb(*args, cwd=tmp_path)
+    one_line_error(r, "unknown backend 'nope' (sim=nope); installed: ")
     for name in available_backends():
         assert name in r.stderr
 
 
-def test_verbose_shows_the_traceback(tmp_path):
-    r = gkb("task=execute", "object.weight=-1", "hydra.verbose=true", cwd=tmp_path)
-    assert r.returncode != 0 and "Traceback" in r.stderr
+def test_a_text_file_named_as_a_mesh_is_not_a_mesh(tmp_path):
+    (tmp_path / "notes.stl").write_text("not a mesh\n")
+    one_line_error(gkb("task=execute", "object=mesh", "object.mesh=notes.stl", cwd=tmp_path),
+                   "mesh 'notes.stl' has no faces: it is not a .stl mesh")
+
+
+@pytest.mark.parametrize("args", [("task=execute", "object.weight=-1"), ("object.weight=heavy",)])
+def test_verbose_shows_the_traceback_with_the_same_exit_code(tmp_path, args):
+    r = gkb(*args, "hydra.verbose=true", cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" in r.stderr, r.stderr
+
+
+def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
+    import signal
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "gkb", "task=train", "train.only=[type4_glass_box]",
+                          "store.path=kb.sqlite", "train.progress=none"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # in the search by now (or still starting: either way the same end)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "gkb: interrupted" and "Traceback" not in err, err
 
 
 def test_help_runs(tmp_path):

@@ -181,7 +181,7 @@ def test_unsupported_format_names_file_and_formats():
 def test_empty_mesh(tmp_path):
     path = tmp_path / "verts_only.obj"
     path.write_text("\n".join(l for l in _mug_lines() if l.startswith("v ")))
-    with pytest.raises(MeshError, match="'verts_only.obj' is empty"):
+    with pytest.raises(MeshError, match="'verts_only.obj' has no faces"):
         load_mesh(path)
 
 

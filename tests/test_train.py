@@ -135,6 +135,14 @@ def test_user_yaml_of_meshes(tmp_path, hand):
         ({"name": "typo", "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood", "mass": 1}, "unknown keys"),
         ({"name": "blk", "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood"}, "used by entry 1"),
         ({"name": "huge", "extents": [50, 40, 90], "weight": 0.2, "material": "wood"}, "millimetres"),
+        ({"name": "crate", "extents": [0.5, 0.4, 0.3], "weight": 2.0, "material": "wood"},
+         "larger than the barrett hand can grasp"),
+        ({"name": "grain", "extents": [0.008, 0.006, 0.005], "weight": 0.001, "material": "wood"},
+         "shorter than the 15 mm the barrett hand can hold"),
+        ({"name": [1, 2], "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood"},
+         "name must be a non-empty text, got [1, 2]"),
+        ({"name": " ", "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood"}, "name must be a non-empty"),
+        ({"name": "here", "mesh": ".", "weight": 0.2, "material": "wood"}, "is a directory"),
     ],
 )
 def test_bad_training_yaml_fails_before_any_training(tmp_path, hand, monkeypatch, entry, needle):
