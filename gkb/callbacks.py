@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,25 @@ log = logging.getLogger(__name__)
 
 class CrossvalCallback(Callback):
     """At the end of a ``task=validate`` sweep, compare the jobs' backends pair by pair and
-    write ``crossval.md`` and ``crossval.json`` to the sweep directory."""
+    write ``crossval.md`` and ``crossval.json`` to the sweep directory. The sweep's task
+    config is checked before any job runs."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        if (config.get("task") or {}).get("name") != "validate":
+            return
+        from gkb.errors import ConfigError
+        from gkb.tasks.validate import check_task
+
+        try:  # the sweep's shared task config, before any job runs (swept values: in each job)
+            check_task(config)
+        except ConfigError as exc:
+            if config.hydra.get("verbose"):
+                import traceback
+
+                traceback.print_exc()
+            sys.stderr.write(f"gkb: error: {exc}\n")
+            sys.stderr.flush()
+            sys.exit(exc.exit_code)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         if (config.get("task") or {}).get("name") != "validate":

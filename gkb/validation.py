@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
 import zlib
 from dataclasses import dataclass
@@ -73,19 +74,61 @@ class GraspSetConfig:
     min_support: float = 0.0  # m the centre of mass lies inside the palm's support, for a palm grasp
     support_depth: float = 0.001  # m: the object's part this near the palm is what the palm supports
 
-    def validate(self) -> None:
-        if self.face_positions not in (1, 5, 9):
-            raise ConfigError(f"grasp set: face_positions must be 1, 5 or 9, got {self.face_positions}")
-        if not self.rolls_deg or not self.spreads_deg:
-            raise ConfigError("grasp set: needs at least one roll and one spread")
-        if not 0.0 <= self.palm_fraction <= 1.0:
-            raise ConfigError(f"grasp set: palm_fraction must be in [0, 1], got {self.palm_fraction}")
-        lo, hi = self.force_range
-        if not 0.0 < lo <= hi:
-            raise ConfigError(f"grasp set: need 0 < force_range[0] <= force_range[1], got {self.force_range}")
-        if self.retreat_step <= 0 or self.max_steps < 1 or self.support_depth <= 0 or self.min_force_weights < 0:
-            raise ConfigError("grasp set: need retreat_step > 0, max_steps >= 1, support_depth > 0 and "
-                              "min_force_weights >= 0")
+    def validate(self, hand: HandModel | None = None) -> None:
+        """A one-line :class:`ConfigError` for the first value no set can be built with
+        (``hand``: the spreads must be within its spread range)."""
+
+        def number(x, *, finite=True) -> bool:
+            return (isinstance(x, (int, float)) and not isinstance(x, bool) and not math.isnan(x)
+                    and (math.isfinite(x) or not finite))
+
+        def numbers(name, xs) -> None:
+            if not isinstance(xs, (tuple, list)) or not xs or not all(number(x) for x in xs):
+                raise ConfigError(f"grasp set: {name} must be a non-empty list of numbers, got {xs!r}")
+
+        if isinstance(self.face_positions, bool) or self.face_positions not in (1, 5, 9):
+            raise ConfigError(f"grasp set: face_positions must be 1, 5 or 9, got {self.face_positions!r}")
+        if not isinstance(self.edges, bool):
+            raise ConfigError(f"grasp set: edges must be true or false, got {self.edges!r}")
+        numbers("rolls_deg", self.rolls_deg)
+        numbers("spreads_deg", self.spreads_deg)
+        if hand is not None:
+            lo, hi = (float(np.rad2deg(x)) for x in hand.spread_limits)
+            bad = [s for s in self.spreads_deg if not lo - 1e-6 <= s <= hi + 1e-6]
+            if bad:
+                raise ConfigError(f"grasp set: spreads_deg {bad} outside the {hand.name} hand's spread range "
+                                  f"[{lo:g}, {hi:g}] deg")
+        if not (number(self.palm_fraction) and 0.0 <= self.palm_fraction <= 1.0):
+            raise ConfigError(f"grasp set: palm_fraction must be in [0, 1], got {self.palm_fraction!r}")
+        fr = self.force_range
+        if not (isinstance(fr, (tuple, list)) and len(fr) == 2 and all(number(x) for x in fr) and 0.0 < fr[0] <= fr[1]):
+            raise ConfigError(f"grasp set: force_range must be two numbers 0 < low <= high (N), got {fr!r}")
+        if not (number(self.retreat_step) and self.retreat_step > 0):
+            raise ConfigError(f"grasp set: retreat_step must be a number > 0 m, got {self.retreat_step!r}")
+        if not (isinstance(self.max_steps, int) and not isinstance(self.max_steps, bool) and self.max_steps >= 1):
+            raise ConfigError(f"grasp set: max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if not (number(self.support_depth) and self.support_depth > 0):
+            raise ConfigError(f"grasp set: support_depth must be a number > 0 m, got {self.support_depth!r}")
+        if not (number(self.min_force_weights) and self.min_force_weights >= 0):
+            raise ConfigError(f"grasp set: min_force_weights must be a number >= 0, got {self.min_force_weights!r}")
+        if not number(self.min_support, finite=False):
+            raise ConfigError(f"grasp set: min_support must be a number (m, -inf for none), got {self.min_support!r}")
+
+
+def check_set_size(per_object, seed, clearance) -> None:
+    """A one-line :class:`ConfigError` unless ``per_object`` is an integer >= 1, ``seed`` an
+    integer >= 0 and ``clearance`` a number >= 0 (m)."""
+
+    def integer(x) -> bool:
+        return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+    if not (integer(per_object) and per_object >= 1):
+        raise ConfigError(f"grasp set: per_object must be an integer >= 1 (grasps an object), got {per_object!r}")
+    if not (integer(seed) and seed >= 0):
+        raise ConfigError(f"grasp set: seed must be an integer >= 0, got {seed!r}")
+    if not (isinstance(clearance, (int, float)) and not isinstance(clearance, bool) and math.isfinite(clearance)
+            and clearance >= 0):
+        raise ConfigError(f"grasp set: clearance must be a number >= 0 m, got {clearance!r}")
 
 
 # ----------------------------------------------------------------------------------------
@@ -341,10 +384,8 @@ def default_grasp_set(objects, per_object: int = 24, seed: int = 0, clearance: f
 
         hand = get_hand("barrett")
     cfg = config or GraspSetConfig()
-    cfg.validate()
-    if per_object < 0 or seed < 0 or not clearance >= 0:
-        raise ConfigError(f"grasp set: need per_object >= 0, seed >= 0 and clearance >= 0, got {per_object}, "
-                          f"{seed}, {clearance}")
+    cfg.validate(hand)
+    check_set_size(per_object, seed, clearance)
     gap = 0.5 * CloseSettings().tolerance
     spreads = [float(np.deg2rad(s)) for s in cfg.spreads_deg]
     rolls = [float(np.deg2rad(r)) for r in cfg.rolls_deg]
@@ -558,28 +599,41 @@ def _median(xs):
     return float(np.median(xs)) if xs else None
 
 
+def _cell(x) -> str:
+    return " ".join(str(x).split()).replace("|", "\\|")
+
+
+def md_table(header: list, rows: list[list]) -> list[str]:
+    """A markdown table: the header, its separator and the rows, each of the header's
+    number of columns (a row of another length is an error)."""
+    for r in rows:
+        if len(r) != len(header):
+            raise ValueError(f"a table row of {len(r)} cells under {len(header)} columns: {r}")
+    return ["| " + " | ".join(_cell(h) for h in header) + " |", "|" + "---|" * len(header)] + \
+        ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
+
+
 def format_table(report: dict) -> str:
     def f(x, scale=1.0, fmt="{:.1f}"):
         return "n/a" if x is None else fmt.format(x * scale)
 
-    lines = ["| backends | grasps | hold verdicts agree | joint diff median (deg) | joint diff max (deg) "
-             "| displacement diff median (mm) | contact centroid distance median (mm) |",
-             "|---|---|---|---|---|---|---|"]
-    for key, p in report["pairs"].items():
-        lines.append(f"| {key} | {p['grasps']} | {f(p['agreement'], 100, '{:.0f} %')} | {f(p['joint_diff_median_deg'])} "
-                     f"| {f(p['joint_diff_max_deg'])} | {f(p['displacement_diff_median'], 1e3)} "
-                     f"| {f(p['centroid_distance_median'], 1e3)} |")
-    if not report["pairs"]:
-        lines.append("| (fewer than two backends ran) | | | | | | |")
+    header = ["backends", "grasps", "hold verdicts agree", "joint diff median (deg)", "joint diff max (deg)",
+              "displacement diff median (mm)", "contact centroid distance median (mm)"]
+    rows = [[key, p["grasps"], f(p["agreement"], 100, "{:.0f} %"), f(p["joint_diff_median_deg"]),
+             f(p["joint_diff_max_deg"]), f(p["displacement_diff_median"], 1e3), f(p["centroid_distance_median"], 1e3)]
+            for key, p in report["pairs"].items()]
+    if not rows:
+        rows = [["(fewer than two backends ran)"] + [""] * (len(header) - 1)]
+    lines = md_table(header, rows)
     held = report.get("held") or {}
     if held:
         kinds = list(dict.fromkeys(k for h in held.values() for k in h["by_kind"]))
-        lines += ["", "| backend | held | " + " | ".join(f"held, {k or 'other'} grasps" for k in kinds)
-                  + " | time (s) |", "|---|---|" + "---|" * len(kinds) + "---|"]
-        for sim, h in held.items():
-            per = " | ".join("{}/{}".format(*h["by_kind"][k]) if k in h["by_kind"] else "-" for k in kinds)
-            lines.append(f"| {sim} | {h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')}) | {per} "
-                         f"| {f((report.get('time_s') or {}).get(sim))} |")
+        header = ["backend", "held"] + [f"held, {k or 'other'} grasps" for k in kinds] + ["time (s)"]
+        rows = [[sim, f"{h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')})"]
+                + ["{}/{}".format(*h["by_kind"][k]) if k in h["by_kind"] else "-" for k in kinds]
+                + [f((report.get("time_s") or {}).get(sim))]
+                for sim, h in held.items()]
+        lines += [""] + md_table(header, rows)
     for name, why in report["unavailable"].items():
         lines.append(f"\nnot run: {name}: {why}")
     return "\n".join(lines)
@@ -591,15 +645,16 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     js = write_json(out_dir / "crossval.json", report)
     md = out_dir / "crossval.md"
-    per_grasp = ["", "| grasp | kind | " + " | ".join(report["backends"]) + " |",
-                 "|---|---|" + "---|" * len(report["backends"])]
+    rows = []
     for gid, by in report["grasps"].items():
         cells = []
         for s in report["backends"]:
             v = by.get(s)
-            cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {v['epsilon']:.3f})")
+            eps = "n/a" if v is None or v.get("epsilon") is None else f"{v['epsilon']:.3f}"
+            cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {eps})")
         kind = next((v.get("kind", "") for v in by.values()), "")
-        per_grasp.append(f"| {gid} | {kind} | " + " | ".join(cells) + " |")
+        rows.append([gid, kind] + cells)
+    per_grasp = [""] + md_table(["grasp", "kind"] + report["backends"], rows)
     md.write_text("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n" + "\n".join(per_grasp) + "\n")
     return js, md
 

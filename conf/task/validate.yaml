@@ -13,8 +13,8 @@
 # weight, 20 N]. The other settings are gkb.validation.GraspSetConfig's.
 name: validate
 objects: [box, cylinder, mug]   # names of conf/object/*.yaml
-per_object: 24                  # grasps per object
-seed: 0                         # the same seed gives the same set
+per_object: 24                  # grasps per object (>= 1)
+seed: 0                         # the same seed gives the same set (an integer >= 0)
 clearance: 0.001                # m the open hand's links (but the palm) keep from the object at the start
 # how the set is built (gkb.validation.GraspSetConfig), e.g. task.set.palm_fraction=0.75
 set:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import logging
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from gkb.catalog import spec_from_mapping
+from gkb.errors import ConfigError
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.resources import conf_dir
@@ -14,6 +15,7 @@ from gkb.tasks.common import output_dir, sim_choice, write_json
 from gkb.validation import (
     GraspSetConfig,
     build_objects,
+    check_set_size,
     compare,
     default_grasp_set,
     format_table,
@@ -24,25 +26,63 @@ from gkb.validation import (
 log = logging.getLogger(__name__)
 
 
-def grasp_set_from(cfg: DictConfig, hand):
-    from gkb.errors import ConfigError
+def _plain(x):
+    return OmegaConf.to_container(x, resolve=True) if isinstance(x, (DictConfig, ListConfig)) else x
 
-    specs = []
-    for name in cfg.task.objects:
-        path = conf_dir() / "object" / f"{name}.yaml"
-        if not path.is_file():
-            raise ConfigError(f"task.objects: no object config '{name}' in {path.parent}")
-        specs.append(spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True)))
-    objects = build_objects(specs, hand, cfg.cache_dir)
-    given = OmegaConf.to_container(cfg.task.get("set") or {}, resolve=True)
+
+def set_settings(cfg: DictConfig) -> GraspSetConfig:
+    """``task.set`` as a :class:`GraspSetConfig` (unknown keys are an error)."""
+    given = _plain(cfg.task.get("set")) or {}
+    if not isinstance(given, dict):
+        raise ConfigError(f"task.set must be a mapping of the grasp set's settings, got {given!r}")
     known = set(GraspSetConfig.__dataclass_fields__)
     unknown = sorted(set(given) - known)
     if unknown:
         raise ConfigError(f"task.set: unknown keys {unknown}; known: {', '.join(sorted(known))}")
-    settings = GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
-    settings.validate()
+    return GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
+
+
+def check_task(cfg: DictConfig) -> None:
+    """A one-line :class:`ConfigError` for the first value of ``task`` (validate or crossval)
+    no grasp set can be built or run with, before any object is built or backend started."""
+    task = cfg.task
+    objects = _plain(task.get("objects"))
+    if not isinstance(objects, list) or not objects or not all(isinstance(o, str) and o.strip() for o in objects):
+        raise ConfigError(f"task.objects must be a non-empty list of object config names, got {objects!r}")
+    twice = sorted({o for o in objects if objects.count(o) > 1})
+    if twice:
+        raise ConfigError(f"task.objects lists {', '.join(twice)} more than once")
+    for name in objects:
+        path = conf_dir() / "object" / f"{name}.yaml"
+        if not path.is_file():
+            raise ConfigError(f"task.objects: no object config '{name}' in {path.parent}")
+    try:
+        check_set_size(task.get("per_object"), task.get("seed"), task.get("clearance"))
+    except ConfigError as exc:  # name the config key
+        raise ConfigError(str(exc).replace("grasp set: ", "task.", 1)) from None
+    try:
+        set_settings(cfg).validate(get_hand(cfg.hand.name))
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("grasp set: ", "task.set.", 1)) from None
+    if task.get("name") == "crossval" and task.get("sims") is not None:
+        sims = _plain(task.sims)
+        if not isinstance(sims, list) or not sims or not all(isinstance(s, str) and s.strip() for s in sims):
+            raise ConfigError(f"task.sims must be null (every backend) or a non-empty list of backend names, "
+                              f"got {sims!r}")
+        twice = sorted({s for s in sims if sims.count(s) > 1})
+        if twice:
+            raise ConfigError(f"task.sims lists {', '.join(twice)} more than once")
+
+
+def grasp_set_from(cfg: DictConfig, hand):
+    check_task(cfg)
+    specs = []
+    for name in cfg.task.objects:
+        path = conf_dir() / "object" / f"{name}.yaml"
+        specs.append(spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True)))
+    objects = build_objects(specs, hand, cfg.cache_dir)
     cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),
-                              hand=hand, config=settings)
+                              hand=hand, config=set_settings(cfg))
     return objects, cases
 
 
@@ -64,8 +104,8 @@ def run_crossval(cfg: DictConfig) -> dict:
     from gkb.plugins import backends
 
     hand = get_hand(cfg.hand.name)
-    sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
     objects, cases = grasp_set_from(cfg, hand)
+    sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
     hold = HoldConfig(**OmegaConf.to_container(cfg.hold))
     runs = [run_grasp_set(s, hand, objects, cases, hold) for s in sims]
     report = compare(runs, hand)
