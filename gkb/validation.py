@@ -13,6 +13,7 @@ of each, and per backend the fraction held and the run time; :func:`write_report
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import logging
 import math
@@ -532,66 +533,211 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
             "time_s": time.perf_counter() - t0}
 
 
-def compare(runs: list[dict], hand: HandModel) -> dict:
-    """Pairwise comparison of the runs of several backends on the same grasp set, and per
-    backend the grasps held (in all, per kind of grasp) and the run time."""
-    finger_idx = [i for i, n in enumerate(hand.joint_names) if n not in hand.spread_joints]
-    ok = [r for r in runs if r["available"]]
+def grasp_set_fingerprint(objects, cases: list[GraspCase], hand: HandModel) -> str:
+    """A digest of a grasp set as the backends run it: the hand, each object's geometry,
+    weight, centre of mass and material, and each grasp's id, object, kind, start, spread and
+    force. Two runs with the same fingerprint ran the same grasps."""
+    h = hashlib.sha256()
+
+    def put(*xs):
+        for x in xs:
+            if isinstance(x, str):
+                h.update(x.encode() + b"\0")
+            else:  # numbers to 1e-10, -0.0 as 0.0
+                h.update((np.round(np.asarray(x, dtype=float), 10) + 0.0).tobytes())
+
+    put(hand.name)
+    for o in objects:
+        put(str(o.name), getattr(o.material, "name", str(o.material)), o.weight, o.com,
+            np.asarray(o.mesh.vertices), np.asarray(o.mesh.faces, dtype=float))
+        for piece in o.pieces:
+            put(np.asarray(piece.vertices))
+    for c in cases:
+        put(c.id, c.object, c.kind, c.X_OH, c.spread, c.force)
+    return h.hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------------------
+# The report: runs compared pair by pair, on the same grasp set only
+
+_SET_KEYS = {"hand": "hand", "objects": "task.objects", "per_object": "task.per_object", "seed": "task.seed",
+             "clearance": "task.clearance"}
+
+
+def _picks_backend(override: str) -> bool:
+    """Whether a command-line override chooses the backend (the label names it already)."""
+    key = override.split("=", 1)[0].lstrip("+~")
+    return key in ("sim", "default_sim")
+
+
+def run_labels(runs: list[dict]) -> list[str]:
+    """A unique name for each run: its backend, and where several runs ran one backend, what
+    distinguishes them: the overrides of its job that the others do not share, e.g.
+    ``mujoco (task.seed=1)``, else its job number, ``mujoco (job 1)``."""
+    labels = [str(r["sim"]) for r in runs]
+    by_sim: dict[str, list[int]] = {}
+    for i, r in enumerate(runs):
+        by_sim.setdefault(str(r["sim"]), []).append(i)
+    for sim, idx in by_sim.items():
+        if len(idx) < 2:
+            continue
+        own = [[o for o in (runs[i].get("overrides") or []) if not _picks_backend(o)] for i in idx]
+        shared = set(own[0]).intersection(*own[1:])
+        parts = [[o for o in ov if o not in shared] for ov in own]
+        counts: dict[tuple, int] = {}
+        for p in parts:
+            counts[tuple(p)] = counts.get(tuple(p), 0) + 1
+        for k, (i, p) in enumerate(zip(idx, parts)):
+            if not p or counts[tuple(p)] > 1:
+                job = runs[i].get("job")
+                p = p + [f"job {job}" if job is not None else f"run {k + 1}"]
+            labels[i] = f"{sim} ({', '.join(p)})"
+    seen: dict[str, int] = {}
+    for i, l in enumerate(labels):  # still the same (hand-made records): numbered
+        if labels.count(l) > 1:
+            seen[l] = seen.get(l, 0) + 1
+            labels[i] = f"{l} #{seen[l]}"
+    return labels
+
+
+def _set_of(run: dict) -> dict | None:
+    gs = run.get("grasp_set")
+    return gs if isinstance(gs, dict) and gs.get("fingerprint") else None
+
+
+def _set_settings(gs: dict | None) -> dict:
+    """A grasp set's settings as the config keys that give them (``task.seed``: 0, ...)."""
+    if gs is None:
+        return {}
+    out = {_SET_KEYS[k]: gs[k] for k in _SET_KEYS if k in gs}
+    out.update({f"task.set.{k}": v for k, v in (gs.get("set") or {}).items()})
+    return out
+
+
+def _describe_set(gs: dict | None) -> str:
+    if gs is None:
+        return "not recorded"
+    objs = gs.get("objects")
+    bits = [", ".join(map(str, objs)) if objs else None,
+            f"{gs['per_object']} grasps an object" if gs.get("per_object") is not None else None,
+            f"seed {gs['seed']}" if gs.get("seed") is not None else None]
+    return "; ".join(b for b in bits if b) or "no settings recorded"
+
+
+def _set_differences(sets: list[dict | None]) -> dict[str, list]:
+    """The settings in which the grasp sets differ: key -> each set's value."""
+    settings = [_set_settings(gs) for gs in sets]
+    keys = list(dict.fromkeys(k for st in settings for k in st))
+    return {k: [st.get(k) for st in settings] for k in keys
+            if len({repr(st.get(k)) for st in settings}) > 1}
+
+
+def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
+    """Pairwise comparison of runs (of one backend each), and per run the grasps held (in
+    all, per kind of grasp) and the run time.
+
+    Each run is named by :func:`run_labels` (its backend, when no other run ran it). Runs are
+    grouped by the fingerprint of their grasp set (``grasp_set`` of ``validate.json``, see
+    :func:`grasp_set_fingerprint`) and only the runs of one set are compared: grasps of
+    different sets share ids, not poses. ``grasp_sets`` lists the groups, which were
+    compared and why the others were not. Runs that record no grasp set are taken as one
+    set. ``hand`` defaults to the runs' own (``hand`` of ``validate.json``), else Barrett."""
+    from functools import lru_cache
+
+    from gkb.hands import get_hand
+
+    get_hand = lru_cache(maxsize=None)(get_hand)
+    labels = run_labels(runs)
+    ok = [(l, r) for l, r in zip(labels, runs) if r["available"]]
     report = {
-        "backends": [r["sim"] for r in ok],
-        "unavailable": {r["sim"]: r["reason"] for r in runs if not r["available"]},
+        "backends": [l for l, _ in ok],
+        "unavailable": {l: r["reason"] for l, r in zip(labels, runs) if not r["available"]},
+        "runs": {l: {"sim": r["sim"], "available": bool(r["available"]), "job": r.get("job"),
+                     "overrides": r.get("overrides"), "path": r.get("path"),
+                     "grasp_set": (_set_of(r) or {}).get("fingerprint")} for l, r in zip(labels, runs)},
+        "grasp_sets": [],
         "pairs": {},
         "grasps": {},
         "held": {},
-        "time_s": {r["sim"]: r.get("time_s") for r in ok},
+        "time_s": {l: r.get("time_s") for l, r in ok},
     }
-    for r in ok:
+    for l, r in ok:
         gs = r["grasps"]
-        report["held"][r["sim"]] = {
+        report["held"][l] = {
             "held": sum(g["held"] for g in gs), "grasps": len(gs),
             "fraction": float(np.mean([g["held"] for g in gs])) if gs else None,
-            "by_kind": {k: [sum(g["held"] for g in gs if g.get("kind") == k), sum(g.get("kind") == k for g in gs)]
+            "by_kind": {k: [sum(g["held"] for g in gs if (g.get("kind") or "") == k),
+                            sum((g.get("kind") or "") == k for g in gs)]
                         for k in dict.fromkeys(g.get("kind") or "" for g in gs)},
+            "sim": r["sim"], "grasp_set": (_set_of(r) or {}).get("fingerprint"),
         }
         for g in gs:
-            report["grasps"].setdefault(g["id"], {})[r["sim"]] = {"held": g["held"], "epsilon": g["epsilon"],
-                                                                  "displacement": g["displacement"],
-                                                                  "kind": g.get("kind", "")}
-    for a, b in itertools.combinations(sorted(ok, key=lambda r: r["sim"]), 2):
-        ga = {g["id"]: g for g in a["grasps"]}
-        gb = {g["id"]: g for g in b["grasps"]}
-        both = [i for i in ga if i in gb and ga[i]["start"] is not None and gb[i]["start"] is not None]
-        # engines measure distances slightly differently: a grasp whose free start differs
-        # between the two is not the same grasp, and is counted apart
-        ids = [i for i in both if np.allclose(ga[i]["start"], gb[i]["start"], atol=1e-9)]
-        rows = []
-        for i in ids:
-            x, y = ga[i], gb[i]
-            dq = np.rad2deg(np.abs(np.subtract(x["joints"], y["joints"])[finger_idx]))
-            links = sorted(set(x["centroids"]) & set(y["centroids"]))
-            dc = {l: float(np.linalg.norm(np.subtract(x["centroids"][l], y["centroids"][l]))) for l in links}
-            dd = (abs(x["displacement"] - y["displacement"])
-                  if x["displacement"] is not None and y["displacement"] is not None else None)
-            rows.append({"id": i, "kind": x.get("kind", ""), "agree": x["held"] == y["held"],
-                         "held": [x["held"], y["held"]],
-                         "joint_diff_deg": float(dq.max()), "joint_diff_median_deg": float(np.median(dq)),
-                         "displacement_diff": dd, "centroid_distance": dc,
-                         "epsilon": [x["epsilon"], y["epsilon"]]})
-        key = f"{a['sim']}-{b['sim']}"
-        report["pairs"][key] = {
-            "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
-            "grasps": len(rows),
-            "different_start": len(both) - len(ids),
-            "agreement_by_kind": {k: float(np.mean([r["agree"] for r in rows if r["kind"] == k]))
-                                  for k in dict.fromkeys(r["kind"] for r in rows)},
-            "disagreements": [r["id"] for r in rows if not r["agree"]],
-            "joint_diff_median_deg": float(np.median([r["joint_diff_median_deg"] for r in rows])) if rows else None,
-            "joint_diff_max_deg": float(np.max([r["joint_diff_deg"] for r in rows])) if rows else None,
-            "displacement_diff_median": _median([r["displacement_diff"] for r in rows]),
-            "centroid_distance_median": _median([d for r in rows for d in r["centroid_distance"].values()]),
-            "rows": rows,
-        }
+            report["grasps"].setdefault(g["id"], {})[l] = {"held": g["held"], "epsilon": g["epsilon"],
+                                                           "displacement": g["displacement"],
+                                                           "kind": g.get("kind", "")}
+    groups: dict = {}  # fingerprint -> the runs (labels) of that set, in the runs' order
+    for l, r in zip(labels, runs):
+        groups.setdefault((_set_of(r) or {}).get("fingerprint"), []).append((l, r))
+    several = len(groups) > 1
+    differ = _set_differences([_set_of(g[0][1]) for g in groups.values()]) if several else {}
+    for fp, members in groups.items():
+        ran = [(l, r) for l, r in members if r["available"]]
+        entry = {"fingerprint": fp, "settings": _set_of(members[0][1]), "backends": [l for l, _ in ran],
+                 "unavailable": [l for l, r in members if not r["available"]], "compared": len(ran) >= 2,
+                 "pairs": [], "why": ""}
+        if len(ran) < 2:
+            entry["why"] = ("no other run completed this grasp set" if several or len(members) > 1 else
+                            "only one run")
+        for (la, a), (lb, b) in itertools.combinations(sorted(ran, key=lambda m: m[0]), 2):
+            key = f"{la}-{lb}"
+            report["pairs"][key] = _compare_pair(a, b, _finger_idx(hand, a, get_hand))
+            report["pairs"][key].update(backends=[la, lb], grasp_set=fp)
+            entry["pairs"].append(key)
+        report["grasp_sets"].append(entry)
+    report["grasp_set_differences"] = differ
     return report
+
+
+def _finger_idx(hand, run, get_hand) -> list[int]:
+    """The finger joints (not the spread) of the run's hand: ``hand`` unless the run names another."""
+    if hand is None or (run.get("hand") and run["hand"] != hand.name):
+        hand = get_hand(run.get("hand") or "barrett")
+    return [i for i, n in enumerate(hand.joint_names) if n not in hand.spread_joints]
+
+
+def _compare_pair(a: dict, b: dict, finger_idx: list[int]) -> dict:
+    ga = {g["id"]: g for g in a["grasps"]}
+    gb = {g["id"]: g for g in b["grasps"]}
+    both = [i for i in ga if i in gb and ga[i]["start"] is not None and gb[i]["start"] is not None]
+    # engines measure distances slightly differently: a grasp whose free start differs
+    # between the two is not the same grasp, and is counted apart
+    ids = [i for i in both if np.allclose(ga[i]["start"], gb[i]["start"], atol=1e-9)]
+    rows = []
+    for i in ids:
+        x, y = ga[i], gb[i]
+        dq = np.rad2deg(np.abs(np.subtract(x["joints"], y["joints"])[finger_idx]))
+        links = sorted(set(x["centroids"]) & set(y["centroids"]))
+        dc = {l: float(np.linalg.norm(np.subtract(x["centroids"][l], y["centroids"][l]))) for l in links}
+        dd = (abs(x["displacement"] - y["displacement"])
+              if x["displacement"] is not None and y["displacement"] is not None else None)
+        rows.append({"id": i, "kind": x.get("kind", ""), "agree": x["held"] == y["held"],
+                     "held": [x["held"], y["held"]],
+                     "joint_diff_deg": float(dq.max()), "joint_diff_median_deg": float(np.median(dq)),
+                     "displacement_diff": dd, "centroid_distance": dc,
+                     "epsilon": [x["epsilon"], y["epsilon"]]})
+    return {
+        "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
+        "grasps": len(rows),
+        "different_start": len(both) - len(ids),
+        "agreement_by_kind": {k: float(np.mean([r["agree"] for r in rows if r["kind"] == k]))
+                              for k in dict.fromkeys(r["kind"] for r in rows)},
+        "disagreements": [r["id"] for r in rows if not r["agree"]],
+        "joint_diff_median_deg": float(np.median([r["joint_diff_median_deg"] for r in rows])) if rows else None,
+        "joint_diff_max_deg": float(np.max([r["joint_diff_deg"] for r in rows])) if rows else None,
+        "displacement_diff_median": _median([r["displacement_diff"] for r in rows]),
+        "centroid_distance_median": _median([d for r in rows for d in r["centroid_distance"].values()]),
+        "rows": rows,
+    }
 
 
 def _median(xs):
@@ -613,26 +759,70 @@ def md_table(header: list, rows: list[list]) -> list[str]:
         ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
 
 
+def _short(fp) -> str:
+    return f"`{fp[:8]}`" if fp else "(not recorded)"
+
+
+def _summary(report: dict) -> list[str]:
+    """Which runs ran which grasp set, which were compared and why the others were not."""
+    sets = report.get("grasp_sets") or []
+    if not sets:
+        return []
+    if len(sets) == 1:
+        s = sets[0]
+        n = len(s["backends"])
+        what = f"grasp set {_short(s['fingerprint'])} ({_describe_set(s['settings'])})"
+        if s["compared"]:
+            return [f"The {n} runs ran one {what} and are compared pair by pair."]
+        return [f"{'One run' if n == 1 else 'No run'} completed the {what}: nothing to compare."]
+    differ = report.get("grasp_set_differences") or {}
+    if differ:
+        why = "they differ in " + "; ".join(f"{k} ({' / '.join(_cell(v) for v in vs)})" for k, vs in differ.items())
+    else:
+        why = ("their settings are the same but their grasps are not: the objects' geometry or gkb "
+               "differs between the runs")
+    out = [f"The runs ran {len(sets)} different grasp sets ({why}); only runs of the same grasp set are "
+           "compared, grasps of different sets share ids, not poses.", ""]
+    for s in sets:
+        names = ", ".join(s["backends"]) or "no run completed"
+        state = (f"compared ({len(s['pairs'])} pair{'s' if len(s['pairs']) != 1 else ''})" if s["compared"]
+                 else f"not compared: {s['why']}")
+        line = f"- grasp set {_short(s['fingerprint'])} ({_describe_set(s['settings'])}): {names}: {state}"
+        if s["unavailable"]:
+            line += f" (not run: {', '.join(s['unavailable'])})"
+        out.append(line)
+    return out
+
+
 def format_table(report: dict) -> str:
     def f(x, scale=1.0, fmt="{:.1f}"):
         return "n/a" if x is None else fmt.format(x * scale)
 
+    several = len(report.get("grasp_sets") or []) > 1
+    lines = _summary(report)
+    if lines:
+        lines.append("")
     header = ["backends", "grasps", "hold verdicts agree", "joint diff median (deg)", "joint diff max (deg)",
               "displacement diff median (mm)", "contact centroid distance median (mm)"]
     rows = [[key, p["grasps"], f(p["agreement"], 100, "{:.0f} %"), f(p["joint_diff_median_deg"]),
              f(p["joint_diff_max_deg"]), f(p["displacement_diff_median"], 1e3), f(p["centroid_distance_median"], 1e3)]
+            + ([_short(p.get("grasp_set"))] if several else [])
             for key, p in report["pairs"].items()]
+    header += ["grasp set"] if several else []
     if not rows:
-        rows = [["(fewer than two backends ran)"] + [""] * (len(header) - 1)]
-    lines = md_table(header, rows)
+        rows = [["(no two runs of one grasp set)" if several else "(fewer than two backends ran)"]
+                + [""] * (len(header) - 1)]
+    lines += md_table(header, rows)
     held = report.get("held") or {}
     if held:
         kinds = list(dict.fromkeys(k for h in held.values() for k in h["by_kind"]))
-        header = ["backend", "held"] + [f"held, {k or 'other'} grasps" for k in kinds] + ["time (s)"]
-        rows = [[sim, f"{h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')})"]
+        header = (["backend"] + (["grasp set"] if several else []) + ["held"]
+                  + [f"held, {k or 'other'} grasps" for k in kinds] + ["time (s)"])
+        rows = [[name] + ([_short(h.get("grasp_set"))] if several else [])
+                + [f"{h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')})"]
                 + ["{}/{}".format(*h["by_kind"][k]) if k in h["by_kind"] else "-" for k in kinds]
-                + [f((report.get("time_s") or {}).get(sim))]
-                for sim, h in held.items()]
+                + [f((report.get("time_s") or {}).get(name))]
+                for name, h in held.items()]
         lines += [""] + md_table(header, rows)
     for name, why in report["unavailable"].items():
         lines.append(f"\nnot run: {name}: {why}")
@@ -645,17 +835,27 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     js = write_json(out_dir / "crossval.json", report)
     md = out_dir / "crossval.md"
-    rows = []
-    for gid, by in report["grasps"].items():
-        cells = []
-        for s in report["backends"]:
-            v = by.get(s)
-            eps = "n/a" if v is None or v.get("epsilon") is None else f"{v['epsilon']:.3f}"
-            cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {eps})")
-        kind = next((v.get("kind", "") for v in by.values()), "")
-        rows.append([gid, kind] + cells)
-    per_grasp = [""] + md_table(["grasp", "kind"] + report["backends"], rows)
-    md.write_text("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n" + "\n".join(per_grasp) + "\n")
+    sets = [s for s in report.get("grasp_sets") or [{"fingerprint": None, "backends": report["backends"]}]
+            if s["backends"]]
+    per_grasp = []
+    for s in sets:
+        cols = s["backends"]
+        rows = []
+        for gid, by in report["grasps"].items():
+            if not any(c in by for c in cols):
+                continue
+            cells = []
+            for c in cols:
+                v = by.get(c)
+                eps = "n/a" if v is None or v.get("epsilon") is None else f"{v['epsilon']:.3f}"
+                cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {eps})")
+            kind = next((by[c].get("kind", "") for c in cols if c in by), "")
+            rows.append([gid, kind] + cells)
+        if len(sets) > 1:
+            per_grasp += ["", f"### Grasp set {_short(s['fingerprint'])}"]
+        per_grasp += [""] + md_table(["grasp", "kind"] + cols, rows)
+    md.write_text("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n"
+                  + "\n".join(per_grasp) + "\n")
     return js, md
 
 

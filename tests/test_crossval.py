@@ -1,26 +1,54 @@
-"""The crossval report's markdown tables are well-formed, and the validate and crossval task
-configs are checked before anything runs."""
+"""The crossval report of a validate sweep: one run a job, named by its backend and what
+tells it from the other jobs of that backend, compared only with the jobs that ran the same
+grasp set; its markdown tables well-formed; and the task config checked before anything runs."""
 
 import json
+import os
 import re
+import time
 
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from gkb.callbacks import CrossvalCallback
 from gkb.errors import ConfigError
 from gkb.resources import conf_dir
-from gkb.validation import compare, format_table, write_report
+from gkb.validation import (DEFAULT_OBJECTS, build_objects, compare, default_grasp_set, format_table,
+                            grasp_set_fingerprint, run_labels)
 
 from clihelp import gkb, one_line_error
 
 
-def record(sim, held, grasps=None):
+def grasp_set(seed=0, fingerprint=None):
+    return {"fingerprint": fingerprint or f"fp-seed-{seed}", "hand": "barrett", "objects": ["box"], "per_object": 2,
+            "seed": seed, "clearance": 0.001, "set": {}, "grasps": 2}
+
+
+def record(sim, held, *, job, overrides, seed=0, start=0.0, grasps=None):
+    """A job's validate.json: its backend, job number, overrides, grasp set and grasps."""
     kinds = ["palm", "palm", "retreat", "retreat"]
-    gs = [{"id": f"box-{i}", "kind": k, "start": np.eye(4).tolist(), "held": h, "joints": [0.0] * 8, "epsilon": 0.1,
+    X = np.eye(4)
+    X[0, 3] = start  # another set's grasp of the same id starts elsewhere
+    gs = [{"id": f"box-{i}", "kind": k, "start": X.tolist(), "held": h, "joints": [0.0] * 8, "epsilon": 0.1,
            "displacement": 0.001, "centroids": {"palm": [0.0, 0.0, 0.0]}}
           for i, (k, h) in enumerate(zip(kinds, held))] if grasps is None else grasps
-    return {"hand": "barrett", "sim": sim, "available": True, "reason": "", "grasps": gs, "time_s": 1.0}
+    return {"hand": "barrett", "job": job, "overrides": overrides, "grasp_set": grasp_set(seed),
+            "sim": sim, "available": True, "reason": "", "grasps": gs, "time_s": 1.0 + job}
+
+
+def sweep(tmp_path, runs, started=True):
+    """The crossval callback at the end of a sweep whose jobs wrote ``runs``."""
+    cb = CrossvalCallback()
+    cfg = OmegaConf.create({"task": {"name": "validate"}, "hydra": {"sweep": {"dir": str(tmp_path)}}})
+    if started:
+        cb._started = time.time()
+    for r in runs:
+        d = tmp_path / str(r["job"])
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "validate.json").write_text(json.dumps(r))
+    cb.on_multirun_end(cfg)
+    return json.loads((tmp_path / "crossval.json").read_text()), (tmp_path / "crossval.md").read_text()
 
 
 def cells(line: str) -> int:
@@ -45,20 +73,117 @@ def assert_tables_well_formed(md: str) -> int:
     return len(tables)
 
 
-def test_the_tables_are_well_formed_without_grasps_or_runs(tmp_path, hand):
+def test_jobs_of_one_backend_on_different_seeds_are_two_runs_and_not_compared(tmp_path):
+    """``gkb -m task=validate task.seed=0,1``: both jobs on mujoco, different grasp sets."""
+    base = ["task=validate"]
+    report, md = sweep(tmp_path, [
+        record("mujoco", [True, True, False, False], job=0, overrides=base + ["task.seed=0"], seed=0),
+        record("mujoco", [True, False, True, False], job=1, overrides=base + ["task.seed=1"], seed=1, start=0.5),
+    ])
+    names = ["mujoco (task.seed=0)", "mujoco (task.seed=1)"]
+    assert report["backends"] == names
+    assert report["pairs"] == {}  # grasps of different sets share ids, not poses
+    assert list(report["held"]) == names and [h["held"] for h in report["held"].values()] == [2, 2]
+    assert report["time_s"] == {names[0]: 1.0, names[1]: 2.0}
+    assert [s["backends"] for s in report["grasp_sets"]] == [[names[0]], [names[1]]]
+    assert not any(s["compared"] for s in report["grasp_sets"])
+    assert report["grasp_set_differences"] == {"task.seed": [0, 1]}
+    assert "mujoco-mujoco" not in md
+    assert "2 different grasp sets" in md and "task.seed (0 / 1)" in md
+    assert md.count("not compared") == 2
+    assert assert_tables_well_formed(md) == 4  # pairs, held, per grasp of each set
+
+
+def test_two_jobs_of_one_backend_on_one_set_are_compared_by_job(tmp_path):
+    """``gkb -m +sim=mujoco,mujoco task=validate``: the same overrides, the same set."""
+    ov = ["+sim=mujoco", "task=validate"]
+    report, md = sweep(tmp_path, [record("mujoco", [True, True, False, False], job=0, overrides=ov),
+                                  record("mujoco", [True, True, True, False], job=1, overrides=ov)])
+    names = ["mujoco (job 0)", "mujoco (job 1)"]
+    assert report["backends"] == names and list(report["held"]) == names
+    p = report["pairs"]["mujoco (job 0)-mujoco (job 1)"]
+    assert p["grasps"] == 4 and p["agreement"] == 0.75 and p["disagreements"] == ["box-2"]
+    assert p["backends"] == names
+    assert "compared pair by pair" in md
+    assert_tables_well_formed(md)
+
+
+def test_a_backend_and_seed_sweep_compares_the_backends_within_each_seed(tmp_path):
+    """``gkb -m +sim=pybullet,mujoco task=validate task.seed=0,1``: four jobs, two sets."""
+    runs = [record(sim, [True, True, False, False], job=j, overrides=[f"+sim={sim}", "task=validate", f"task.seed={s}"],
+                   seed=s, start=0.5 * s)
+            for j, (sim, s) in enumerate([("pybullet", 0), ("pybullet", 1), ("mujoco", 0), ("mujoco", 1)])]
+    runs[3]["grasps"][3]["held"] = True
+    report, md = sweep(tmp_path, runs)
+    assert sorted(report["pairs"]) == ["mujoco (task.seed=0)-pybullet (task.seed=0)",
+                                       "mujoco (task.seed=1)-pybullet (task.seed=1)"]
+    assert report["pairs"]["mujoco (task.seed=0)-pybullet (task.seed=0)"]["agreement"] == 1.0
+    assert report["pairs"]["mujoco (task.seed=1)-pybullet (task.seed=1)"]["agreement"] == 0.75
+    assert [s["compared"] for s in report["grasp_sets"]] == [True, True]
+    assert len(report["held"]) == 4
+    assert_tables_well_formed(md)
+
+
+def test_the_plain_backend_sweep_keeps_its_report(tmp_path):
+    """``gkb -m +sim=pybullet,dart,mujoco task=validate``: backends by name, one pair each."""
+    runs = [record(sim, held, job=j, overrides=[f"+sim={sim}", "task=validate"])
+            for j, (sim, held) in enumerate([("pybullet", [True, True, False, False]),
+                                             ("dart", [True, True, True, False]),
+                                             ("mujoco", [True, True, False, False])])]
+    report, md = sweep(tmp_path, runs)
+    assert report["backends"] == ["pybullet", "dart", "mujoco"]
+    assert list(report["pairs"]) == ["dart-mujoco", "dart-pybullet", "mujoco-pybullet"]
+    assert report["pairs"]["dart-mujoco"]["agreement"] == 0.75
+    assert report["pairs"]["mujoco-pybullet"]["agreement"] == 1.0
+    assert report["pairs"]["dart-pybullet"]["agreement_by_kind"] == {"palm": 1.0, "retreat": 0.5}
+    assert set(report["held"]) == {"pybullet", "dart", "mujoco"} and report["held"]["dart"]["fraction"] == 0.75
+    assert set(report["grasps"]["box-2"]) == {"pybullet", "dart", "mujoco"}
+    assert md.startswith("# Cross-simulator validation") and "| dart-mujoco | 4 | 75 % |" in md
+    assert "grasp set" not in md.split("## Per grasp")[0].split("\n\n", 2)[2]  # no set column for one set
+    assert_tables_well_formed(md)
+
+
+def test_an_earlier_sweeps_job_in_the_sweep_dir_is_left_out(tmp_path):
+    old = tmp_path / "2"
+    old.mkdir()
+    (old / "validate.json").write_text(json.dumps(record("mujoco", [False] * 4, job=2, overrides=["+sim=mujoco"])))
+    os.utime(old / "validate.json", (time.time() - 3600, time.time() - 3600))
+    report, _ = sweep(tmp_path, [record("pybullet", [True] * 4, job=0, overrides=["+sim=pybullet"]),
+                                 record("mujoco", [True] * 4, job=1, overrides=["+sim=mujoco"])])
+    assert report["backends"] == ["pybullet", "mujoco"] and list(report["pairs"]) == ["mujoco-pybullet"]
+
+
+def test_the_tables_are_well_formed_without_grasps_or_runs(tmp_path):
     """No grasps (no kinds of grasp), a backend that did not run: still one column count."""
-    empty = record("mujoco", [], grasps=[])
-    gone = {**record("pybullet", []), "available": False, "reason": "not installed", "grasps": []}
-    report = compare([empty, gone], hand)
-    _, md = write_report(report, tmp_path)
-    md = md.read_text()
-    assert json.loads((tmp_path / "crossval.json").read_text())["unavailable"] == {"pybullet": "not installed"}
+    empty = record("mujoco", [], job=0, overrides=["+sim=mujoco"], grasps=[])
+    gone = {**record("pybullet", [], job=1, overrides=["+sim=pybullet"]), "available": False,
+            "reason": "not installed", "grasps": []}
+    report, md = sweep(tmp_path, [empty, gone])
+    assert report["unavailable"] == {"pybullet": "not installed"}
     assert "| backend | held | time (s) |" in md
     assert assert_tables_well_formed(md) == 3
-    assert_tables_well_formed(format_table(compare([gone], hand)))
-    _, md = write_report(compare([record("dart", [True, False, True, False]), record("mujoco", [True] * 4)], hand),
-                         tmp_path)
-    assert assert_tables_well_formed(md.read_text()) == 3
+    assert_tables_well_formed(format_table(compare([gone])))
+
+
+def test_labels_tell_the_jobs_of_one_backend_apart():
+    def r(sim, job, *ov):
+        return {"sim": sim, "job": job, "overrides": list(ov)}
+
+    assert run_labels([r("mujoco", 0, "+sim=mujoco", "sim.multiccd=false"), r("mujoco", 1, "+sim=mujoco",
+                                                                              "sim.multiccd=true"),
+                       r("dart", 2, "+sim=dart")]) == \
+        ["mujoco (sim.multiccd=false)", "mujoco (sim.multiccd=true)", "dart"]
+    assert run_labels([r("mujoco", 0, "a=1"), r("mujoco", 1, "a=1"), r("mujoco", 2, "a=2")]) == \
+        ["mujoco (a=1, job 0)", "mujoco (a=1, job 1)", "mujoco (a=2)"]
+    assert run_labels([{"sim": "a"}, {"sim": "a"}]) == ["a (run 1)", "a (run 2)"]
+
+
+def test_the_fingerprint_is_the_set(hand):
+    objects = build_objects(DEFAULT_OBJECTS[:1], hand)
+    a = grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=0, hand=hand), hand)
+    assert a == grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=0, hand=hand), hand)
+    assert a != grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=1, hand=hand), hand)
+    assert a != grasp_set_fingerprint(objects, default_grasp_set(objects, 3, seed=0, hand=hand), hand)
 
 
 # ----------------------------------------------------------------------------------------
@@ -116,3 +241,37 @@ def test_no_grasps_an_object_is_a_one_line_error_before_anything_runs(tmp_path, 
     r = gkb(*args, "task.per_object=0", cwd=tmp_path)
     one_line_error(r, "task.per_object must be an integer >= 1")
     assert not list(tmp_path.glob("**/validate.json")) and not list(tmp_path.glob("**/crossval.*"))
+
+
+# ----------------------------------------------------------------------------------------
+# End to end, on the default backend (a tiny set)
+
+
+def test_a_seed_sweep_on_one_backend_reports_each_job(tmp_path):
+    r = gkb("-m", "task=validate", "task.seed=0,1", "task.objects=[box]", "task.per_object=2",
+            "hydra.sweep.dir=sweep", cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    jobs = [json.loads((tmp_path / "sweep" / str(i) / "validate.json").read_text()) for i in range(2)]
+    assert [j["job"] for j in jobs] == [0, 1] and "task.seed=1" in jobs[1]["overrides"]
+    assert [j["grasp_set"]["seed"] for j in jobs] == [0, 1]
+    assert jobs[0]["grasp_set"]["fingerprint"] != jobs[1]["grasp_set"]["fingerprint"]
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    sim = jobs[0]["sim"]
+    assert report["backends"] == [f"{sim} (task.seed=0)", f"{sim} (task.seed=1)"]
+    assert report["pairs"] == {} and len(report["held"]) == 2
+    md = (tmp_path / "sweep" / "crossval.md").read_text()
+    assert "not compared" in md and "task.seed (0 / 1)" in md
+    assert_tables_well_formed(md)
+
+
+def test_two_jobs_of_one_backend_on_one_set_agree(tmp_path):
+    r = gkb("-m", "+sim=mujoco,mujoco", "task=validate", "task.objects=[box]", "task.per_object=2",
+            "hydra.sweep.dir=sweep", cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    jobs = [json.loads((tmp_path / "sweep" / str(i) / "validate.json").read_text()) for i in range(2)]
+    assert jobs[0]["grasp_set"]["fingerprint"] == jobs[1]["grasp_set"]["fingerprint"]
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    assert report["backends"] == ["mujoco (job 0)", "mujoco (job 1)"] and len(report["held"]) == 2
+    p = report["pairs"]["mujoco (job 0)-mujoco (job 1)"]
+    assert p["grasps"] == 2 and p["different_start"] == 0 and p["agreement"] == 1.0  # one engine, one result
+    assert_tables_well_formed((tmp_path / "sweep" / "crossval.md").read_text())

@@ -19,6 +19,7 @@ from gkb.validation import (
     compare,
     default_grasp_set,
     format_table,
+    grasp_set_fingerprint,
     run_grasp_set,
     write_report,
 )
@@ -75,23 +76,40 @@ def check_task(cfg: DictConfig) -> None:
 
 
 def grasp_set_from(cfg: DictConfig, hand):
+    """The task's objects and grasp set, and the set's record for ``validate.json``: its
+    settings and :func:`gkb.validation.grasp_set_fingerprint`."""
     check_task(cfg)
     specs = []
     for name in cfg.task.objects:
         path = conf_dir() / "object" / f"{name}.yaml"
         specs.append(spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True)))
     objects = build_objects(specs, hand, cfg.cache_dir)
+    settings = set_settings(cfg)
     cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),
-                              hand=hand, config=set_settings(cfg))
-    return objects, cases
+                              hand=hand, config=settings)
+    record = {"fingerprint": grasp_set_fingerprint(objects, cases, hand), "hand": hand.name,
+              "objects": list(cfg.task.objects), "per_object": int(cfg.task.per_object), "seed": int(cfg.task.seed),
+              "clearance": float(cfg.task.clearance), "set": _plain(cfg.task.get("set")) or {}, "grasps": len(cases)}
+    return objects, cases, record
+
+
+def _job() -> dict:
+    """This job's number and command-line overrides (what tells it from the sweep's others)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+        return {"job": hc.job.get("num"), "overrides": [str(o) for o in hc.overrides.task]}
+    except Exception:
+        return {"job": None, "overrides": []}
 
 
 def run_validate(cfg: DictConfig) -> dict:
     hand = get_hand(cfg.hand.name)
     name, options = sim_choice(cfg)
-    objects, cases = grasp_set_from(cfg, hand)
+    objects, cases, record = grasp_set_from(cfg, hand)
     run = run_grasp_set(name, hand, objects, cases, HoldConfig(**OmegaConf.to_container(cfg.hold)), options)
-    write_json(output_dir() / "validate.json", {"hand": hand.name, **run})
+    write_json(output_dir() / "validate.json", {"hand": hand.name, **_job(), "grasp_set": record, **run})
     if run["available"]:
         held = sum(g["held"] for g in run["grasps"])
         print(f"gkb validate: {name}: {held}/{len(run['grasps'])} grasps held ({run['time_s']:.1f} s)")
@@ -104,10 +122,10 @@ def run_crossval(cfg: DictConfig) -> dict:
     from gkb.plugins import backends
 
     hand = get_hand(cfg.hand.name)
-    objects, cases = grasp_set_from(cfg, hand)
+    objects, cases, record = grasp_set_from(cfg, hand)
     sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
     hold = HoldConfig(**OmegaConf.to_container(cfg.hold))
-    runs = [run_grasp_set(s, hand, objects, cases, hold) for s in sims]
+    runs = [{"hand": hand.name, "grasp_set": record, **run_grasp_set(s, hand, objects, cases, hold)} for s in sims]
     report = compare(runs, hand)
     js, md = write_report(report, output_dir())
     print(format_table(report))
