@@ -265,11 +265,8 @@ def run_export(cfg: DictConfig) -> dict:
         raise ConfigError(f"task=export: the folder of '{target}' does not exist")
     with _open_readonly(cfg) as store:
         n = store.count_types()
-        store.export_json(target)
+        store.export_json(target)  # with the permissions open() would give the file
         src = str(store.path)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(target, 0o666 & ~umask)  # the store writes through a private temporary file
     print(f"gkb export: {n} object types of {src} written to {target}")
     return {"task": "export", "store": src, "path": str(target), "types": n}
 
