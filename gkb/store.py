@@ -12,8 +12,13 @@ exception or by the process being killed leaves the store as it was before.
 
 Opening checks the file first, read-only: a file that is not an SQLite database, an SQLite
 database that is not a gkb store, a store written by a newer gkb, or a damaged file raises
-:class:`StoreError` naming the file and the problem, and the file is left as it was (gkb
-never creates its tables in someone else's database).
+:class:`StoreError` naming the file and the problem in one line, and the file is left as it
+was (gkb never creates its tables in someone else's database). A store in a folder that is
+not writable (where SQLite cannot create the ``-wal`` and ``-shm`` files WAL mode keeps
+beside it) is read with SQLite's ``immutable`` flag, unless a non-empty ``-wal`` file holds
+writes not yet merged into it (then a :class:`StoreError` says to copy it somewhere
+writable); a store whose file or folder is not writable is opened read-only, and
+:meth:`GraspStore.check_writable` tells before long work whether a write would succeed.
 
 Schema, version 2 (``PRAGMA user_version`` = 2, and ``meta``)::
 
@@ -47,6 +52,7 @@ document (``format: gkb-store``) and ``import_json`` reads one back.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import math
 import os
@@ -175,6 +181,52 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+#: SQLite's busy timeout is a C int of milliseconds.
+_MAX_BUSY_MS = 2**31 - 1
+
+#: SQLite's primary result codes that mean "cannot open, lock or write", not "damaged":
+#: SQLITE_PERM, _BUSY, _LOCKED, _NOMEM, _READONLY, _CANTOPEN, _AUTH.
+_NOT_DAMAGE = frozenset({3, 5, 6, 7, 8, 14, 23})
+
+
+def _not_damage(exc: sqlite3.Error) -> bool:
+    code = getattr(exc, "sqlite_errorcode", None)
+    return isinstance(code, int) and (code & 0xFF) in _NOT_DAMAGE
+
+
+def _problems(rows, n: int = 3) -> str:
+    """SQLite's integrity-check rows (each may hold several lines) as one line: the first
+    ``n`` problems joined by '; '."""
+    lines = [" ".join(line.split()) for row in rows for line in str(row).splitlines()]
+    found = [line for line in lines if line and not (line.startswith("***") and line.endswith("***"))]
+    if not found:
+        return "; ".join(lines) or "integrity check failed"
+    more = f" (and {len(found) - n} more)" if len(found) > n else ""
+    return "; ".join(found[:n]) + more
+
+
+def _check_timeout(timeout, label: str) -> float:
+    bad = StoreError(f"store.timeout must be a finite number of seconds >= 0, got {timeout!r} (gkb store '{label}')")
+    if isinstance(timeout, bool):
+        raise bad
+    try:
+        t = float(timeout)
+    except (TypeError, ValueError):
+        raise bad from None
+    if not (math.isfinite(t) and t >= 0):
+        raise bad
+    return t
+
+
+def _os_problem(exc: OSError, target: Path) -> str:
+    """An OSError as one line, naming its file when that is not ``target``."""
+    what = exc.strerror or (errno.errorcode.get(exc.errno, "") if exc.errno else "") or _one_line(exc)
+    name = exc.filename
+    if name is not None and str(name) != str(target):
+        what = f"{what}: '{name}'"
+    return " ".join(str(what).split())
+
+
 def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
     d = grasp_to_dict(g)
     return (
@@ -191,13 +243,20 @@ def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
 
 def copy_store(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
     """A consistent copy of the store ``src`` at ``dst`` (SQLite's backup API: safe while
-    other processes write to ``src``), written to a temporary file and renamed over ``dst``."""
+    other processes write to ``src``), written to a temporary file and renamed over ``dst``.
+    A ``src`` in a folder that is not writable is read as :class:`GraspStore` reads it there."""
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = dst.with_name(f".{dst.name}.copy-{os.getpid()}")
     tmp.unlink(missing_ok=True)
+    reader = None
     try:
-        a, b = sqlite3.connect(src), sqlite3.connect(tmp)
+        if os.access(Path(src).absolute().parent, os.W_OK):
+            a = sqlite3.connect(src)
+        else:  # SQLite cannot make the -shm file a reader of a WAL store needs there
+            reader = GraspStore(src, create=False, readonly=True)
+            a = reader.con
+        b = sqlite3.connect(tmp)
         try:
             a.backup(b)
         finally:
@@ -207,6 +266,9 @@ def copy_store(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
     except sqlite3.Error as exc:
         tmp.unlink(missing_ok=True)
         raise StoreError(f"cannot copy store '{src}' to '{dst}': {_one_line(exc)}") from None
+    finally:
+        if reader is not None:
+            reader.close()
     return dst
 
 
@@ -216,48 +278,100 @@ class GraspStore:
     Args:
         path: the store's file; created (with its tables) when missing or empty.
         create: when False a missing file is an error instead.
-        readonly: open for reading only (writes raise :class:`StoreError`).
-        timeout: seconds a write waits for another process's write before it fails.
+        readonly: open for reading only (writes raise :class:`StoreError`). A store whose
+            file or folder is not writable is opened read-only whatever ``readonly`` says:
+            reading works, and a write (or :meth:`check_writable`) raises :class:`StoreError`
+            saying why.
+        timeout: seconds (a finite number >= 0) a write waits for another process's write
+            before it fails.
 
     Use as a context manager, or call :meth:`close`.
 
     Raises:
         StoreError: the file is not a gkb store, is of a newer schema, is damaged, or
-            cannot be opened; the message names the file and the problem.
+            cannot be opened or created (its folder missing or not writable); the timeout
+            is not a number >= 0; the message names the file and the problem.
     """
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True, readonly: bool = False, timeout: float = 60.0):
         self.path = Path(path)
-        self.readonly = bool(readonly)
-        self.timeout = float(timeout)
         self._con: sqlite3.Connection | None = None
+        self._immutable = False  # opened with SQLite's immutable=1: the folder is not writable
+        self._unwritable: str | None = None  # why writes are refused although readonly was not asked
         label = str(self.path)
+        self.timeout = _check_timeout(timeout, label)
+        self._busy_ms = min(int(self.timeout * 1000), _MAX_BUSY_MS)
+        self.readonly = bool(readonly)
         exists = self.path.exists()
         if exists and not self.path.is_file():
             raise StoreError(f"gkb store '{label}' is not a file")
         if not exists and (not create or readonly):
             raise StoreError(f"gkb store '{label}' does not exist")
         if exists and self.path.stat().st_size > 0:
+            self._check_access()
             self._inspect()
-            self._con = self._connect(readonly)
+            self._con = self._connect(self.readonly)
         elif readonly:
             raise StoreError(f"gkb store '{label}' is empty")
         else:
+            self._check_folder_for_new()
             self._con = self._connect(False)
             try:
                 self._initialise()
             except BaseException:
                 self.close()
                 raise
-        if not readonly:
+        if not self.readonly:
             self._wal()
 
     # -- opening ---------------------------------------------------------------------------
     def _error(self, problem: str) -> StoreError:
         return StoreError(f"gkb store '{self.path}': {problem}")
 
+    def _folder(self) -> Path:
+        return self.path.absolute().parent
+
+    def _check_folder_for_new(self) -> None:
+        """A store to create: its folder must exist and be writable."""
+        folder = self._folder()
+        if not folder.exists():
+            raise StoreError(f"gkb store '{self.path}' cannot be created: the folder of '{self.path}' does not exist")
+        if not folder.is_dir():
+            raise StoreError(f"gkb store '{self.path}' cannot be created: '{folder}' is not a folder")
+        if not os.access(folder, os.W_OK):
+            raise StoreError(f"gkb store '{self.path}' cannot be created: its folder '{folder}' is not writable")
+
+    def _check_access(self) -> None:
+        """An existing store: open it read-only when its folder or file is not writable.
+
+        SQLite keeps a store in WAL mode with two files beside it (``-wal``, ``-shm``) that
+        even a reader creates; in a folder where they cannot be created the store is opened
+        ``immutable`` (nothing can write it there) unless a non-empty ``-wal`` file holds
+        writes not yet merged into the store, which immutable reading would not see."""
+        folder = self._folder()
+        if not os.access(folder, os.W_OK):
+            wal = self.path.with_name(self.path.name + "-wal")
+            try:
+                unmerged = wal.stat().st_size > 0
+            except OSError:
+                unmerged = False
+            if unmerged:
+                raise self._error(
+                    f"cannot be read here: its folder '{folder}' is read-only and the store has unmerged writes "
+                    f"in '{wal.name}': copy the store with its -wal file to a writable folder and open it there"
+                )
+            self._immutable = True
+            if not self.readonly:
+                self.readonly = True
+                self._unwritable = (f"its folder '{folder}' is not writable (SQLite needs to create the store's "
+                                    "-wal and -shm files beside it): copy the store to a writable folder to change it")
+        elif not self.readonly and not os.access(self.path, os.W_OK):
+            self.readonly = True
+            self._unwritable = "the file is not writable"
+
     def _ro_uri(self) -> str:
-        return "file:" + urllib.parse.quote(str(self.path.resolve())) + "?mode=ro"
+        query = "mode=ro&immutable=1" if self._immutable else "mode=ro"
+        return "file:" + urllib.parse.quote(str(self.path.resolve())) + "?" + query
 
     def _inspect(self) -> None:
         """Check, read-only, that the file is a gkb store this gkb can use."""
@@ -269,18 +383,20 @@ class GraspStore:
         if len(head) < 100 or head[:16] != _SQLITE_MAGIC:
             raise self._error("is not a gkb store: it is not an SQLite database")
         try:
-            con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self.timeout, isolation_level=None)
+            con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self._busy_ms / 1000, isolation_level=None)
         except sqlite3.Error as exc:
             raise self._error(f"cannot be opened: {_one_line(exc)}") from None
         try:
-            con.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            con.execute(f"PRAGMA busy_timeout = {self._busy_ms}")
             self._check_schema(con)
             check = [r[0] for r in con.execute("PRAGMA quick_check(5)")]
             if check != ["ok"]:
-                raise self._error(f"is damaged: {'; '.join(str(c) for c in check)}")
+                raise self._error(f"is damaged: {_problems(check)}")
         except StoreError:
             raise
         except sqlite3.DatabaseError as exc:
+            if _not_damage(exc):
+                raise self._error(f"cannot be opened: {_one_line(exc)}") from None
             raise self._error(f"is damaged or not a database: {_one_line(exc)}") from None
         finally:
             con.close()
@@ -322,10 +438,10 @@ class GraspStore:
     def _connect(self, readonly: bool) -> sqlite3.Connection:
         try:
             if readonly:
-                con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self.timeout, isolation_level=None)
+                con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self._busy_ms / 1000, isolation_level=None)
             else:
-                con = sqlite3.connect(str(self.path), timeout=self.timeout, isolation_level=None)
-            con.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+                con = sqlite3.connect(str(self.path), timeout=self._busy_ms / 1000, isolation_level=None)
+            con.execute(f"PRAGMA busy_timeout = {self._busy_ms}")
             con.execute("PRAGMA foreign_keys = ON")
         except sqlite3.Error as exc:
             raise self._error(f"cannot be opened: {_one_line(exc)}") from None
@@ -403,7 +519,7 @@ class GraspStore:
     def _write(self) -> Iterator[sqlite3.Connection]:
         """One write transaction: ``BEGIN IMMEDIATE`` ... ``COMMIT``, rolled back on any error."""
         if self.readonly:
-            raise self._error("is open read-only")
+            raise self._read_only_error()
         con = self.con
         try:
             con.execute("BEGIN IMMEDIATE")
@@ -419,6 +535,28 @@ class GraspStore:
         except sqlite3.Error as exc:
             con.rollback()
             raise self._error(f"cannot commit: {_one_line(exc)}") from None
+
+    def _read_only_error(self) -> StoreError:
+        return self._error(f"cannot be written: {self._unwritable}" if self._unwritable else "is open read-only")
+
+    def check_writable(self) -> None:
+        """Raise :class:`StoreError` now when a write to this store would fail (opened
+        read-only, its file or folder not writable, the file immutable, another process
+        holding the write lock beyond ``timeout``): a cheap check before long work. It
+        begins a write transaction, touches nothing and rolls it back: the file is not
+        changed."""
+        if self.readonly:
+            raise self._read_only_error()
+        con = self.con
+        try:
+            con.execute("BEGIN IMMEDIATE")
+            # SQLite grants BEGIN IMMEDIATE on a read-only file: only a write statement fails
+            con.execute("UPDATE meta SET value = value WHERE key = 'application'")
+        except sqlite3.Error as exc:
+            raise self._error(f"cannot be written: {_one_line(exc)}") from None
+        finally:
+            if con.in_transaction:
+                con.rollback()
 
     @contextmanager
     def _read(self) -> Iterator[sqlite3.Connection]:
@@ -774,16 +912,21 @@ class GraspStore:
 
     def export_json(self, path: str | os.PathLike) -> Path:
         """Write the whole store to ``path`` as JSON, atomically (a temporary file in the same
-        folder, renamed over ``path``); return the path."""
+        folder, renamed over ``path``, with the permissions ``open()`` would give); return the
+        path. A ``path`` that is a folder or not writable, or a folder where no file can be
+        made, raises :class:`StoreError` naming it, and no temporary file is left."""
         doc = self.to_dict()
         target = Path(path)
         try:
             text = json.dumps(doc, allow_nan=False, indent=1)
         except ValueError as exc:
             raise self._error(f"cannot be exported: {_one_line(exc)}") from None
-        with atomic_write(target, fsync=True) as f:
-            f.write(text)
-            f.write("\n")
+        try:
+            with atomic_write(target, fsync=True) as f:
+                f.write(text)
+                f.write("\n")
+        except OSError as exc:
+            raise StoreError(f"gkb store export '{target}' cannot be written: {_os_problem(exc, target)}") from None
         return target
 
     def _parse_export(self, source: str, doc) -> tuple[list, dict, ForceTable | None, list]:

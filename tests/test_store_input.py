@@ -76,6 +76,195 @@ def lock():
 
 
 # ----------------------------------------------------------------------------------------
+# 1. a damaged store: one line
+
+
+def _damage_pregrasps_root(path):
+    """Zero the header of the pregrasps table's root page: SQLite's quick_check then answers
+    rows of several lines ('*** in database main ***', 'Page N: btreeInitPage() ...')."""
+    con = sqlite3.connect(path)
+    root = con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'pregrasps'").fetchone()[0]
+    page = con.execute("PRAGMA page_size").fetchone()[0]
+    con.close()
+    data = bytearray(path.read_bytes())
+    data[(root - 1) * page : (root - 1) * page + 100] = b"\x00" * 100
+    path.write_bytes(bytes(data))
+
+
+def test_a_damaged_store_is_one_line_naming_the_problems(tmp_path):
+    path = small_store(tmp_path / "corrupt.sqlite", n=6)
+    _damage_pregrasps_root(path)
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    rows = [r[0] for r in con.execute("PRAGMA quick_check(5)")]
+    con.close()
+    assert any("\n" in r for r in rows)  # what the message must fold into one line
+    before = files(tmp_path)
+    for kwargs in ({}, {"readonly": True}):
+        with pytest.raises(StoreError) as err:
+            GraspStore(path, **kwargs)
+        message = one_line(err, str(path), "is damaged: ", "btreeInitPage")
+        assert "***" not in message and "  " not in message
+    assert files(tmp_path) == before
+
+
+def test_a_damaged_store_on_the_command_line(tmp_path):
+    _damage_pregrasps_root(small_store(tmp_path / "corrupt.sqlite", n=6))
+    before = files(tmp_path)
+    r = gkb("task=show", "store.path=corrupt.sqlite", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "is damaged: ")
+    assert files(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------
+# 2. an export that cannot be written
+
+
+def _no_temp_files(folder):
+    return not [p for p in folder.rglob("*") if p.name.endswith(".tmp")]
+
+
+def test_export_to_a_folder_is_one_line(tmp_path):
+    path = small_store(tmp_path / "kb.sqlite")
+    (tmp_path / "out").mkdir()
+    before = files(tmp_path)
+    with GraspStore(path, readonly=True) as store:
+        with pytest.raises(StoreError) as err:
+            store.export_json(tmp_path / "out")
+    one_line(err, str(tmp_path / "out"), "is a folder")
+    assert files(tmp_path) == before and _no_temp_files(tmp_path) and not list((tmp_path / "out").iterdir())
+
+
+def test_export_into_a_read_only_folder_is_one_line(tmp_path, lock):
+    path = small_store(tmp_path / "kb.sqlite")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    lock(ro)
+    with GraspStore(path, readonly=True) as store:
+        with pytest.raises(StoreError) as err:
+            store.export_json(ro / "kb.json")
+    one_line(err, str(ro / "kb.json"), f"its folder '{ro}'")
+    assert not list(ro.iterdir())
+
+
+def test_export_over_an_unwritable_file_is_one_line(tmp_path, lock):
+    path = small_store(tmp_path / "kb.sqlite")
+    target = tmp_path / "kb.json"
+    target.write_text("mine\n")
+    lock(target)
+    with GraspStore(path, readonly=True) as store:
+        with pytest.raises(StoreError) as err:
+            store.export_json(target)
+    one_line(err, str(target), "not writable")
+    assert target.read_text() == "mine\n" and _no_temp_files(tmp_path)
+
+
+def test_an_os_error_while_exporting_is_one_line_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    path = small_store(tmp_path / "kb.sqlite")
+    target = tmp_path / "kb.json"
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    with GraspStore(path, readonly=True) as store:
+        monkeypatch.setattr(os, "fsync", full)
+        with pytest.raises(StoreError) as err:
+            store.export_json(target)
+    one_line(err, str(target), "No space left on device")
+    assert not target.exists() and _no_temp_files(tmp_path)
+
+
+def test_export_to_a_folder_on_the_command_line(tmp_path):
+    small_store(tmp_path / "gkb.sqlite")
+    (tmp_path / "out").mkdir()
+    before = files(tmp_path)
+    r = gkb("task=export", "path=out", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "is a folder")
+    assert files(tmp_path) == before and not list((tmp_path / "out").iterdir())
+
+
+# ----------------------------------------------------------------------------------------
+# 3. a store in a read-only folder
+
+
+def test_a_store_in_a_read_only_folder_is_read(tmp_path, lock):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    path = small_store(folder / "kb.sqlite")
+    with GraspStore(path) as store:  # the last writer to close removes the -wal and -shm files
+        expected = store.to_dict()
+    assert sorted(p.name for p in folder.iterdir()) == ["kb.sqlite"]
+    before = files(folder)
+    lock(folder)
+    with GraspStore(path, readonly=True) as store:
+        got = store.to_dict()
+        assert [t.name for t in store.types()] == ["type 0", "type 1"]
+        assert store.export_json(tmp_path / "kb.json").exists()
+    for key in ("exported",):
+        got.pop(key), expected.pop(key)
+    assert got == expected
+    # opened for writing, it reads, and refuses writes saying why
+    with GraspStore(path) as store:
+        assert store.readonly and store.count_types() == 2
+        with pytest.raises(StoreError) as err:
+            store.add_type(make_type(5))
+        one_line(err, str(path), "cannot be written", f"its folder '{folder}' is not writable")
+        with pytest.raises(StoreError) as err:
+            store.check_writable()
+        one_line(err, "is not writable")
+    assert files(folder) == before and sorted(p.name for p in folder.iterdir()) == ["kb.sqlite"]
+
+
+def test_a_store_in_a_read_only_folder_is_copied(tmp_path, lock):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    path = small_store(folder / "kb.sqlite")
+    before = files(folder)
+    lock(folder)
+    copy_store(path, tmp_path / "run" / "kb.sqlite")
+    with GraspStore(tmp_path / "run" / "kb.sqlite") as copy:
+        assert [t.name for t in copy.types()] == ["type 0", "type 1"]
+        assert copy.add_type(make_type(4)) == 3
+    assert files(folder) == before and sorted(p.name for p in folder.iterdir()) == ["kb.sqlite"]
+
+
+def test_a_store_with_unmerged_writes_in_a_read_only_folder(tmp_path, lock):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    path = small_store(tmp_path / "kb.sqlite")
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("PRAGMA wal_autocheckpoint = 0")
+    writer.execute("UPDATE types SET name = 'renamed' WHERE id = 1")  # in the -wal file only
+    shutil.copy(path, folder / "kb.sqlite")
+    shutil.copy(tmp_path / "kb.sqlite-wal", folder / "kb.sqlite-wal")
+    writer.close()
+    assert (folder / "kb.sqlite-wal").stat().st_size > 0
+    before = files(folder)
+    lock(folder)
+    for kwargs in ({"readonly": True}, {}):
+        with pytest.raises(StoreError) as err:
+            GraspStore(folder / "kb.sqlite", **kwargs)
+        message = one_line(err, str(folder / "kb.sqlite"), "read-only", "unmerged writes", "writable folder")
+        assert "damaged" not in message
+    assert files(folder) == before
+
+
+def test_a_store_in_a_read_only_folder_on_the_command_line(tmp_path, lock):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    small_store(folder / "kb.sqlite")
+    before = files(folder)
+    lock(folder)
+    r = gkb("task=show", "store.path=ro/kb.sqlite", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "type 1" in r.stdout, r.stderr
+    r = gkb("task=export", "store.path=ro/kb.sqlite", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert len(json.loads((tmp_path / "kb.json").read_text())["types"]) == 2
+    r = gkb("task=import", "store.path=ro/kb.sqlite", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "is not writable")
+    assert files(folder) == before
+
+
+# ----------------------------------------------------------------------------------------
 # 6. the permissions of written files
 
 
@@ -122,3 +311,104 @@ def test_export_on_the_command_line_gives_the_mode_open_would(tmp_path):
                             sys.executable], cwd=tmp_path, capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == mode
+
+
+# ----------------------------------------------------------------------------------------
+# 7. a store whose folder does not exist
+
+
+def test_a_store_in_a_missing_folder(tmp_path):
+    path = tmp_path / "nodir" / "x" / "kb.sqlite"
+    with pytest.raises(StoreError) as err:
+        GraspStore(path)
+    one_line(err, str(path), "cannot be created", "the folder of", "does not exist")
+    assert not (tmp_path / "nodir").exists()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(StoreError) as err:
+        GraspStore(tmp_path / "file" / "kb.sqlite")
+    one_line(err, "is not a folder")
+
+
+def test_a_new_store_in_a_read_only_folder(tmp_path, lock):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    lock(folder)
+    with pytest.raises(StoreError) as err:
+        GraspStore(folder / "kb.sqlite")
+    one_line(err, str(folder / "kb.sqlite"), "cannot be created", "is not writable")
+    assert not list(folder.iterdir())
+
+
+# ----------------------------------------------------------------------------------------
+# 8. the timeout
+
+
+@pytest.mark.parametrize("timeout", [math.nan, -1, -0.001, math.inf, "soon", None, True])
+def test_a_bad_timeout_is_one_line(tmp_path, timeout):
+    small_store(tmp_path / "kb.sqlite")
+    before = files(tmp_path)
+    for path in (tmp_path / "kb.sqlite", tmp_path / "new.sqlite"):
+        for kwargs in ({}, {"readonly": True}):
+            with pytest.raises(StoreError) as err:
+                GraspStore(path, timeout=timeout, **kwargs)
+            one_line(err, "store.timeout must be a finite number of seconds >= 0", repr(timeout))
+    assert files(tmp_path) == before
+
+
+def test_a_long_timeout_is_accepted(tmp_path):
+    with GraspStore(tmp_path / "kb.sqlite", timeout=1e12) as store:
+        assert store.con.execute("PRAGMA busy_timeout").fetchone()[0] == 2**31 - 1
+    with GraspStore(tmp_path / "kb.sqlite", timeout=0) as store:
+        assert store.count_types() == 0
+
+
+def test_a_bad_timeout_on_the_command_line(tmp_path):
+    small_store(tmp_path / "gkb.sqlite")
+    before = files(tmp_path)
+    for value in ("nan", "-1"):
+        r = gkb("task=show", f"store.timeout={value}", "hydra.run.dir=run", cwd=tmp_path)
+        one_line_error(r, "store.timeout must be a finite number of seconds >= 0")
+    assert files(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------
+# 9. telling before long work whether a write would succeed
+
+
+def test_check_writable(tmp_path, lock):
+    path = small_store(tmp_path / "kb.sqlite")
+    with GraspStore(path) as store:
+        before = files(tmp_path)
+        store.check_writable()  # a writable store: no error, nothing changed
+        assert files(tmp_path) == before and not store.con.in_transaction
+        assert store.add_type(make_type(3)) == 3
+    with GraspStore(path, readonly=True) as store:
+        with pytest.raises(StoreError) as err:
+            store.check_writable()
+        one_line(err, str(path), "read-only")
+    lock(path)
+    before = files(tmp_path)
+    with GraspStore(path) as store:
+        assert store.count_types() == 3  # read
+        with pytest.raises(StoreError) as err:
+            store.check_writable()
+        one_line(err, str(path), "cannot be written", "the file is not writable")
+    assert files(tmp_path) == before
+
+
+def test_check_writable_asks_sqlite(tmp_path, lock, monkeypatch):
+    """A file SQLite cannot write although the store took it for writable: SQLite grants
+    BEGIN IMMEDIATE on a read-only file, the check must try a write."""
+    import gkb.store as store_mod
+
+    path = small_store(tmp_path / "kb.sqlite")
+    lock(path)
+    real = os.access
+    monkeypatch.setattr(store_mod.os, "access", lambda p, mode, **kw: True if mode == os.W_OK else real(p, mode, **kw))
+    before = files(tmp_path)
+    with GraspStore(path) as store:
+        with pytest.raises(StoreError) as err:
+            store.check_writable()
+        one_line(err, str(path), "cannot be written", "readonly")
+        assert not store.con.in_transaction
+    assert files(tmp_path) == before
