@@ -46,7 +46,9 @@ Schema, version 2 (``PRAGMA user_version`` = 2, and ``meta``)::
 Version 1 kept pregrasps in the training object's mesh frame and had no ``stats``; such a
 store is refused with a message to train it again (the grasps cannot be moved to the box
 frame without the training meshes). Ids are never reused (AUTOINCREMENT). ``export_json`` writes the whole store as one JSON
-document (``format: gkb-store``) and ``import_json`` reads one back.
+document (``format: gkb-store``) and ``import_json`` reads one back: checked as training
+checks a type, and, like training, skipping the types whose name the store has already
+(``existing='add'`` adds them anyway; ``replace=True`` makes the store a copy of the document).
 """
 
 from __future__ import annotations
@@ -60,7 +62,9 @@ import socket
 import sqlite3
 import time
 import urllib.parse
+from collections import Counter
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Mapping
 
@@ -71,13 +75,17 @@ from gkb.errors import GkbError
 from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 
-__all__ = ["EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "StoreError", "copy_store"]
+__all__ = ["EXISTING", "EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "ImportReport", "StoreError", "copy_store",
+           "type_problem"]
 
 #: The schema version this gkb writes and reads (``PRAGMA user_version``).
 SCHEMA_VERSION = 2
 
 #: The ``format`` of an exported store.
 EXPORT_FORMAT = "gkb-store"
+
+#: What importing does with a type whose name the store has already: skip it, or add it.
+EXISTING = ("skip", "add")
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
@@ -239,6 +247,59 @@ def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
         d["epsilon"],
         d["volume"],
     )
+
+
+def _rigid(X) -> bool:
+    """A rigid transform: last row (0, 0, 0, 1), a rotation (orthonormal, determinant +1)."""
+    X = np.asarray(X, dtype=np.float64)
+    R = X[:3, :3]
+    return (X.shape == (4, 4) and np.allclose(X[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9)
+            and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=1e-6) and float(np.linalg.det(R)) > 0.0)
+
+
+def _nums(a) -> list:
+    return [round(float(v), 6) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+
+
+def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None) -> str | None:
+    """What makes ``t`` a type training could not have made ("FIELD ...: PROBLEM"), or
+    None: an empty name, a shape, size or weight (or a sample or object row) <= 0, a pregrasp
+    whose X_OH is not a rigid transform or whose forces are negative, and, given the hand's
+    ``spread_limits``, a pregrasp spread outside them."""
+    if not str(t.name).strip():
+        return "name must not be empty"
+    if not np.all(t.shape_mean > 0):
+        return f"shape_mean must be > 0 m, not {_nums(t.shape_mean)}"
+    if not t.size_mean > 0:
+        return f"size_mean must be > 0, not {t.size_mean!r}"
+    if not (math.isnan(t.weight_mean) or t.weight_mean > 0):
+        return f"weight_mean must be > 0 kg or null (unknown), not {t.weight_mean!r}"
+    for key, rows in (("samples", t.samples), ("objects", t.objects)):
+        for i, row in enumerate(rows):
+            if not (np.all(row[:4] > 0) and (math.isnan(row[4]) or row[4] > 0)):
+                return f"{key} row {i} must be > 0 (only a weight may be null), not {_nums(row)}"
+    for k, g in enumerate(t.pregrasps):
+        if not _rigid(g.X_OH):
+            return f"pregrasp {k} X_OH is not a rigid transform (a rotation and a translation; no scale, shear or mirror)"
+        forces = np.asarray(g.forces, dtype=np.float64).reshape(-1)
+        if np.any(forces < 0):
+            return f"pregrasp {k} forces must be >= 0 N, not {_nums(forces)}"
+        if spread_limits is not None:
+            lo, hi = (float(v) for v in spread_limits)
+            if not (lo - 1e-9 <= float(g.spread) <= hi + 1e-9):
+                return (f"pregrasp {k} spread {float(g.spread):.6g} rad is outside the hand's spread limits "
+                        f"[{lo:.6g}, {hi:.6g}]")
+    return None
+
+
+@dataclass
+class ImportReport:
+    """What :meth:`GraspStore.import_json_report` did."""
+
+    ids: list[int] = field(default_factory=list)  # the imported types' ids, in the document's order
+    skipped: list[str] = field(default_factory=list)  # names of the types not imported: the store has them
+    runs: int = 0  # runs added
+    forces: int = 0  # force-table values added
 
 
 def copy_store(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
@@ -632,9 +693,13 @@ class GraspStore:
         if not isinstance(t, ObjectType):
             raise self._error(f"can store only ObjectType, not {type(t).__name__}")
         try:
-            return ObjectType.from_dict(t.to_dict())
+            v = ObjectType.from_dict(t.to_dict())
         except (ValueError, TypeError) as exc:
             raise self._error(f"object type '{t.name}' is invalid: {_one_line(exc)}") from None
+        problem = type_problem(v)
+        if problem:
+            raise self._error(f"object type '{t.name}' is invalid: {problem}")
+        return v
 
     def _insert_rows(self, con: sqlite3.Connection, tid: int, t: ObjectType) -> None:
         con.executemany(
@@ -929,7 +994,7 @@ class GraspStore:
             raise StoreError(f"gkb store export '{target}' cannot be written: {_os_problem(exc, target)}") from None
         return target
 
-    def _parse_export(self, source: str, doc) -> tuple[list, dict, ForceTable | None, list]:
+    def _parse_export(self, source: str, doc, spread_limits=None) -> tuple[list, dict, ForceTable | None, list]:
         def bad(problem: str) -> StoreError:
             return StoreError(f"gkb store export '{source}': {problem}")
 
@@ -952,6 +1017,9 @@ class GraspStore:
                 t = ObjectType.from_dict(d)
             except (ValueError, TypeError) as exc:
                 raise bad(f"type {i}: {_one_line(exc)}") from None
+            problem = type_problem(t, spread_limits)
+            if problem:
+                raise bad(f"type {i} '{t.name}': {problem}")
             run_id = d.get("run_id")
             if run_id is not None and (isinstance(run_id, bool) or not isinstance(run_id, int)):
                 raise bad(f"type {i}: run_id must be an integer or null")
@@ -985,15 +1053,37 @@ class GraspStore:
                 raise bad(f"type {i}: run_id {rid} is not among the runs")
         return types, run_of, ft, clean
 
-    def import_json(self, path: str | os.PathLike, *, replace: bool = False) -> list[int]:
-        """Read a store export into this store, in one transaction; return the types' ids.
+    def import_json(self, path: str | os.PathLike, *, replace: bool = False, existing: str = "skip",
+                    spread_limits: tuple[float, float] | None = None) -> list[int]:
+        """Read a store export into this store, in one transaction; return the ids of the
+        types imported (see :meth:`import_json_report`, which says what was skipped too)."""
+        return self.import_json_report(path, replace=replace, existing=existing, spread_limits=spread_limits).ids
 
-        The whole document is checked before anything is written; a bad document raises
-        :class:`StoreError` and leaves the store as it was. ``replace=False`` (the default)
-        adds the types, runs and force-table results to what the store has (types and runs
-        get new ids; the force tables must have the same bins unless this one is empty);
-        ``replace=True`` makes the store a copy of the export, ids included.
+    def import_json_report(self, path: str | os.PathLike, *, replace: bool = False, existing: str = "skip",
+                           spread_limits: tuple[float, float] | None = None) -> ImportReport:
+        """Read a store export into this store, in one transaction.
+
+        The whole document is checked before anything is written (each type as training
+        would make it, see :func:`type_problem`; a pregrasp's spread against
+        ``spread_limits``, the hand's, when given); a bad document raises
+        :class:`StoreError` and leaves the store as it was.
+
+        ``replace=True`` makes the store a copy of the export, ids included. Otherwise the
+        export is added to the store (types and runs get new ids; the force tables must have
+        the same bins unless this one is empty), as training adds to it:
+
+        - ``existing='skip'`` (the default): a type whose name the store has already is not
+          imported (it is in the report's ``skipped``); a run the store has already (same
+          start, host, process, task, backend, hand and source) is not copied again, and
+          neither is a run only skipped types belong to; a cell of the force table takes
+          only the export's values the store does not hold yet (counted as a multiset), so
+          importing one export twice changes nothing the second time;
+        - ``existing='add'``: every type, run and force-table value is added, whatever the
+          store has (importing one export twice gives two types of each name and counts the
+          force table's evidence twice).
         """
+        if existing not in EXISTING:
+            raise StoreError(f"import existing must be one of {', '.join(EXISTING)}, not {existing!r}")
         source = str(path)
         try:
             with open(path, encoding="utf-8") as f:
@@ -1002,32 +1092,58 @@ class GraspStore:
             raise StoreError(f"gkb store export '{source}' cannot be read: {_one_line(exc)}") from None
         except (ValueError, UnicodeDecodeError) as exc:
             raise StoreError(f"gkb store export '{source}' is not JSON: {_one_line(exc)}") from None
-        types, run_of, ft, runs = self._parse_export(source, doc)
+        types, run_of, ft, runs = self._parse_export(source, doc, spread_limits)
         cols = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
+        ident = ("started", "task", "backend", "hand", "source", "host", "pid")
+        skip = not replace and existing == "skip"
+
+        def values(r) -> tuple:
+            return tuple("" if r[c] is None and c not in ("finished", "pid") else r[c] for c in cols)
 
         def go():
+            report = ImportReport()
             with self._write() as con:
                 run_map = {}
                 if replace:
                     for table in ("pregrasps", "type_samples", "types", "runs", "force_table"):
                         con.execute(f"DELETE FROM {table}")
+                keep = list(range(len(types)))
+                have_runs: dict[tuple, int] = {}
+                if skip:
+                    names = {str(r[0]) for r in con.execute("SELECT name FROM types")}
+                    keep = [i for i, t in enumerate(types) if t.name not in names]
+                    report.skipped = [t.name for i, t in enumerate(types) if t.name in names]
+                    for row in con.execute(f"SELECT id, {', '.join(ident)} FROM runs"):
+                        have_runs.setdefault(tuple(row[1:]), int(row[0]))
+                referenced = {run_of[i] for i in range(len(types)) if run_of[i] is not None}
+                needed = {run_of[i] for i in keep if run_of[i] is not None}
                 for r in runs:
-                    vals = tuple("" if r[c] is None and c not in ("finished", "pid") else r[c] for c in cols)
+                    vals = values(r)
                     if replace:
                         con.execute(
                             f"INSERT INTO runs (id, {', '.join(cols)}) VALUES (?{', ?' * len(cols)})", (r["id"], *vals)
                         )
                         run_map[r["id"]] = r["id"]
-                    else:
-                        cur = con.execute(f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", vals)
-                        run_map[r["id"]] = int(cur.lastrowid)
-                ids = []
-                for i, t in enumerate(types):
+                        report.runs += 1
+                        continue
+                    if skip:
+                        if r["id"] in referenced and r["id"] not in needed:
+                            continue  # only skipped types belong to it
+                        key = tuple(vals[cols.index(c)] for c in ident)
+                        if key in have_runs:
+                            run_map[r["id"]] = have_runs[key]
+                            continue
+                    cur = con.execute(f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", vals)
+                    run_map[r["id"]] = int(cur.lastrowid)
+                    report.runs += 1
+                for i in keep:
+                    t = types[i]
                     rid = run_map.get(run_of[i]) if run_of[i] is not None else None
-                    ids.append(self._insert_type(con, t, rid, tid=t.id if replace else None))
+                    report.ids.append(self._insert_type(con, t, rid, tid=t.id if replace else None))
                 if ft is not None:
                     if replace:
                         self._write_force_table(con, ft)
+                        report.forces = sum(len(v) for v in ft.cells().values())
                     else:
                         current = self._load_force_table(con)
                         if len(current) and current.edges != ft.edges:
@@ -1036,11 +1152,19 @@ class GraspStore:
                                 f"from the store's {list(current.edges)}"
                             )
                         merged = ForceTable(ft.edges, current.default_force if len(current) else ft.default_force)
-                        for src in (current, ft):
-                            for (m, b), forces in src.cells().items():
-                                merged._cells.setdefault((m, b), []).extend(forces)
-                        self._write_force_table(con, merged)
-                return ids
+                        for (m, b), forces in current.cells().items():
+                            merged._cells.setdefault((m, b), []).extend(forces)
+                        for (m, b), forces in ft.cells().items():
+                            held = Counter(current.cells().get((m, b), [])) if skip else Counter()
+                            for value in forces:
+                                if held[value] > 0:
+                                    held[value] -= 1
+                                    continue
+                                merged._cells.setdefault((m, b), []).append(value)
+                                report.forces += 1
+                        if merged.to_dict() != current.to_dict():
+                            self._write_force_table(con, merged)
+            return report
 
         return self._sql(go)
 

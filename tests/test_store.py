@@ -183,8 +183,11 @@ def test_export_import_round_trip(tmp_path):
         assert again == original
         for a, b in zip(GraspStore(src).types(), copy.types()):
             assert_same_type(a, b)
-        # merging adds with new ids, runs renumbered, force results pooled
-        assert copy.import_json(out) == [4, 5]
+        # by default the types the store has by name are skipped, their evidence not counted again
+        assert copy.import_json(out) == [] and copy.count_types() == 2 and len(copy.runs()) == 1
+        assert copy.force_table().cells()[("metal", 2)] == [4.7]
+        # existing='add' adds them anyway with new ids, runs renumbered, force results pooled
+        assert copy.import_json(out, existing="add") == [4, 5]
         assert copy.count_types() == 4 and len(copy.runs()) == 2
         assert copy.force_table().cells()[("metal", 2)] == [4.7, 4.7]
         assert copy.get_type(5).to_dict()["samples"] == copy.get_type(3).to_dict()["samples"]

@@ -265,6 +265,166 @@ def test_a_store_in_a_read_only_folder_on_the_command_line(tmp_path, lock):
 
 
 # ----------------------------------------------------------------------------------------
+# 4. an import of values training would refuse
+
+
+def _bad_scale(t):
+    t["pregrasps"][2]["X_OH"] = [[2 * v for v in row[:3]] + [row[3]] for row in t["pregrasps"][2]["X_OH"][:3]] + [
+        t["pregrasps"][2]["X_OH"][3]
+    ]
+
+
+def _set(key, value):
+    def f(t):
+        t[key] = value
+
+    return f
+
+
+def _pregrasp(key, value):
+    def f(t):
+        t["pregrasps"][1][key] = value
+
+    return f
+
+
+BAD_VALUES = [
+    (_set("weight_mean", -1), "weight_mean"),
+    (_set("shape_mean", [0.1, -0.05, 0.02]), "shape_mean"),
+    (_set("size_mean", -5), "size_mean"),
+    (_set("name", ""), "name"),
+    (_set("name", "  "), "name"),
+    (_pregrasp("forces", [2.0, -1.0, 3.0]), "pregrasp 1 forces"),
+    (_bad_scale, "pregrasp 2 X_OH"),
+    (_pregrasp("spread", 7.0), "pregrasp 1 spread"),
+    (_pregrasp("spread", -0.5), "pregrasp 1 spread"),
+]
+
+
+def _export_with(tmp_path, change) -> tuple:
+    src = small_store(tmp_path / "src.sqlite", n=1)
+    with GraspStore(src, readonly=True) as store:
+        doc = store.to_dict()
+    change(doc["types"][0])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    return bad, doc
+
+
+@pytest.mark.parametrize("change, field", BAD_VALUES, ids=[f for _, f in BAD_VALUES])
+def test_an_import_of_values_training_refuses_changes_nothing(tmp_path, change, field):
+    bad, _ = _export_with(tmp_path, change)
+    path = small_store(tmp_path / "kb.sqlite", n=2)
+    before = path.read_bytes()
+    for replace in (False, True):
+        with GraspStore(path) as store:
+            with pytest.raises(StoreError) as err:
+                store.import_json(bad, replace=replace, spread_limits=(0.0, math.pi))
+        one_line(err, str(bad), "type 0", field)
+    assert path.read_bytes() == before and table_counts(path)["types"] == 2
+
+
+def test_a_store_refuses_a_type_training_could_not_make(tmp_path):
+    with GraspStore(tmp_path / "kb.sqlite") as store:
+        t = make_type(0)
+        t.weight_mean = -1.0
+        with pytest.raises(StoreError) as err:
+            store.add_type(t)
+        one_line(err, "'type 0' is invalid", "weight_mean")
+        t = make_type(0)
+        t.pregrasps[0].X_OH = t.pregrasps[0].X_OH @ np.diag([2.0, 2.0, 2.0, 1.0])
+        with pytest.raises(StoreError) as err:
+            store.save_type(t)
+        one_line(err, "pregrasp 0 X_OH")
+        assert store.count_types() == 0
+
+
+def test_an_import_with_a_spread_beyond_the_hand_on_the_command_line(tmp_path):
+    bad, _ = _export_with(tmp_path, _pregrasp("spread", 7.0))
+    small_store(tmp_path / "gkb.sqlite")
+    before = files(tmp_path)
+    r = gkb("task=import", f"path={bad.name}", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "pregrasp 1 spread 7 rad is outside the hand's spread limits [0, 3.14159]")
+    assert files(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------
+# 5. importing one export twice
+
+
+def _force_values(store) -> int:
+    return sum(len(v) for v in store.force_table().cells().values())
+
+
+def test_importing_an_export_twice_skips_the_types_the_store_has(tmp_path):
+    src = small_store(tmp_path / "src.sqlite", n=3)
+    with GraspStore(src) as store:
+        out = store.export_json(tmp_path / "kb.json")
+    with GraspStore(tmp_path / "kb.sqlite") as store:
+        first = store.import_json_report(out)
+        assert first.ids == [1, 2, 3] and first.skipped == [] and first.runs == 1 and first.forces == 3
+        after_first = store.to_dict()
+        again = store.import_json_report(out)
+        assert again.ids == [] and again.skipped == ["type 0", "type 1", "type 2"]
+        assert (again.runs, again.forces) == (0, 0)
+        now = store.to_dict()
+        now.pop("exported"), after_first.pop("exported")
+        assert now == after_first  # one type per name, the force table's evidence once
+        assert store.force_table().cells()[("wood", 3)] == [6.1, 6.3]
+        # add: as before, every type again and the evidence counted twice
+        added = store.import_json_report(out, existing="add")
+        assert added.ids == [4, 5, 6] and added.skipped == [] and added.runs == 1
+        assert store.count_types() == 6 and len(store.runs()) == 2 and _force_values(store) == 6
+
+
+def test_an_import_adds_only_the_new_types_and_their_evidence(tmp_path):
+    a = small_store(tmp_path / "a.sqlite", n=1)  # type 0, its wood and metal evidence
+    with GraspStore(a) as store:
+        first = store.export_json(tmp_path / "first.json")
+    b = tmp_path / "b.sqlite"
+    with GraspStore(b) as store:
+        store.import_json(first)
+        run = store.start_run(task="train", backend="mujoco")
+        store.save_type(make_type(1), force_sample=(0.31, "wood", 7.0), run_id=run)
+        second = store.export_json(tmp_path / "second.json")
+    with GraspStore(a) as store:
+        report = store.import_json_report(second)
+        assert report.skipped == ["type 0"] and report.ids == [2] and report.runs == 1 and report.forces == 1
+        assert [t.name for t in store.types()] == ["type 0", "type 1"] and len(store.runs()) == 2
+        assert store.force_table().cells()[("wood", 3)] == [6.1, 6.3, 7.0]
+
+
+def test_an_unknown_existing_mode_is_refused(tmp_path):
+    src = small_store(tmp_path / "kb.sqlite")
+    with GraspStore(src) as store:
+        out = store.export_json(tmp_path / "kb.json")
+        with pytest.raises(StoreError) as err:
+            store.import_json(out, existing="merge")
+        one_line(err, "existing", "'merge'")
+
+
+def test_importing_twice_on_the_command_line(tmp_path):
+    small_store(tmp_path / "src.sqlite", n=2)
+    r = gkb("task=export", "store.path=src.sqlite", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = gkb("task=import", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "added 2 object types" in r.stdout and "(2 types now)" in r.stdout, r.stderr
+    before = files(tmp_path)
+    r = gkb("task=import", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "added 0 object types" in r.stdout and "(2 types now)" in r.stdout, r.stderr
+    assert "skipped 2" in r.stdout and "task.existing=add" in r.stdout
+    assert "'type 0' already" in r.stderr + r.stdout  # the warning
+    assert {k: v for k, v in files(tmp_path).items() if k.startswith("gkb.sqlite")} == {
+        k: v for k, v in before.items() if k.startswith("gkb.sqlite")}
+    r = gkb("task=import", "path=kb.json", "task.existing=add", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "(4 types now)" in r.stdout, r.stderr
+    r = gkb("task=import", "path=kb.json", "task.replace=true", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "(2 types now)" in r.stdout, r.stderr
+    r = gkb("task=import", "path=kb.json", "task.existing=merge", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "task.existing must be one of skip, add")
+
+
+# ----------------------------------------------------------------------------------------
 # 6. the permissions of written files
 
 

@@ -272,18 +272,25 @@ def run_export(cfg: DictConfig) -> dict:
 
 
 def run_import(cfg: DictConfig) -> dict:
-    from gkb.store import GraspStore
+    from gkb.hands import get_hand
+    from gkb.store import EXISTING, GraspStore
     from gkb.train import open_store
 
     source = _json_path(cfg, "import")
     if not source.is_file():
         raise ConfigError(f"task=import: '{source}' does not exist")
-    replace = bool((cfg.task or {}).get("replace", False))
+    task = cfg.task or {}
+    replace = bool(task.get("replace", False))
+    existing = task.get("existing", "skip")
+    if existing not in EXISTING:
+        raise ConfigError(f"task.existing must be one of {', '.join(EXISTING)}, got '{existing}'")
+    spread_limits = tuple(float(v) for v in get_hand(cfg.hand.name).spread_limits)
     path = store_path(cfg)
     timeout = float(cfg.store.timeout)
     if path.exists():
         with open_store(path, timeout) as store:
-            ids = store.import_json(source, replace=replace)
+            store.check_writable()
+            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits)
             total = store.count_types()
     else:
         # a new store: built beside it and renamed into place, so a bad file creates nothing
@@ -292,7 +299,8 @@ def run_import(cfg: DictConfig) -> dict:
         tmp = path.with_name(f".{path.name}.import-{os.getpid()}")
         try:
             with GraspStore(tmp, timeout=timeout) as store:
-                ids = store.import_json(source, replace=replace)
+                report = store.import_json_report(source, replace=replace, existing=existing,
+                                                  spread_limits=spread_limits)
                 total = store.count_types()
                 store.con.execute("PRAGMA journal_mode = DELETE")  # one file to rename
             os.replace(tmp, path)
@@ -302,6 +310,18 @@ def run_import(cfg: DictConfig) -> dict:
                     leftover.unlink()
         with GraspStore(path, timeout=timeout):
             pass  # back to WAL mode
+    for name in report.skipped:
+        log.warning("task=import: the store has a type named '%s' already: not imported (task.existing=add "
+                    "imports it anyway)", name)
+    print(format_import(report, source, path, total, replace))
+    return {"task": "import", "store": str(path), "path": str(source), "type_ids": report.ids,
+            "skipped": report.skipped, "types": total}
+
+
+def format_import(report, source, path, total: int, replace: bool) -> str:
     verb = "replaced the store with" if replace else "added"
-    print(f"gkb import: {verb} {len(ids)} object types from {source} into {path} ({total} types now)")
-    return {"task": "import", "store": str(path), "path": str(source), "type_ids": ids, "types": total}
+    line = f"gkb import: {verb} {len(report.ids)} object types from {source} into {path} ({total} types now)"
+    if report.skipped:
+        line += (f"; skipped {len(report.skipped)} the store has by name already "
+                 "(task.existing=add imports them anyway)")
+    return line
