@@ -33,6 +33,12 @@ store:
 path: null
 
 hydra:
+  # Hydra's directories to the microsecond: two runs started in the same second (two
+  # backends side by side) must not share a directory
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   callbacks:
     crossval:
       _target_: gkb.callbacks.CrossvalCallback

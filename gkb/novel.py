@@ -149,6 +149,9 @@ class GraspSettings:
     def validate(self) -> None:
         if self.budget < 1:
             raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
+        e = self.epsilon_threshold
+        if e is not None and not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
+            raise ConfigError(f"grasp.epsilon_threshold must be a number >= 0 or null (the search's), got {e!r}")
         b = self.obstacle_backoff
         if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b) and b >= 0):
             raise ConfigError(f"grasp.obstacle_backoff must be a number >= 0 or null, got {b!r}")

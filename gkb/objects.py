@@ -46,6 +46,8 @@ log = logging.getLogger(__name__)
 
 #: A mesh whose bounding box is thinner than this (metres) is flat: it has no volume to grasp.
 MIN_THICKNESS = 1e-4
+#: kg/m^3: osmium, the densest element, is 22,590; an object denser than this is a unit mistake
+MAX_DENSITY = 23000.0
 
 #: A mesh longer than this (metres) is taken to be in another unit (millimetres, centimetres).
 MAX_LENGTH = 2.0
@@ -400,6 +402,12 @@ def make_object(
     elif isinstance(weight, bool) or not _positive_finite(weight):
         raise ConfigError(f"object '{name}': weight must be a finite number > 0 kg, not {weight!r}")
     weight = float(weight)
+    if weight > MAX_DENSITY * obb.volume:  # heavier than its whole bounding box of the densest solid
+        e = 1e3 * np.asarray(obb.extents)
+        raise ConfigError(
+            f"object '{name}': {weight:g} kg in a {e[0]:.0f} x {e[1]:.0f} x {e[2]:.0f} mm box would be "
+            f"{weight / obb.volume:.3g} kg/m^3, denser than any solid (osmium: 22,590 kg/m^3): a weight in "
+            "grams? (weights are in kg)")
 
     if com is None:
         com = np.asarray(solid.center_mass, dtype=np.float64) if solid is not None else obb.center

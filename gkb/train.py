@@ -186,7 +186,8 @@ def check_seeding(ranges: Mapping | None, thresholds: Mapping | None) -> None:
             try:
                 resolve_half_widths(np.ones(5), {key: _plain(value)})
             except ValueError as exc:
-                raise ConfigError(f"train.{what}.{key}: {exc}") from None
+                text = str(exc) if what == "ranges" else str(exc).replace(f"range '{key}' ", "")
+                raise ConfigError(f"train.{what}.{key}: {text}") from None
             if what == "ranges" and not isinstance(_plain(value), Mapping) and float(value) >= 1.0:
                 raise ConfigError(f"train.ranges.{key} must be < 1 (a relative half-width), got {value}")
 

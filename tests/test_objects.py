@@ -347,6 +347,14 @@ def test_object_bad_weight(weight):
         make_object(box_mesh((0.1, 0.1, 0.1)), name="brick", weight=weight, max_volume=1.0)
 
 
+def test_a_weight_no_solid_could_have_is_a_unit_mistake():
+    """A 100 mm cube of 23 kg is denser than osmium: a weight in grams, not a heavy object."""
+    cube = box_mesh((0.1, 0.1, 0.1))
+    assert make_object(cube, name="brick", weight=22.5, max_volume=1.0).weight == 22.5  # osmium
+    with pytest.raises(ConfigError, match=r"'brick': 250 kg in a 100 x 100 x 100 mm box .* grams\? \(weights are in kg\)"):
+        make_object(cube, name="brick", weight=250.0, max_volume=1.0)
+
+
 @pytest.mark.parametrize("com", [[0.2, 0.0, 0.0], [float("nan"), 0, 0], [0, 0], "middle"])
 def test_object_bad_com(com):
     with pytest.raises(ConfigError, match="'brick': com"):

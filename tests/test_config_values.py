@@ -1,0 +1,35 @@
+"""Values of the grasp and training settings that no run could use are one-line errors."""
+
+from __future__ import annotations
+
+import pytest
+
+from gkb.errors import ConfigError
+from gkb.novel import GraspSettings
+from gkb.train import check_seeding
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf"), "high"])
+def test_a_negative_or_non_finite_epsilon_threshold_is_refused(value):
+    with pytest.raises(ConfigError, match="grasp.epsilon_threshold must be a number >= 0 or null"):
+        GraspSettings(epsilon_threshold=value).validate()
+    GraspSettings(epsilon_threshold=None).validate()
+    GraspSettings(epsilon_threshold=0.0).validate()
+
+
+def test_a_bad_join_threshold_is_named_as_a_threshold():
+    with pytest.raises(ConfigError) as err:
+        check_seeding(None, {"length": -1})
+    assert str(err.value) == "train.thresholds.length: must be a finite number >= 0, not -1"
+    with pytest.raises(ConfigError, match="train.ranges.length: range 'length'"):
+        check_seeding({"length": -1}, None)
+
+
+def test_two_runs_started_together_get_their_own_directories(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "gkb", "task=info"]
+    runs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)]
+    assert [p.wait(timeout=120) for p in runs] == [0, 0]
+    assert len([d for d in (tmp_path / "outputs").glob("*/*") if (d / "info.json").is_file()]) == 2
