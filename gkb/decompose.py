@@ -617,6 +617,27 @@ def _cached(path: Path, key: str, label: str, what: str) -> list[trimesh.Trimesh
     return pieces
 
 
+#: A mesh of at most this many closed convex parts is its own decomposition (see _convex_parts).
+MAX_PARTS = 64
+
+
+def _convex_parts(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
+    """The parts of a mesh made of 2 to :data:`MAX_PARTS` separate closed surfaces that are
+    each convex, else [].
+
+    Such a mesh (primitives concatenated, an assembly of convex parts, a collision mesh
+    decomposed already) is its own convex decomposition, exact: CoACD is not needed, and its
+    cutting can run astray on it for minutes, because the parts overlap and the whole
+    intersects itself."""
+    try:
+        parts = mesh.split(only_watertight=False)
+    except Exception:  # a split needs the face graph; a degenerate mesh has none worth using
+        return []
+    if not 2 <= len(parts) <= MAX_PARTS or not all(is_convex(p) for p in parts):
+        return []
+    return [p.convex_hull for p in parts]
+
+
 def decompose(
     mesh: trimesh.Trimesh,
     params: CoacdParams = CoacdParams(),
@@ -645,7 +666,7 @@ def decompose(
     Returns:
         Convex, closed ``trimesh.Trimesh`` pieces. A mesh already convex (its volume within
         1e-6 relative of its hull's) gives ``[its convex hull]`` without running CoACD (and
-        without writing the cache).
+        without writing the cache); so does each part of a mesh of closed convex parts.
 
     Raises:
         MeshError: the mesh has no faces or non-finite vertices.
@@ -654,7 +675,9 @@ def decompose(
     A cache file that cannot be read is logged as a warning, recomputed and rewritten (a
     shipped one is not rewritten: the result goes to the user cache).
     The open boundary loops of the mesh are capped first (:func:`repair_mesh`); a mesh that
-    is still not manifold is decomposed with ``preprocess_mode='on'``.
+    is still not manifold is decomposed with ``preprocess_mode='on'``. A mesh made of
+    separate closed convex parts is its own decomposition: those parts, without CoACD (and
+    without writing the cache).
     """
     label = _mesh_label(mesh, name)
     if len(mesh.faces) == 0:
@@ -679,6 +702,11 @@ def decompose(
     if is_convex(repaired):
         return [repaired.convex_hull]
 
+    parts = _convex_parts(repaired)
+    if parts:
+        return parts
+    log.info("decomposing %s into convex pieces with CoACD (once: they are cached%s)", label,
+             f" in {path.parent}" if path is not None else "")
     pieces = _run_coacd(repaired, params, label)
     if path is not None:
         try:
@@ -795,7 +823,7 @@ def simplify_hull(piece: trimesh.Trimesh, max_vertices: int = 16) -> trimesh.Tri
 
     * mug (12 cm, 29 pieces of up to 59 vertices): 97.6 % kept, at most 1.4 mm;
     * duck (8 cm, 11 smooth pieces of up to 503 vertices): 77.4 % kept, at most 5.3 mm;
-    * random_urdfs 000, 010, 022 (9-15 cm): 84-98 % kept, at most 0.6-5.4 mm;
+    * random_urdfs 000, 010, 022 (9-15 cm; their own convex parts): 80-98 % kept, at most 0.6-4.9 mm;
     * a 64-sided cylinder keeps 91 %, a sphere (642 vertices) 67 %.
 
     Smooth, round pieces lose most; use a larger ``max_vertices`` where the engine allows.

@@ -58,14 +58,23 @@ def mug_run(mug, mug_cache):
 
 @pytest.fixture(scope="module")
 def random_object():
-    # a non-convex pybullet_data object (volume a third of its hull's), in metres as its URDF
+    # a non-convex pybullet_data object (volume a third of its hull's), in metres as its URDF;
+    # made of closed convex parts, which are its decomposition
     return load_mesh(DATA / "random_urdfs/010/010.obj", scale=0.015)
 
 
 @pytest.fixture(scope="module")
+def ring_file(tmp_path_factory, small_object):
+    path = tmp_path_factory.mktemp("ring") / "ring.obj"
+    small_object.export(path)
+    return path
+
+
+@pytest.fixture(scope="module")
 def small_object():
-    # a quick one for the cache tests: 5 pieces in well under a second
-    return load_mesh(DATA / "random_urdfs/000/000.obj", scale=0.015)
+    # a quick one for the cache tests: a thick ring of 8 sides, a few pieces in about a second
+    # (pybullet_data's random objects are made of convex parts: no CoACD for them)
+    return trimesh.creation.annulus(r_min=0.02, r_max=0.03, height=0.03, sections=8)
 
 
 def _no_coacd(monkeypatch):
@@ -147,6 +156,31 @@ def test_convex_box_is_one_piece_without_coacd(monkeypatch, tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing cached for a convex mesh
 
 
+def test_a_mesh_of_convex_parts_is_its_own_decomposition(monkeypatch, tmp_path):
+    """Two boxes that overlap, exported as one mesh: closed, but it intersects itself (CoACD
+    ran into its time limit on it). Each part is convex: its own piece, no CoACD at all; so
+    are the convex parts of pybullet_data's random objects."""
+    _no_coacd(monkeypatch)
+    a, b = box_mesh((0.04, 0.04, 0.04)), box_mesh((0.04, 0.04, 0.04))
+    b.apply_translation([0.02, 0.01, 0.0])
+    both = trimesh.util.concatenate([a, b])
+    assert both.is_watertight and not is_convex(both)
+    pieces = decompose(both, cache_dir=tmp_path, name="two_boxes")
+    assert len(pieces) == 2 and all(dec.box_pose(p) is not None for p in pieces)
+    assert sorted(tuple(np.round(p.bounds[0], 6)) for p in pieces) == [(-0.02, -0.02, -0.02), (0.0, -0.01, -0.02)]
+    random_parts = load_mesh(DATA / "random_urdfs/010/010.obj", scale=0.015)
+    pieces = decompose(random_parts, cache_dir=tmp_path)
+    assert len(pieces) == 11 and sum(p.volume for p in pieces) >= random_parts.volume * (1 - 1e-9)
+    assert list(tmp_path.iterdir()) == []  # nothing to cache
+
+
+def test_coacd_says_when_it_starts(tmp_path, small_object, caplog):
+    pytest.importorskip("coacd")
+    with caplog.at_level(logging.INFO, logger="gkb.decompose"):
+        decompose(small_object, cache_dir=tmp_path, name="ring")
+    assert f"decomposing ring into convex pieces with CoACD (once: they are cached in {tmp_path}" in caplog.text
+
+
 def test_convex_pybullet_meshes_are_one_piece(monkeypatch, tmp_path):
     _no_coacd(monkeypatch)
     for name in ("cube.obj", "sphere_smooth.obj"):
@@ -156,10 +190,10 @@ def test_convex_pybullet_meshes_are_one_piece(monkeypatch, tmp_path):
     assert not is_convex(load_mesh(mug_mesh_path()))
 
 
-def test_missing_coacd_is_a_decomposition_error(monkeypatch, tmp_path, random_object):
+def test_missing_coacd_is_a_decomposition_error(monkeypatch, tmp_path, ring_file):
     _no_coacd(monkeypatch)
-    with pytest.raises(DecompositionError, match="cannot decompose 010.obj: CoACD is not installed"):
-        decompose(random_object, cache_dir=tmp_path)
+    with pytest.raises(DecompositionError, match="cannot decompose ring.obj: CoACD is not installed"):
+        decompose(load_mesh(ring_file), cache_dir=tmp_path)
 
 
 def test_bad_meshes_are_mesh_errors(tmp_path):
@@ -248,17 +282,17 @@ def test_non_manifold_mesh_falls_back_to_preprocessing(monkeypatch, tmp_path, sm
     assert seen[0]["preprocess_mode"] == "off"  # manifold after repair: no remeshing
 
 
-def test_coacd_failure_is_a_decomposition_error(monkeypatch, tmp_path, random_object):
+def test_coacd_failure_is_a_decomposition_error(monkeypatch, tmp_path, small_object):
     pytest.importorskip("coacd")
     from gkb import coacd_worker
 
-    m = repair_mesh(random_object)
+    m = repair_mesh(small_object)
     # the child's own failure, reported with its last line
-    with pytest.raises(DecompositionError, match="CoACD failed on 010.obj: TypeError: .*no_such_setting"):
-        coacd_worker.run(m.vertices, m.faces, {**CoacdParams().as_dict(), "no_such_setting": 1}, "010.obj")
+    with pytest.raises(DecompositionError, match="CoACD failed on ring.obj: TypeError: .*no_such_setting"):
+        coacd_worker.run(m.vertices, m.faces, {**CoacdParams().as_dict(), "no_such_setting": 1}, "ring.obj")
     monkeypatch.setattr(coacd_worker, "run", lambda *a, **kw: [])
     with pytest.raises(DecompositionError, match="no convex piece for my object"):
-        decompose(random_object, cache_dir=tmp_path, name="my object")
+        decompose(small_object, cache_dir=tmp_path, name="my object")
 
 
 # ---------------------------------------------------------------------------------------
