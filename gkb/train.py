@@ -675,6 +675,7 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
     results: list[TrainResult] = []
     warnings: list[str] = []
     with open_store(store_path, store_timeout) as store:
+        store.check_writable()  # a store that cannot take the types fails now, not after the search
         ft = store.force_table()
         if len(ft) and ft.edges != edges:
             raise ConfigError(f"train.force_edges {list(settings.force_edges)} differ from the force table bins of "

@@ -28,6 +28,7 @@ from gkb.store import SCHEMA_VERSION, GraspStore
 from gkb.train import ClusterConfig, TrainConfig, load_training_set, train_object, train_set, training_specs
 
 from clihelp import gkb, one_line_error
+from test_store_input import lock  # noqa: F401  (a fixture)
 
 pytestmark = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
 
@@ -161,6 +162,25 @@ def test_bad_training_yaml_fails_before_any_training(tmp_path, hand, monkeypatch
     msg = str(err.value)
     assert needle in msg and "\n" not in msg and "entry 2" in msg and str(path) in msg, msg
     assert not store.exists()
+
+
+def test_a_store_that_cannot_be_written_fails_before_any_training(tmp_path, hand, monkeypatch, lock):
+    import gkb.search
+    from gkb.store import GraspStore, StoreError
+
+    store = tmp_path / "kb.sqlite"
+    GraspStore(store).close()
+    before = store.read_bytes()
+    lock(store)
+
+    def no_search(*a, **k):
+        raise AssertionError("a search ran")
+
+    monkeypatch.setattr(gkb.search, "search", no_search)
+    with pytest.raises(StoreError, match="kb.sqlite"):
+        train_set([{"name": "blk", "shape": "box", "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood"}],
+                  backend="mujoco", hand=hand, store_path=store)
+    assert store.read_bytes() == before
 
 
 def test_bad_training_yaml_on_the_command_line(tmp_path):
@@ -330,7 +350,7 @@ def _types(doc: dict) -> list[dict]:
 def test_train_show_export_import_round_trip(tmp_path):
     r = gkb("+sim=mujoco", "task=train", "train.only=[fig3_wood_cube]", "hydra.run.dir=run", *QUICK, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "fig3_wood_cube" in r.stdout and "1 types into" in r.stdout
+    assert "fig3_wood_cube" in r.stdout and "1 type into" in r.stdout
     doc = json.loads((tmp_path / "run" / "train.json").read_text())
     [o] = doc["objects"]
     assert o["type_id"] == 1 and o["n_good_grasps"] > 0 and o["time_s"]["train"] > 0
@@ -354,10 +374,12 @@ def test_train_show_export_import_round_trip(tmp_path):
     copy = json.loads((tmp_path / "copy.json").read_text())
     assert _types(copy) == _types(exported) and copy["force_table"] == exported["force_table"]
 
-    r = gkb("task=import", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)  # into the same store: added
-    assert r.returncode == 0 and "2 types now" in r.stdout, r.stderr
+    r = gkb("task=import", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)  # into the same store: skipped
+    assert r.returncode == 0 and "(1 type now); skipped 1 the store has by name already" in r.stdout, r.stderr
+    r = gkb("task=import", "path=kb.json", "task.existing=add", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "added 1 object type from" in r.stdout and "(2 types now)" in r.stdout, r.stderr
     r = gkb("task=import", "path=kb.json", "task.replace=true", "hydra.run.dir=run", cwd=tmp_path)
-    assert r.returncode == 0 and "1 types now" in r.stdout, r.stderr
+    assert r.returncode == 0 and "(1 type now)" in r.stdout, r.stderr
 
 
 @pytest.mark.parametrize("content", [b"not a database at all" * 10, b"SQLite format 3\x00" + b"\x07" * 4000])

@@ -8,7 +8,8 @@
   ``gkb -m task=train hydra/launcher=joblib hydra.launcher.n_jobs=2 train.only=a,b,c,d``.
 - ``gkb task=show`` prints the store as the paper's Tables I-III and the force table.
 - ``gkb task=export path=FILE`` writes the whole store as JSON; ``gkb task=import
-  path=FILE`` reads such a file into the store (``task.replace=true``: instead of it).
+  path=FILE`` reads such a file into the store, skipping the types whose names the store has
+  already (``task.existing=add`` adds them anyway; ``task.replace=true`` replaces the store).
 
 A store file that is not a gkb store, is of a newer schema or is damaged gives a one-line
 error and is left as it was.
@@ -159,8 +160,12 @@ def run_train(cfg: DictConfig) -> dict:
     return doc
 
 
+def _types(n: int) -> str:
+    return f"{n} type" if n == 1 else f"{n} types"
+
+
 def format_train(doc: dict, path) -> str:
-    lines = [f"gkb train on {doc['sim']}: {len([o for o in doc['objects'] if o['type_id'] is not None])} types "
+    lines = [f"gkb train on {doc['sim']}: {_types(len([o for o in doc['objects'] if o['type_id'] is not None]))} "
              f"into {doc['store']} ({doc['time_s']:.1f} s)"]
     head = (f"  {'object':<22} {'type':>4} {'good':>5} {'pregr.':>6} {'K x M':>6} {'executed':>8} "
             f"{'grasps/s':>8} {'first good s':>12} {'train s':>8} {'force N':>7}")
@@ -320,7 +325,7 @@ def run_import(cfg: DictConfig) -> dict:
 
 def format_import(report, source, path, total: int, replace: bool) -> str:
     verb = "replaced the store with" if replace else "added"
-    line = f"gkb import: {verb} {len(report.ids)} object types from {source} into {path} ({total} types now)"
+    line = f"gkb import: {verb} {_types(len(report.ids)).replace('type', 'object type')} from {source} into {path} ({_types(total)} now)"
     if report.skipped:
         line += (f"; skipped {len(report.skipped)} the store has by name already "
                  "(task.existing=add imports them anyway)")
