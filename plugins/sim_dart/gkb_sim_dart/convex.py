@@ -371,10 +371,21 @@ def _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, normal):
     depth = _sat(c, R, h, V, vo[t], vo[t + 1], N, no[t], no[t + 1], E, eo[t], eo[t + 1], normal)
     if depth < 0.0:  # touching within _TOUCH but separated along an axis
         depth = 0.0
-    # the box's deepest corner along the normal, moved back onto the target's surface
-    ax, ay, az = _box_support(c, R, h, normal[0], normal[1], normal[2])
-    pa[0], pa[1], pa[2] = ax, ay, az
-    pb[0], pb[1], pb[2] = ax - depth * normal[0], ay - depth * normal[1], az - depth * normal[2]
+    # where they touch: GJK's closest points once the box is moved back out along the normal,
+    # just clear of the target. The box's deepest corner is no witness when a face is deepest
+    # (a box face on a piece's vertex: the corner may lie beside the piece altogether).
+    back = depth + _TOUCH * 10.0
+    cx, cy, cz = c[0] - back * normal[0], c[1] - back * normal[1], c[2] - back * normal[2]
+    c_out = np.empty(3)
+    c_out[0], c_out[1], c_out[2] = cx, cy, cz
+    n0, n1, n2 = normal[0], normal[1], normal[2]
+    if _gjk(c_out, R, h, V, vo[t], vo[t + 1], pa, pb) > 0.0:
+        pa[0], pa[1], pa[2] = pa[0] + back * n0, pa[1] + back * n1, pa[2] + back * n2
+    else:  # not clear (rounding): the box's deepest corner, moved back onto the target's surface
+        ax, ay, az = _box_support(c, R, h, n0, n1, n2)
+        pa[0], pa[1], pa[2] = ax, ay, az
+        pb[0], pb[1], pb[2] = ax - depth * n0, ay - depth * n1, az - depth * n2
+    normal[0], normal[1], normal[2] = n0, n1, n2
     return -depth
 
 

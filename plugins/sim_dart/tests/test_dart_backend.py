@@ -245,3 +245,25 @@ def test_a_cylinder_piece_on_its_side_gets_its_pose(hand, tmp_path):
         np.testing.assert_allclose(T[:3, 3], X_OC[:3, 3], atol=1e-6)
         assert shape.getHeight() == pytest.approx(0.12, abs=1e-6)
         assert 0.03 * np.cos(np.pi / 48) < shape.getRadius() < 0.03
+
+
+@pytest.mark.parametrize("depth", [0.0, 1e-6, 2e-4])
+def test_a_face_pressed_on_a_vertex_touches_at_the_vertex(depth):
+    """A box face (a palm) resting on, or pressed into, the tip of a piece (an octahedron's
+    vertex): the contact lies at the tip, not at a corner of the face (which lies beside the
+    piece altogether: it gave a capsule's palm grasps an epsilon of 0)."""
+    from gkb_sim_dart import convex
+
+    tip = np.array([[0.0, 0.0, 0.02], [0.0, 0.0, -0.02], [0.02, 0.0, 0.0], [-0.02, 0.0, 0.0],
+                    [0.0, 0.02, 0.0], [0.0, -0.02, 0.0]])
+    targets = convex.Targets()
+    targets.add(tip, np.eye(4), 0, 0)
+    V, vo, N, no, E, eo, sc, sr, _kind = targets.packed()
+    h = np.array([0.045, 0.06, 0.01])  # a palm 90 x 120 mm, its face at z = 0.02 - depth
+    X = make_pose(p=(0.01, -0.005, 0.02 + h[2] - depth))
+    rows = convex.pair_contacts(X[None], h[None], V, vo, N, no, E, eo, sc, sr, np.ones(1, dtype=np.bool_), 1e-3)
+    assert len(rows) == 1
+    d, point, normal = rows[0, 2], rows[0, 3:6], rows[0, 6:9]
+    assert d == pytest.approx(-depth, abs=1e-9)
+    assert np.allclose(point, [0.0, 0.0, 0.02], atol=1e-6), point  # on the piece: its tip
+    assert np.allclose(normal, [0.0, 0.0, -1.0], atol=1e-9)
