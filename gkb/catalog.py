@@ -4,16 +4,31 @@ An object is described by an :class:`ObjectSpec` (the ``object`` group of the Hy
 a primitive shape (box, cylinder) with its dimensions, or a mesh file; its weight and
 material; optionally its centre of mass and a scale. :func:`build_object` makes the
 :class:`~gkb.objects.GraspObject` and its convex pieces (CoACD, cached on disk).
+
+One rule, for every place that builds an object from a spec (the ``execute`` and ``grasp``
+tasks, the main job's novel set; training files imply ``shape: mesh`` from ``mesh`` alike,
+:func:`gkb.train.training_specs`): **a spec with a mesh path is a mesh object.** Its ``shape`` may then be left out or be ``mesh``; the ``box`` every spec has by
+default (``ObjectSpec.shape``, ``conf/object/box.yaml``) gives way to the mesh, and so does
+an explicit other primitive (``cylinder``, ``mug``: the mesh wins, with a warning that the
+shape and its dimensions are ignored). :func:`spec_from_mapping` and :func:`build_object`
+apply it (:func:`mesh_rule`); a mesh path relative to a file (a novel set) is taken from
+that file's folder when ``base_dir`` is given.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from gkb.errors import ConfigError
+from gkb.errors import ConfigError, MeshError
 from gkb.hand import HandModel
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -25,7 +40,7 @@ class ObjectSpec:
     extents: list[float] = field(default_factory=lambda: [0.06, 0.06, 0.15])  # box, m
     radius: float = 0.03  # cylinder, m
     height: float = 0.15  # cylinder, m
-    mesh: str | None = None  # a mesh file any format trimesh reads, for shape 'mesh'; assets://REL: a shipped one
+    mesh: str | None = None  # a mesh file any format trimesh reads; given, the object is a mesh (whatever shape says); assets://REL: a shipped one
     scale: float = 1.0
     weight: float | None = None  # kg; None: density x volume
     material: str = "wood"
@@ -35,14 +50,60 @@ class ObjectSpec:
 SHAPES = ("box", "cylinder", "mug", "mesh")
 
 
-def spec_from_mapping(m: dict[str, Any] | ObjectSpec) -> ObjectSpec:
+def mesh_rule(shape: str | None, mesh, name: str | None = None) -> str | None:
+    """The shape of a spec with ``shape`` and ``mesh``: 'mesh' whenever a mesh path is given
+    (the module docstring's rule), else ``shape``. An explicit primitive other than the
+    default box is overridden with a warning."""
+    if not mesh:
+        return shape
+    if shape not in (None, "", "mesh", "box") and shape in SHAPES:
+        log.warning("object '%s': shape '%s' ignored: a spec with a mesh (%s) is a mesh object",
+                    name or Path(str(mesh)).stem, shape, mesh)
+    return "mesh"
+
+
+def _mesh_path(mesh, base_dir) -> str:
+    """``mesh`` as a path: ``~`` expanded, relative to ``base_dir`` when given (``assets://``
+    paths are left as they are)."""
+    from gkb.resources import ASSET_SCHEME
+
+    text = str(mesh)
+    if base_dir is None or text.startswith(ASSET_SCHEME):
+        return text
+    p = Path(os.path.expanduser(text))
+    return str(p if p.is_absolute() else Path(base_dir) / p)
+
+
+def spec_from_mapping(m: dict[str, Any] | ObjectSpec, *, base_dir: str | os.PathLike | None = None) -> ObjectSpec:
+    """The :class:`ObjectSpec` of a mapping (a config group, an entry of a file).
+
+    A mapping with a ``mesh`` is a mesh object (:func:`mesh_rule`), named after the file
+    unless it has a ``name``; ``base_dir``: the folder relative mesh paths are taken from
+    (a novel set's file's; default: left as they are, i.e. the working directory)."""
     if isinstance(m, ObjectSpec):
-        return m
+        return _apply_rule(m, base_dir)
+    if not isinstance(m, Mapping):
+        raise ConfigError(f"object: must be a mapping of {', '.join(ObjectSpec.__dataclass_fields__)}, not {m!r}")
     known = set(ObjectSpec.__dataclass_fields__)
     unknown = set(m) - known
     if unknown:
         raise ConfigError(f"object: unknown keys {sorted(unknown)}; known: {', '.join(sorted(known))}")
-    return ObjectSpec(**{k: v for k, v in m.items()})
+    d = dict(m)
+    if d.get("mesh"):
+        d.setdefault("name", None)  # the file's name, not the default box's
+        d["mesh"] = _mesh_path(d["mesh"], base_dir)
+        d["shape"] = mesh_rule(d.get("shape"), d["mesh"], d.get("name"))
+    return ObjectSpec(**d)
+
+
+def _apply_rule(spec: ObjectSpec, base_dir=None) -> ObjectSpec:
+    if not spec.mesh:
+        return spec
+    mesh = _mesh_path(spec.mesh, base_dir)
+    shape = mesh_rule(spec.shape, mesh, spec.name)
+    if shape == spec.shape and mesh == spec.mesh:
+        return spec
+    return dataclasses.replace(spec, shape=shape, mesh=mesh)
 
 
 def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = True,
@@ -71,6 +132,11 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
             source = resolve_path(str(spec.mesh))
         except FileNotFoundError as exc:
             raise ConfigError(f"object '{spec.name}': {exc}") from None
+        where = Path(source).absolute()  # the full path looked at, whatever the working directory
+        if where.is_dir():
+            raise MeshError(f"mesh file '{where}' is a directory, not a mesh file")
+        if not where.is_file():
+            raise MeshError(f"mesh file '{where}' does not exist")
     obj = objects.make_object(source, name=spec.name or None, weight=spec.weight, material=spec.material, com=spec.com,
                               scale=spec.scale, max_volume=hand.max_graspable_volume)
     if decompose:

@@ -515,7 +515,7 @@ def write_decompositions(out: Path | None = None, *, check: bool = False) -> lis
 
     With ``check`` nothing is written: the names of the missing or stale files are returned.
     """
-    from gkb.catalog import build_object  # noqa: PLC0415
+    from gkb.catalog import build_object, spec_from_mapping  # noqa: PLC0415
     from gkb.decompose import CoacdParams, cache_key, decompose, is_convex, repair_mesh, shipped_cache_dir  # noqa: PLC0415
     from gkb.hands import get_hand  # noqa: PLC0415
 
@@ -523,7 +523,8 @@ def write_decompositions(out: Path | None = None, *, check: bool = False) -> lis
     hand = get_hand("barrett")
     wanted = {}
     for entry in novel_conf()["objects"]:
-        obj = build_object(entry, hand, decompose=False)
+        # as the main job builds it: a mesh implies shape mesh, relative paths from the conf's folder
+        obj = build_object(spec_from_mapping(entry, base_dir=novel_conf_path().parent), hand, decompose=False)
         if is_convex(repair_mesh(obj.mesh)):
             continue
         wanted[f"{cache_key(obj.mesh, CoacdParams())}.npz"] = obj

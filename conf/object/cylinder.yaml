@@ -1,4 +1,5 @@
-# A metal cylinder along z
+# A metal cylinder along z. With object.mesh=PATH as well the mesh wins (a spec with a mesh
+# path is a mesh object; a warning says the shape is ignored): radius and height do not apply.
 name: cylinder
 shape: cylinder
 radius: 0.03

@@ -1,6 +1,7 @@
 # Grasp a novel object with the knowledge base at store.path (train it first: gkb task=train):
 #   gkb task=grasp object.mesh=PATH [object.weight=0.2] [object.material=glass] [object.scale=0.001]
-#   (object.mesh alone implies object=mesh: the default box's other settings do not apply)
+#   (object.mesh alone implies object=mesh: the default box's other settings do not apply;
+#   with another group, object=cylinder object.mesh=PATH, the mesh wins over its shape)
 #   gkb task=grasp object=mesh object.mesh=PATH task.weight_known=false   # force from the look-up table
 #   gkb task=grasp object=mesh object.mesh=PATH task.support=true \
 #       'task.obstacles=[{name: cube, extents: [0.06,0.06,0.06], pose: {xyz: [0,0.09,0.03]}}]'

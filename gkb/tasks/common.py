@@ -33,6 +33,41 @@ def sim_choice(cfg: DictConfig) -> tuple[str, dict[str, Any]]:
     return str(name), options
 
 
+def _task_overrides() -> list[str] | None:
+    """The run's command-line overrides (Hydra's ``overrides.task``); None outside Hydra."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return list(HydraConfig.get().overrides.task)
+    except Exception:
+        return None
+
+
+def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
+    """The object of a run (``execute``, ``grasp``) as a :class:`gkb.catalog.ObjectSpec`.
+
+    A spec with a mesh path is a mesh object (:func:`gkb.catalog.mesh_rule`). On the command
+    line ``object.mesh=PATH`` without ``object=GROUP`` means the mesh group
+    (``conf/object/mesh.yaml``) with the ``object.*`` values given, not the default box with
+    a mesh path in it: the box's name, weight and material do not apply. With an explicit
+    group (``object=cylinder object.mesh=PATH``) the group's values stay and the mesh wins
+    over its shape. ``overrides``: the command line's (default: Hydra's, when running)."""
+    from gkb.catalog import spec_from_mapping
+    from gkb.resources import conf_dir
+
+    given = OmegaConf.to_container(cfg.object, resolve=True)
+    if given.get("mesh"):
+        overrides = _task_overrides() if overrides is None else overrides
+        if overrides is not None and not any(o.split("=", 1)[0].lstrip("+~") == "object" for o in overrides):
+            mine = {o.split("=", 1)[0].lstrip("+~")[len("object."):].split(".")[0] for o in overrides
+                    if o.split("=", 1)[0].lstrip("+~").startswith("object.")}
+            spec = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
+            spec.update({k: given[k] for k in mine if k in given})  # the values as Hydra parsed them
+            spec["mesh"] = given["mesh"]
+            return spec_from_mapping(spec)
+    return spec_from_mapping(given)
+
+
 def _jsonable(x):
     if isinstance(x, np.ndarray):
         return x.tolist()

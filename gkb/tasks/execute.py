@@ -1,4 +1,8 @@
-"""``gkb task=execute``: execute one grasp on an object and judge whether it holds."""
+"""``gkb task=execute``: execute one grasp on an object and judge whether it holds.
+
+The object is ``object``: a group (``object=box``, ``object=mug``, ...) or a mesh file
+(``object.mesh=PATH``, with or without ``object=mesh``: a spec with a mesh is a mesh object,
+:func:`gkb.tasks.common.object_spec`)."""
 
 from __future__ import annotations
 
@@ -9,13 +13,13 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from gkb.approach import back_off, standoff_pose
-from gkb.catalog import build_object, spec_from_mapping
+from gkb.catalog import build_object
 from gkb.closing import grasp_volume
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.plugins import create_simulator
 from gkb.quality import warm_up
-from gkb.tasks.common import output_dir, sim_choice, write_json
+from gkb.tasks.common import object_spec, output_dir, sim_choice, write_json
 
 log = logging.getLogger(__name__)
 
@@ -24,7 +28,7 @@ def run(cfg: DictConfig) -> dict:
     task = cfg.task
     hand = get_hand(cfg.hand.name)
     name, options = sim_choice(cfg)
-    spec = spec_from_mapping(OmegaConf.to_container(cfg.object, resolve=True))
+    spec = object_spec(cfg)  # object.mesh=PATH alone: the mesh, not the default box
     t0 = time.perf_counter()
     obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
     t_decompose = time.perf_counter() - t0

@@ -1,8 +1,8 @@
 """``gkb task=grasp``: grasp a novel object with the knowledge base (and learn from it).
 
-The object is ``object`` (``object=mesh object.mesh=PATH`` for a mesh file), placed at
-``task.pose`` with ``task.obstacles`` around it and, with ``task.support=true``, a table under
-it. The base is the store at ``store.path`` (or, when that file does not exist, the main
+The object is ``object`` (``object.mesh=PATH`` for a mesh file: a spec with a mesh is a mesh
+object, gkb.catalog), placed at ``task.pose`` with ``task.obstacles`` around it and, with
+``task.support=true``, a table under it. The base is the store at ``store.path`` (or, when that file does not exist, the main
 job's base for the backend: ``gkb.mujoco.sqlite`` beside it). The run prints a summary and writes
 ``result.json`` and ``grasp.png`` into its directory; with ``grasp.learn=true`` the object
 then updates the store (one transaction).
@@ -19,6 +19,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from gkb.errors import ConfigError
+from gkb.tasks.common import object_spec  # noqa: F401  (the object of the run; here for callers of gkb.tasks.grasp)
 
 log = logging.getLogger(__name__)
 
@@ -126,29 +127,6 @@ def summary_lines(r: dict) -> list[str]:
         L = r["learned"]
         lines.append(f"  learned: {L['action']} ({L.get('type')})" + (f": {L['reason']}" if L.get("reason") else ""))
     return lines
-
-
-def object_spec(cfg: DictConfig):
-    """The object of the run. ``object.mesh=PATH`` without ``object=...`` means the mesh
-    group (conf/object/mesh.yaml) with the given ``object.*`` overrides, not the default box
-    with a mesh path in it."""
-    from gkb.catalog import spec_from_mapping
-    from gkb.resources import conf_dir
-
-    given = OmegaConf.to_container(cfg.object, resolve=True)
-    if given.get("mesh") and given.get("shape") != "mesh":
-        try:
-            from hydra.core.hydra_config import HydraConfig
-
-            overrides = list(HydraConfig.get().overrides.task)
-        except Exception:
-            overrides = []
-        if not any(o.split("=", 1)[0].lstrip("+~") == "object" for o in overrides):
-            base = OmegaConf.load(conf_dir() / "object" / "mesh.yaml")
-            mine = [o.lstrip("+") for o in overrides if o.lstrip("+").startswith("object.")]
-            merged = OmegaConf.merge(base, OmegaConf.from_dotlist([o[len("object."):] for o in mine]))
-            return spec_from_mapping(OmegaConf.to_container(merged, resolve=True))
-    return spec_from_mapping(given)
 
 
 def run_grasp(cfg: DictConfig) -> dict:

@@ -1,0 +1,92 @@
+"""What the tasks make of their input: an object spec with a mesh is a mesh object everywhere
+(execute, grasp, the main job's novel set), a novel set is read relative to its file and
+checked whole before anything runs, a store that is only read is never created or written,
+and a grasp that found nothing good says so."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import pytest
+import trimesh
+import yaml
+
+from gkb.catalog import ObjectSpec, build_object, spec_from_mapping
+from gkb.hands import get_hand
+from gkb.plugins import available_backends
+from gkb.store import GraspStore
+
+from clihelp import gkb, one_line_error
+
+HAND = get_hand("barrett")
+needs_mujoco = pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
+QUICK = ["search.retreat_step=0.01", "search.max_steps=13", "search.spread_step_deg=30"]
+
+
+def _can(path):
+    """A can 1.2 units across and 2 long: at scale 0.05, 60 x 60 x 100 mm."""
+    trimesh.creation.cylinder(radius=0.6, height=2.0, sections=32).export(path)
+    return path
+
+
+def _block(path, extents=(75.0, 68.0, 66.0)):
+    """A box mesh in millimetres."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.creation.box(extents=list(extents)).export(path)
+    return path
+
+
+# ----------------------------------------------------------------------------------------
+# The rule: a spec with a mesh path is a mesh object
+
+
+def test_a_spec_with_a_mesh_is_a_mesh_object(tmp_path, caplog):
+    can = _can(tmp_path / "can.stl")
+    spec = spec_from_mapping({"mesh": str(can), "scale": 0.05, "weight": 0.1, "material": "plastic"})
+    assert spec.shape == "mesh" and spec.name is None  # not the default box, nor its name
+    obj = build_object(spec, HAND, decompose=False)
+    assert obj.name == "can" and obj.source == str(can)
+    assert sorted(obj.obb.extents) == pytest.approx([0.06, 0.06, 0.1], abs=2e-3)
+    # the default shape (box) gives way to the mesh, in a mapping and in an ObjectSpec
+    assert spec_from_mapping({"shape": "box", "mesh": str(can)}).shape == "mesh"
+    obj = build_object(ObjectSpec(name="m", mesh=str(can), scale=0.05, weight=0.1), HAND, decompose=False)
+    assert obj.source == str(can) and max(obj.obb.extents) == pytest.approx(0.1, abs=2e-3)
+    # an explicit other primitive too, with a warning
+    with caplog.at_level(logging.WARNING, logger="gkb.catalog"):
+        assert spec_from_mapping({"name": "c", "shape": "cylinder", "mesh": str(can)}).shape == "mesh"
+    assert "shape 'cylinder' ignored" in caplog.text
+    # no mesh: the shape as given
+    assert spec_from_mapping({"shape": "cylinder"}).shape == "cylinder" and spec_from_mapping({}).shape == "box"
+    # relative to a file's folder when asked; assets:// paths as they are
+    assert spec_from_mapping({"mesh": "m/can.stl"}, base_dir=tmp_path).mesh == str(tmp_path / "m" / "can.stl")
+    assert spec_from_mapping({"mesh": "assets://x.obj"}, base_dir=tmp_path).mesh == "assets://x.obj"
+
+
+def test_a_missing_mesh_names_the_full_path(tmp_path):
+    from gkb.errors import MeshError
+
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(MeshError, match=f"mesh file '{tmp_path / 'sub' / 'nosuch.stl'}' does not exist"):
+        build_object(spec_from_mapping({"mesh": "nosuch.stl"}, base_dir=tmp_path / "sub"), HAND, decompose=False)
+    one_line_error(gkb("task=execute", "object.mesh=nosuch.stl", cwd=tmp_path),
+                   f"mesh file '{tmp_path / 'nosuch.stl'}' does not exist")
+
+
+@needs_mujoco
+def test_execute_takes_object_mesh_alone_as_the_mesh(tmp_path):
+    _can(tmp_path / "can.stl")
+    r = gkb("+sim=mujoco", "task=execute", "object.mesh=can.stl", "object.scale=0.05", "object.weight=0.1",
+            "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    o = json.loads((tmp_path / "run" / "result.json").read_text())["object"]
+    # the mesh group with the values given: not the default box (its name, material, extents)
+    assert o["name"] == "can" and o["source"] == "can.stl" and o["material"] == "plastic" and o["weight"] == 0.1
+    assert sorted(o["obb_extents"]) == pytest.approx([0.06, 0.06, 0.1], abs=2e-3)
+    assert "gkb execute: can (plastic" in r.stdout
+    # with a group chosen, its values stay and the mesh wins over its shape
+    r = gkb("+sim=mujoco", "task=execute", "object=cylinder", "object.mesh=can.stl", "object.scale=0.05",
+            "hydra.run.dir=run2", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    o = json.loads((tmp_path / "run2" / "result.json").read_text())["object"]
+    assert o["source"] == "can.stl" and o["material"] == "metal" and max(o["obb_extents"]) == pytest.approx(0.1, abs=2e-3)
