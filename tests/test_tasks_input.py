@@ -90,3 +90,62 @@ def test_execute_takes_object_mesh_alone_as_the_mesh(tmp_path):
     assert r.returncode == 0, r.stderr
     o = json.loads((tmp_path / "run2" / "result.json").read_text())["object"]
     assert o["source"] == "can.stl" and o["material"] == "metal" and max(o["obb_extents"]) == pytest.approx(0.1, abs=2e-3)
+
+
+# ----------------------------------------------------------------------------------------
+# A trained base (fig3_wood_cube, a quick search) for the main job and task=grasp
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    if "mujoco" not in available_backends():
+        pytest.skip("needs the MuJoCo backend")
+    d = tmp_path_factory.mktemp("trained")
+    r = gkb("+sim=mujoco", "task=train", "train.only=[fig3_wood_cube]", *QUICK, "store.path=gkb.mujoco.sqlite",
+            "train.progress=none", "hydra.run.dir=run", cwd=d)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return d / "gkb.mujoco.sqlite"
+
+
+@pytest.fixture
+def store(trained, tmp_path):
+    """A copy of the trained base, as the main job's base in ``tmp_path`` (gkb.mujoco.sqlite)."""
+    path = tmp_path / "gkb.mujoco.sqlite"
+    path.write_bytes(trained.read_bytes())
+    return path
+
+
+def _main(tmp_path, novel: str, *extra, timeout=600):
+    return gkb("train.only=[fig3_wood_cube]", *QUICK, f"task.novel={novel}", "task.pictures=false",
+               "train.progress=none", "hydra.run.dir=run", *extra, cwd=tmp_path, timeout=timeout)
+
+
+def _novel_set(tmp_path, objects, scenes=()):
+    d = tmp_path / "sets"
+    d.mkdir(exist_ok=True)
+    (d / "novel.yaml").write_text(yaml.safe_dump({"objects": list(objects), "scenes": list(scenes)}))
+    return "sets/novel.yaml"
+
+
+# ----------------------------------------------------------------------------------------
+# task=grasp: the store, and a grasp that found nothing good
+
+
+@needs_mujoco
+@pytest.mark.parametrize("learn", [False, True])
+def test_grasp_never_creates_or_writes_a_store_it_cannot_use(tmp_path, learn):
+    _can(tmp_path / "can.stl")
+    obj = ["task=grasp", "object.mesh=can.stl", "object.scale=0.05", "object.weight=0.1", f"grasp.learn={learn}"]
+    empty = tmp_path / "e.sqlite"
+    empty.touch()
+    r = gkb(*obj, "store.path=e.sqlite", cwd=tmp_path)
+    assert empty.stat().st_size == 0, "a schema was written into the empty file"
+    one_line_error(r, "is an empty file (no object types): train first")
+    r = gkb(*obj, "store.path=none.sqlite", cwd=tmp_path)
+    assert not (tmp_path / "none.sqlite").exists() and not (tmp_path / "none.mujoco.sqlite").exists()
+    one_line_error(r, "does not exist: train first")
+    GraspStore(tmp_path / "typeless.sqlite").close()
+    before = (tmp_path / "typeless.sqlite").read_bytes()
+    r = gkb(*obj, "store.path=typeless.sqlite", cwd=tmp_path)
+    assert (tmp_path / "typeless.sqlite").read_bytes() == before
+    one_line_error(r, "has no object types: train first")

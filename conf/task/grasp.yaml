@@ -7,6 +7,8 @@
 #       'task.obstacles=[{name: cube, extents: [0.06,0.06,0.06], pose: {xyz: [0,0.09,0.03]}}]'
 #   gkb task=grasp object=mesh object.mesh=PATH grasp.learn=true      # and learn from it
 # Writes result.json and grasp.png into the run directory.
+# The store is only read (opened read-only: nothing is created or written) unless
+# grasp.learn=true; a missing, empty or typeless store is refused, and left as it was.
 name: grasp
 pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}   # the object's mesh frame in the world
 support: false       # true: a table under the object (its top at the object's lowest point)

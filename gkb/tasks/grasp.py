@@ -3,9 +3,10 @@
 The object is ``object`` (``object.mesh=PATH`` for a mesh file: a spec with a mesh is a mesh
 object, gkb.catalog), placed at ``task.pose`` with ``task.obstacles`` around it and, with
 ``task.support=true``, a table under it. The base is the store at ``store.path`` (or, when that file does not exist, the main
-job's base for the backend: ``gkb.mujoco.sqlite`` beside it). The run prints a summary and writes
-``result.json`` and ``grasp.png`` into its directory; with ``grasp.learn=true`` the object
-then updates the store (one transaction).
+job's base for the backend: ``gkb.mujoco.sqlite`` beside it), opened read-only unless
+``grasp.learn=true``: a store that is missing, empty or without types is refused and left as
+it was. The run prints a summary and writes ``result.json`` and ``grasp.png`` into its
+directory; with ``grasp.learn=true`` the object then updates the store (one transaction).
 """
 
 from __future__ import annotations
@@ -81,16 +82,33 @@ def build_scene(obj, pose, obstacles, *, support: bool, support_extents, hand, c
     return scene
 
 
-def open_base(path: Path, timeout: float = 60.0):
-    """The store at ``path``, which must exist and hold at least one type."""
+def open_base(path: Path, timeout: float = 60.0, *, write: bool = False):
+    """The store at ``path``, which must exist and hold at least one type.
+
+    A store that is only read (``write=False``: grasping without learning) is opened
+    read-only, so nothing is created or written, not even the tables of an empty file; with
+    ``write`` (learning) it is opened for writing, never created, and a store whose writes
+    would fail is refused here, before the grasp. A missing, empty (0 bytes) or typeless
+    store is refused before it is opened for writing, and left as it was."""
     from gkb.store import GraspStore
 
-    if not Path(path).exists():
-        raise ConfigError(f"store '{path}' does not exist: train first: gkb task=train store.path={path}")
-    store = GraspStore(path, create=False, timeout=timeout)
-    if store.count_types() == 0:
+    path = Path(path)
+    train = f"train first: gkb task=train store.path={path}"
+    if not path.exists():
+        raise ConfigError(f"store '{path}' does not exist: {train}")
+    if path.is_file() and path.stat().st_size == 0:
+        raise ConfigError(f"store '{path}' is an empty file (no object types): {train}")
+    store = GraspStore(path, create=False, readonly=True, timeout=timeout)  # checked without writing
+    try:
+        if store.count_types() == 0:
+            raise ConfigError(f"store '{path}' has no object types: {train}")
+        if write:
+            store.close()
+            store = GraspStore(path, create=False, timeout=timeout)
+            store.check_writable()
+    except BaseException:
         store.close()
-        raise ConfigError(f"store '{path}' has no object types: train first: gkb task=train store.path={path}")
+        raise
     return store
 
 
@@ -152,7 +170,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     per_sim = per_sim_path(path, name)
     if not path.exists() and per_sim.exists():
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
-    with open_base(path, float(cfg.store.timeout)) as store:
+    with open_base(path, float(cfg.store.timeout), write=settings.learn) as store:
         types, table = store.types(), store.force_table()
         t0 = time.perf_counter()
         obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
