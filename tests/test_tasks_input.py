@@ -149,3 +149,56 @@ def test_grasp_never_creates_or_writes_a_store_it_cannot_use(tmp_path, learn):
     r = gkb(*obj, "store.path=typeless.sqlite", cwd=tmp_path)
     assert (tmp_path / "typeless.sqlite").read_bytes() == before
     one_line_error(r, "has no object types: train first")
+
+
+@needs_mujoco
+def test_grasp_reads_its_store_read_only_and_words_its_times(tmp_path, store):
+    _can(tmp_path / "can.stl")
+    before = store.read_bytes()
+    r = gkb("task=grasp", f"store.path={store}", "object.mesh=can.stl", "object.scale=0.05", "object.weight=0.1",
+            "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert doc["good"] and doc["held"] is True and doc["hold"] is not None
+    assert store.read_bytes() == before
+    line = next(l for l in r.stdout.splitlines() if "time to the first good grasp" in l)
+    assert f"(not counting {1e3 * doc['decompose_s']:.0f} ms of decomposition)" in line, line
+    assert "apart" not in r.stdout
+
+
+@needs_mujoco
+def test_no_good_grasp_within_the_budget_is_said_so(tmp_path, store):
+    _can(tmp_path / "can.stl")
+    r = gkb("task=grasp", f"store.path={store}", "object.mesh=can.stl", "object.scale=0.05", "object.weight=0.1",
+            "grasp.budget=3", "grasp.epsilon_threshold=10", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert doc["good"] is False and doc["held"] is None and doc["hold"] is None  # no hold test: no verdict
+    assert doc["evaluations"] == 3
+    assert "time to the first good grasp" not in r.stdout
+    assert "NO GOOD GRASP: no good grasp within the budget of 3 executions" in r.stdout
+    assert f"time spent without finding a good grasp: {1e3 * doc['time_s']:.1f} ms (not counting" in r.stdout
+    assert "no hold test of it" in r.stdout
+    assert (tmp_path / "run" / "grasp.png").exists()
+
+
+def test_picture_titles_and_summaries_say_what_the_grasp_is():
+    from types import SimpleNamespace
+
+    from gkb.tasks.grasp import honest_result, picture_title, summary_lines
+
+    none = SimpleNamespace(good=False, epsilon=0.012, held=False, hold=None)
+    title = picture_title("mug", "mujoco", none)
+    assert "NO GOOD GRASP" in title and "not hold-tested" in title and "not held" not in title.lower()
+    assert picture_title("mug", "mujoco", SimpleNamespace(good=True, epsilon=0.2, held=True)) == "mug mujoco eps 0.200 held"
+    r = honest_result({"object": {"name": "mug", "material": "glass", "weight": 0.2, "size": 0.5}, "sim": "mujoco",
+                       "type": {"name": "t", "id": 1, "shape_distance": 1.0, "size_distance": 0.1}, "candidates": 10,
+                       "blocked": 0, "good": False, "epsilon": 0.012, "held": False, "hold": None,
+                       "adjustment_steps": 299, "evaluations": 300, "hold_tests": 0, "time_s": 41.8136,
+                       "decompose_s": 0.023, "force_source": "weight and material",
+                       "message": "no good grasp within the budget of 300 executions (best epsilon 0.012, threshold 0.03)",
+                       "grasp": {"spread": 0.0, "forces": [1.0, 1.0, 1.0]}})
+    assert r["held"] is None
+    text = "\n".join(summary_lines(r))
+    assert "time to the first good grasp" not in text and "held" not in text
+    assert "time spent without finding a good grasp: 41813.6 ms (not counting 23 ms of decomposition)" in text

@@ -6,7 +6,9 @@
 #   gkb task=grasp object=mesh object.mesh=PATH task.support=true \
 #       'task.obstacles=[{name: cube, extents: [0.06,0.06,0.06], pose: {xyz: [0,0.09,0.03]}}]'
 #   gkb task=grasp object=mesh object.mesh=PATH grasp.learn=true      # and learn from it
-# Writes result.json and grasp.png into the run directory.
+# Writes result.json and grasp.png into the run directory; without a good grasp within
+# grasp.budget executions they say so and show the best grasp executed (held: null, its hold
+# not tested).
 # The store is only read (opened read-only: nothing is created or written) unless
 # grasp.learn=true; a missing, empty or typeless store is refused, and left as it was.
 name: grasp

@@ -6,7 +6,9 @@ object, gkb.catalog), placed at ``task.pose`` with ``task.obstacles`` around it 
 job's base for the backend: ``gkb.mujoco.sqlite`` beside it), opened read-only unless
 ``grasp.learn=true``: a store that is missing, empty or without types is refused and left as
 it was. The run prints a summary and writes ``result.json`` and ``grasp.png`` into its
-directory; with ``grasp.learn=true`` the object then updates the store (one transaction).
+directory (when no good grasp is found within ``grasp.budget``, they say so and show the best
+grasp executed, which was not hold-tested: ``held`` is null); with ``grasp.learn=true`` the
+object then updates the store (one transaction).
 """
 
 from __future__ import annotations
@@ -125,22 +127,45 @@ def picture(path: Path, sim, outcome, obj, scene, title: str) -> Path | None:
                         obstacles=others, support=support, title=title)
 
 
+def picture_title(name: str, backend: str, res) -> str:
+    """The title of a grasp's picture, saying what the grasp is: a good grasp (its epsilon,
+    held), or, when none was found, the best grasp executed (no hold test of it ran)."""
+    if res.good:
+        return f"{name} {backend} eps {res.epsilon:.3f} held"
+    return f"{name} {backend} NO GOOD GRASP; best executed: eps {res.epsilon:.3f}, not hold-tested"
+
+
+def honest_result(out: dict) -> dict:
+    """``held`` is None (not False) when no hold test of the reported grasp ran: a result
+    without a good grasp reports the best grasp executed, whose hold was not tested."""
+    if out.get("hold") is None:
+        out["held"] = None
+    return out
+
+
 def summary_lines(r: dict) -> list[str]:
     o = r["object"]
     t = r["type"] or {}
     lines = [f"gkb grasp: {o['name']} ({o['material']}, {o['weight']:.3f} kg, size {o['size']:.2f}) on {r['sim']}",
              f"  type: {t.get('name')} (id {t.get('id')}; shape distance {t.get('shape_distance', math.nan):.2f}, "
              f"size distance {t.get('size_distance', math.nan):.2f})",
-             f"  pregrasps: {r['candidates']} carried over, {r['blocked']} blocked by obstacles or the support",
-             f"  {'GOOD' if r['good'] else 'NO GOOD GRASP'}: epsilon {r['epsilon']:.3f}, held {r['held']}, "
-             f"{r['adjustment_steps']} adjustment steps, {r['evaluations']} evaluations, {r['hold_tests']} hold tests",
-             f"  time to the first good grasp: {1e3 * r['time_s']:.1f} ms (decomposition apart: "
-             f"{1e3 * r['decompose_s']:.0f} ms); force {r['force_source']}"]
-    if r.get("grasp"):
-        lines.append(f"  forces: {', '.join(f'{f:.1f}' for f in r['grasp']['forces'])} N; spread "
-                     f"{math.degrees(r['grasp']['spread']):.0f} deg")
-    if not r["good"]:
-        lines.append(f"  {r['message']}")
+             f"  pregrasps: {r['candidates']} carried over, {r['blocked']} blocked by obstacles or the support"]
+    counts = f"{r['adjustment_steps']} adjustment steps, {r['evaluations']} evaluations, {r['hold_tests']} hold tests"
+    decomposition = f"not counting {1e3 * r['decompose_s']:.0f} ms of decomposition"
+    if r["good"]:
+        lines += [f"  GOOD: epsilon {r['epsilon']:.3f}, held, {counts}",
+                  f"  time to the first good grasp: {1e3 * r['time_s']:.1f} ms ({decomposition}); "
+                  f"force {r['force_source']}"]
+        if r.get("grasp"):
+            lines.append(f"  forces: {', '.join(f'{f:.1f}' for f in r['grasp']['forces'])} N; spread "
+                         f"{math.degrees(r['grasp']['spread']):.0f} deg")
+    else:
+        lines.append(f"  NO GOOD GRASP: {r['message']}")
+        if r.get("grasp"):
+            lines.append(f"  the best grasp executed (reported and pictured): epsilon {r['epsilon']:.3f}, spread "
+                         f"{math.degrees(r['grasp']['spread']):.0f} deg, no hold test of it")
+        lines.append(f"  {counts}")
+        lines.append(f"  time spent without finding a good grasp: {1e3 * r['time_s']:.1f} ms ({decomposition})")
     if r.get("learned"):
         L = r["learned"]
         lines.append(f"  learned: {L['action']} ({L.get('type')})" + (f": {L['reason']}" if L.get("reason") else ""))
@@ -189,8 +214,7 @@ def run_grasp(cfg: DictConfig) -> dict:
                               weight_known=bool(task.weight_known), material_known=bool(task.material_known))
             png = None
             if task.picture:
-                png = picture(output_dir() / "grasp.png", sim, res.outcome, obj, scene,
-                              f"{obj.name} {name} eps {res.epsilon:.3f} {'held' if res.held else 'not held'}")
+                png = picture(output_dir() / "grasp.png", sim, res.outcome, obj, scene, picture_title(obj.name, name, res))
         if settings.learn:
             train_cfg = OmegaConf.to_object(cfg.train)
             res.learned = learn(store, res, obj, types, hand=hand, train_sim=lambda: create_simulator(name, hand, options),
@@ -199,7 +223,7 @@ def run_grasp(cfg: DictConfig) -> dict:
                                 cluster=getattr(train_cfg, "cluster", None) or ClusterConfig(),
                                 ranges=getattr(train_cfg, "ranges", None), rng=int(cfg.seed))
         n_types = store.count_types()
-    out = res.to_dict()
+    out = honest_result(res.to_dict())
     out.update({"task": "grasp", "sim": name, "hand": hand.name, "store": str(path), "decompose_s": t_dec,
                 "types_in_store": n_types, "picture": None if png is None else str(png)})
     result_path = write_json(output_dir() / "result.json", out)
