@@ -128,6 +128,74 @@ def _novel_set(tmp_path, objects, scenes=()):
 
 
 # ----------------------------------------------------------------------------------------
+# The main job's novel set
+
+
+@needs_mujoco
+def test_novel_mesh_entries_are_meshes_relative_to_the_set_file(tmp_path, store):
+    """``mesh:`` without ``shape: mesh``, its path relative to the set's file (gkb started
+    elsewhere): the mesh, not the default 150 x 60 x 60 mm box."""
+    mesh = _block(tmp_path / "sets" / "meshes" / "block.stl")
+    novel = _novel_set(tmp_path, [{"mesh": "meshes/block.stl", "scale": 0.001, "weight": 0.32, "material": "wood"}])
+    r = _main(tmp_path, novel, "task.from_scratch=false")
+    assert r.returncode == 0, r.stderr[-2000:]
+    n = json.loads((tmp_path / "run" / "report.json").read_text())["novel"][0]
+    assert n["object"]["name"] == "block" and n["object"]["source"] == str(mesh)
+    assert sorted(n["object"]["obb_extents"]) == pytest.approx([0.066, 0.068, 0.075], abs=1e-3)
+    assert n["type"]["name"] == "fig3_wood_cube"
+
+
+BAD_SETS = {
+    # an object the hand cannot hold, third in the list, after two good ones
+    "tiny cube": ([{"name": "block", "shape": "box", "extents": [0.075, 0.068, 0.066], "weight": 0.32,
+                    "material": "wood"},
+                   {"name": "brick", "shape": "box", "extents": [0.07, 0.065, 0.06], "weight": 0.3,
+                    "material": "wood"},
+                   {"name": "tiny", "shape": "box", "extents": [0.01, 0.01, 0.01], "weight": 0.01,
+                    "material": "wood"}], [],
+                  "novel object 'tiny' (entry 3 of {set}): its longest side is 10.0 mm, shorter than"),
+    "missing mesh": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "weight": 0.32, "material": "wood"},
+                      {"mesh": "meshes/nosuch.obj", "weight": 0.2, "material": "wood"}], [],
+                     "novel object 'nosuch' (entry 2 of {set}): mesh file '{dir}/meshes/nosuch.obj' does not exist"),
+    "no weight": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "material": "wood"}], [],
+                  "novel object 'block' (entry 1 of {set}): needs a weight in kg"),
+    "no mesh nor shape": ([{"name": "thing", "weight": 0.2, "material": "wood"}], [],
+                          "novel object 'thing' (entry 1 of {set}): needs a mesh (mesh: PATH) or a shape"),
+    "unknown material": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "weight": 0.3,
+                           "material": "cheese"}], [], "novel object 'block' (entry 1 of {set}): unknown material"),
+    "same name twice": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "weight": 0.32, "material": "wood"},
+                         {"mesh": "block.stl", "scale": 0.001, "weight": 0.3, "material": "wood"}], [],
+                        "novel object 'block' (entry 2 of {set}): the name is used by entry 1 too"),
+    "scene of no object": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "weight": 0.32,
+                             "material": "wood"}],
+                           [{"name": "s", "object": "mug", "obstacles": []}],
+                           "scene 's' names object 'mug', not in objects (block)"),
+    "object in an obstacle": ([{"name": "block", "mesh": "block.stl", "scale": 0.001, "weight": 0.32,
+                                "material": "wood"}],
+                              [{"name": "s", "object": "block",
+                                "obstacles": [{"name": "cube", "extents": [0.05, 0.05, 0.05]}]}],
+                              "obstacle 'cube'"),
+}
+
+
+@needs_mujoco
+@pytest.mark.parametrize("case", list(BAD_SETS))
+def test_a_bad_novel_set_is_refused_before_anything_changes(tmp_path, store, case):
+    """Checked whole before the first grasp (and before training): one line, exit 2, the
+    store as it was even with task.learn_into=store, no report."""
+    objects, scenes, needle = BAD_SETS[case]
+    _block(tmp_path / "sets" / "block.stl")
+    novel = _novel_set(tmp_path, objects, scenes)
+    before = store.read_bytes()
+    r = _main(tmp_path, novel, "task.learn_into=store")
+    with GraspStore(store, readonly=True) as st:
+        assert [t.n_objects for t in st.types()] == [1], "an object was learned before the set was refused"
+    assert store.read_bytes() == before
+    assert not (tmp_path / "run" / "report.md").exists() and not (tmp_path / "run" / "report.json").exists()
+    one_line_error(r, needle.format(set=tmp_path / novel, dir=tmp_path / "sets"))
+
+
+# ----------------------------------------------------------------------------------------
 # task=grasp: the store, and a grasp that found nothing good
 
 

@@ -12,6 +12,10 @@ learn_into: run
 # true: the base is store.path with the backend's name before its suffix (gkb.mujoco.sqlite),
 # so the jobs of a sweep over backends each train and keep their own
 store_per_sim: true
-novel: paper         # conf/novel/NAME.yaml, or a path to such a file
+# conf/novel/NAME.yaml, or a path to such a file (relative to where gkb is started). Its
+# entries are training entries: mesh (shape mesh implied; relative to the file) or a
+# primitive, material, weight (kg). The whole set (and its scenes) is built and checked,
+# the hand able to grasp every object, before anything is trained or grasped.
+novel: paper
 from_scratch: true   # also search each novel object from scratch (the evaluations compared)
 pictures: true

@@ -1,5 +1,11 @@
 """The main job (plain ``gkb``, or ``gkb +sim=NAME``): the paper's experiments end to end.
 
+0. The novel set (``task.novel``: ``conf/novel/paper.yaml`` or a YAML file of the same format)
+   is checked before anything runs, as training checks its set: every entry a mesh
+   (``shape: mesh`` implied by ``mesh:``, a relative path taken from the set's file's folder)
+   or a primitive, with a material and a weight; every object built (mesh read and checked,
+   the hand able to grasp and hold it, convex pieces) and every scene built (its object one
+   of the set's, clear of its obstacles). A bad set is a one-line error, the store untouched.
 1. The paper's training set (``train``) is trained into the store unless it has every object
    of it already (Table IV's training times are then the stored ones). With
    ``task.store_per_sim=true`` (the default) the store is ``store.path`` with the backend's
@@ -20,7 +26,9 @@
 
 With ``task.learn_into=run`` (the default) the learning goes into a copy of the store in the
 run directory (``gkb.sqlite``), so every run starts from the trained base and the grown base
-is kept with the run; ``task.learn_into=store`` updates ``store.path`` itself.
+is kept with the run; ``task.learn_into=store`` updates ``store.path`` itself. The base is
+only read (read-only, never created) to see what it has; only training writes it (creating it
+when missing), and learning when it is ``task.learn_into=store``.
 """
 
 from __future__ import annotations
@@ -50,19 +58,140 @@ PAPER = {
 }
 
 
+NOVEL_SET_KEYS = ("name", "objects", "support", "scenes")
+
+
 def load_novel(name: str) -> tuple[dict, Path]:
-    """The novel set ``conf/novel/NAME.yaml`` (or a YAML file at the path ``name``)."""
+    """The novel set ``conf/novel/NAME.yaml`` (or a YAML file at the path ``name``, relative
+    to the directory gkb was started in), and its path."""
     from gkb.resources import conf_dir
+    from gkb.tasks.train import _cwd
 
     p = Path(str(name)).expanduser()
     if not p.suffix:
         p = conf_dir() / "novel" / f"{name}.yaml"
+    elif not p.is_absolute():
+        p = _cwd() / p
     if not p.is_file():
         raise ConfigError(f"task.novel: no novel set '{name}' ({p} does not exist)")
-    doc = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
+    try:
+        doc = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
+    except Exception as exc:  # noqa: BLE001 - a file that is not YAML (or not OmegaConf's)
+        raise ConfigError(f"task.novel: {p} is not readable YAML: {' '.join(str(exc).split())}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("objects"), list):
         raise ConfigError(f"task.novel: {p} needs an 'objects:' list")
+    if not doc["objects"]:
+        raise ConfigError(f"task.novel: {p} has no objects")
+    unknown = sorted(set(doc) - set(NOVEL_SET_KEYS))
+    if unknown:
+        raise ConfigError(f"task.novel: {p}: unknown keys {unknown}; known: {', '.join(NOVEL_SET_KEYS)}")
     return doc, p
+
+
+def _novel_error(index: int, name, path: Path, problem: str) -> ConfigError:
+    who = f"'{name}'" if name else f"#{index + 1}"
+    return ConfigError(f"novel object {who} (entry {index + 1} of {path}): {problem}")
+
+
+def novel_specs(doc: dict, path: Path) -> list:
+    """The checked :class:`~gkb.catalog.ObjectSpec` of every object of a novel set, the
+    format of a training file's: a mesh (``shape: mesh`` implied, a relative path taken from
+    the set's file's folder) or a primitive, a material and a weight (kg) each, unique names.
+    The first bad entry is a one-line :class:`ConfigError` naming it."""
+    from collections.abc import Mapping
+
+    from gkb.catalog import SHAPES, ObjectSpec, spec_from_mapping
+    from gkb.errors import GkbError
+    from gkb.materials import get_material
+
+    keys = tuple(ObjectSpec.__dataclass_fields__)
+    specs, seen = [], {}
+    for i, e in enumerate(doc["objects"]):
+        if not isinstance(e, Mapping):
+            raise _novel_error(i, None, path, f"must be a mapping of {', '.join(keys)}, not {e!r}")
+        name = e.get("name")
+        if name is not None and (not isinstance(name, str) or not name.strip()):
+            raise _novel_error(i, None, path, f"name must be a non-empty text, got {name!r}")
+        unknown = sorted(set(e) - set(keys))
+        if unknown:
+            raise _novel_error(i, name, path, f"unknown keys {unknown}; known: {', '.join(keys)}")
+        if not e.get("mesh") and not e.get("shape"):
+            raise _novel_error(i, name, path, "needs a mesh (mesh: PATH) or a shape "
+                                              f"({', '.join(x for x in SHAPES if x != 'mesh')})")
+        if e.get("material") is None:
+            raise _novel_error(i, name, path, "needs a material (material: NAME)")
+        w = e.get("weight")
+        if w is None:
+            raise _novel_error(i, name, path, "needs a weight in kg (weight: W > 0)")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w <= 0:
+            raise _novel_error(i, name, path, f"weight must be a number > 0 kg, got {w!r}")
+        try:
+            get_material(e["material"])
+            spec = spec_from_mapping(e, base_dir=path.parent)
+        except GkbError as exc:
+            raise _novel_error(i, name, path, str(exc)) from None
+        if spec.shape not in SHAPES:
+            raise _novel_error(i, name, path, f"unknown shape '{spec.shape}'; known: {', '.join(SHAPES)}")
+        label = spec.name or Path(str(spec.mesh)).stem
+        if label in seen:
+            raise _novel_error(i, label, path, f"the name is used by entry {seen[label] + 1} too")
+        seen[label] = i
+        specs.append(spec)
+    return specs
+
+
+def build_novel_objects(specs, path: Path, hand, *, min_length: float, cache_dir=None) -> list:
+    """``[(object, seconds its building and decomposition took)]``: every novel object built
+    and checked as training checks its set (the mesh read and checked, weight, material and
+    centre of mass, the hand able to grasp and hold it: :func:`gkb.novel.check_graspable`;
+    convex pieces) before anything runs; the first failure is a one-line
+    :class:`ConfigError` naming the entry."""
+    from gkb.catalog import build_object
+    from gkb.decompose import decompose
+    from gkb.errors import GkbError
+    from gkb.novel import check_graspable
+
+    objs = []
+    for i, spec in enumerate(specs):
+        try:
+            t0 = time.perf_counter()
+            obj = build_object(spec, hand, decompose=False)
+            check_graspable(obj, hand, min_length)  # before CoACD: an object the hand cannot grasp is an error
+            obj.pieces = decompose(obj.mesh, cache_dir=cache_dir, name=obj.name)
+        except GkbError as exc:
+            name = spec.name or Path(str(spec.mesh)).stem
+            text = str(exc).replace("object.scale=", "scale: ").replace("object.scale", "scale")  # the entry's key
+            text = text.removeprefix(f"object '{name}': ")  # the entry is named once
+            raise _novel_error(i, name, path, text) from None
+        objs.append((obj, time.perf_counter() - t0))
+    return objs
+
+
+def novel_scenes(doc: dict, path: Path, objects: dict, hand, cache_dir=None) -> list:
+    """``[(scene entry, Scene)]``: every obstacle scene of a novel set built and checked (its
+    object one of the set's, its obstacles, the object clear of them) before anything runs."""
+    from gkb.tasks.grasp import build_scene
+
+    scenes = doc.get("scenes") or []
+    if not isinstance(scenes, list):
+        raise ConfigError(f"{path}: scenes must be a list of scenes, not {scenes!r}")
+    support = doc.get("support") or {}
+    out, seen = [], set()
+    for i, sc in enumerate(scenes):
+        if not isinstance(sc, dict) or not sc.get("name") or not sc.get("object"):
+            raise ConfigError(f"{path}: scene {i + 1} needs a name and an object (name: NAME, object: OBJECT)")
+        if sc["name"] in seen:
+            raise ConfigError(f"{path}: scene '{sc['name']}' is named twice")
+        seen.add(sc["name"])
+        obj = objects.get(sc["object"])
+        if obj is None:
+            raise ConfigError(f"{path}: scene '{sc['name']}' names object '{sc['object']}', not in objects "
+                              f"({', '.join(objects)})")
+        scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(sc.get("support", False)),
+                            support_extents=support.get("extents", [0.6, 0.6, 0.3]), hand=hand,
+                            cache_dir=cache_dir, what=f"scene {sc['name']}")
+        out.append((sc, scene))
+    return out
 
 
 def _median(xs):
@@ -71,17 +200,16 @@ def _median(xs):
 
 
 def run_main(cfg: DictConfig) -> dict:
-    from gkb.catalog import build_object, spec_from_mapping
     from gkb.hands import get_hand
     from gkb.hold import HoldConfig
-    from gkb.novel import check_graspable, grasp_novel, learn
+    from gkb.novel import grasp_novel, learn
     from gkb.plugins import create_simulator
     from gkb.quality import warm_up
     from gkb.scene import Scene
     from gkb.search import SearchConfig, search
     from gkb.store import GraspStore, copy_store
     from gkb.tasks.common import output_dir, sim_choice, write_json
-    from gkb.tasks.grasp import build_scene, grasp_settings, picture
+    from gkb.tasks.grasp import grasp_settings, honest_result, picture, picture_title
     from gkb.tasks.train import _cwd, make_progress, per_sim_path, store_path
     from gkb.train import build_training_objects, load_training_set, train_set
 
@@ -96,11 +224,19 @@ def run_main(cfg: DictConfig) -> dict:
     search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     train_settings = OmegaConf.to_object(cfg.train)
-    novel_doc, novel_path = load_novel(str(task.novel))
     out_dir = output_dir()
     base = store_path(cfg)
     if task.store_per_sim:  # gkb.sqlite -> gkb.mujoco.sqlite: a sweep's backends keep their own bases
         base = per_sim_path(base, backend)
+
+    # 0. the novel set and its scenes, every object built and checked (mesh, weight, material,
+    # the hand able to grasp it) before anything is trained, grasped or learned: a bad set is
+    # a one-line error with the store as it was
+    novel_doc, novel_path = load_novel(str(task.novel))
+    novel_objs = build_novel_objects(novel_specs(novel_doc, novel_path), novel_path, hand,
+                                     min_length=settings.min_length, cache_dir=cfg.cache_dir)
+    objects = {o.name: o for o, _ in novel_objs}
+    scenes = novel_scenes(novel_doc, novel_path, objects, hand, cache_dir=cfg.cache_dir)
     warm_up()
 
     def new_sim():
@@ -111,8 +247,10 @@ def run_main(cfg: DictConfig) -> dict:
     only = train_settings.only_names()
     specs = [sp for sp in specs if only is None or sp.name in only]
     train_objs = build_training_objects(specs, hand, cache_dir=cfg.cache_dir)
-    with GraspStore(base, timeout=float(cfg.store.timeout)) as st:
-        have = {t.name for t in st.types()}
+    have = set()
+    if base.exists() and (not base.is_file() or base.stat().st_size > 0):  # only read here: never created
+        with GraspStore(base, create=False, readonly=True, timeout=float(cfg.store.timeout)) as st:
+            have = {t.name for t in st.types()}
     missing = [o.name for o in train_objs if o.name not in have]
     trained_now = []
     if missing:
@@ -148,14 +286,8 @@ def run_main(cfg: DictConfig) -> dict:
             })
 
         # 3. novel objects, learning on
-        novel_rows, objects = [], {}
-        for i, entry in enumerate(novel_doc["objects"]):
-            spec = spec_from_mapping(entry)
-            t0 = time.perf_counter()
-            obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
-            t_dec = time.perf_counter() - t0
-            check_graspable(obj, hand, settings.min_length)
-            objects[obj.name] = obj
+        novel_rows = []
+        for i, (obj, t_dec) in enumerate(novel_objs):
             types = store.types()
             table = store.force_table()
             scene = Scene()
@@ -173,7 +305,7 @@ def run_main(cfg: DictConfig) -> dict:
                             ranges=train_settings.ranges, thresholds=train_settings.thresholds,
                             rng=np.random.default_rng([int(cfg.seed), 1000 + i]))
             res.learned = learned
-            row = res.to_dict()
+            row = honest_result(res.to_dict())
             row.update({"decompose_s": t_dec, "grasp_source": "knowledge base" if res.good else None,
                         "scratch_evaluations": None if scratch is None else scratch.evaluations_to_first_good,
                         "scratch_first_good_s": None if scratch is None else scratch.time_to_first_good_s,
@@ -187,16 +319,10 @@ def run_main(cfg: DictConfig) -> dict:
 
         # 4. the obstacle scenes, with what the base knows now
         scene_rows = []
-        support = novel_doc.get("support") or {}
         types = store.types()
         table = store.force_table()
-        for sc in novel_doc.get("scenes", []) or []:
-            obj = objects.get(sc["object"])
-            if obj is None:
-                raise ConfigError(f"{novel_path}: scene '{sc.get('name')}' names object '{sc['object']}', not in objects")
-            scene = build_scene(obj, sc.get("pose"), sc.get("obstacles"), support=bool(sc.get("support", False)),
-                                support_extents=support.get("extents", [0.6, 0.6, 0.3]), hand=hand,
-                                cache_dir=cfg.cache_dir, what=f"scene {sc.get('name')}")
+        for sc, scene in scenes:
+            obj = objects[sc["object"]]
             with new_sim() as sim:
                 sim.load_object(obj, scene.X_WO)
                 for o in scene.obstacles:
@@ -206,8 +332,8 @@ def run_main(cfg: DictConfig) -> dict:
                 png = None
                 if task.pictures and res.outcome is not None:
                     png = picture(out_dir / f"{sc['name']}.png", sim, res.outcome, obj, scene,
-                                  f"{sc['name']} {backend} eps {res.epsilon:.3f} {'held' if res.held else 'NOT HELD'}")
-            row = res.to_dict()
+                                  picture_title(sc["name"], backend, res))
+            row = honest_result(res.to_dict())
             row.update({"scene": sc["name"], "obstacles": [o.name for o in scene.obstacles],
                         "picture": None if png is None else png.name})
             scene_rows.append(row)
@@ -282,6 +408,11 @@ def _f(v, fmt="{:.2f}", none="-"):
     return none if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
 
 
+def _held(v) -> str:
+    """A hold verdict for the tables: None when no hold test of the grasp ran."""
+    return "not tested" if v is None else ("yes" if v else "NO")
+
+
 def format_report(r: dict) -> str:
     s = r["summary"]
     out = [f"# gkb main job on {r['sim']} ({r['hand']} hand), {r['time_s']:.0f} s", ""]
@@ -310,7 +441,7 @@ def format_report(r: dict) -> str:
         out.append(f"| {o['name']} | {o['size']:.2f} | {1000 * o['weight']:.0f} | {o['material']} | {t.get('name')} | "
                    f"{src}{' (' + t['grasp_from'] + ')' if t.get('grasp_from') and t.get('grasp_from') != t.get('name') else ''} | "
                    f"{1000 * n['time_s']:.1f} | {n['adjustment_steps']} | {n['evaluations']} | "
-                   f"{_f(n.get('scratch_evaluations'), '{}')} | {n['epsilon']:.3f} | {'yes' if n['held'] else 'NO'} | {what} |")
+                   f"{_f(n.get('scratch_evaluations'), '{}')} | {n['epsilon']:.3f} | {_held(n['held'])} | {what} |")
     out.append(f"| *paper* | | | | | | *{', '.join(str(int(1000 * x)) for x in p['novel_grasping_time_s'])}* | "
                f"*{', '.join(map(str, p['novel_adjustment_steps']))}* | | | | | |")
     out.append("")
@@ -322,7 +453,7 @@ def format_report(r: dict) -> str:
         pp = p["scenes"].get(sc["scene"], {})
         out.append(f"| {sc['scene']} | {sc['object']['name']} | {(sc['type'] or {}).get('name')} | "
                    f"{1000 * sc['time_s']:.1f} | {sc['adjustment_steps']} | {sc['evaluations']} | "
-                   f"{sc['blocked']} of {sc['candidates']} | {sc['epsilon']:.3f} | {'yes' if sc['held'] else 'NO'} | "
+                   f"{sc['blocked']} of {sc['candidates']} | {sc['epsilon']:.3f} | {_held(sc['held'])} | "
                    f"*{_f(pp.get('time_s'), '{:.2f} s')}, {pp.get('adjustment_steps', '-')} steps* |")
     out.append("")
     out.append("## New object types (Table V)")
