@@ -246,6 +246,8 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
         unknown = sorted(set(e) - set(ENTRY_KEYS))
         if unknown:
             raise _entry_error(i, name, source, f"unknown keys {unknown}; known: {', '.join(ENTRY_KEYS)}")
+        if e.get("mesh") and e.get("shape") not in (None, "mesh"):
+            raise _entry_error(i, name, source, f"gives both shape '{e['shape']}' and a mesh: one or the other")
         shape = e.get("shape") or ("mesh" if e.get("mesh") else None)
         if shape is None:
             raise _entry_error(i, name, source, f"needs a mesh (mesh: PATH) or a shape ({', '.join(s for s in SHAPES if s != 'mesh')})")

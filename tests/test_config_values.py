@@ -33,3 +33,23 @@ def test_two_runs_started_together_get_their_own_directories(tmp_path):
     runs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)]
     assert [p.wait(timeout=120) for p in runs] == [0, 0]
     assert len([d for d in (tmp_path / "outputs").glob("*/*") if (d / "info.json").is_file()]) == 2
+
+
+def test_an_obstacle_mesh_in_millimetres_names_the_obstacles_scale(tmp_path):
+    import trimesh
+
+    from gkb.catalog import ObjectSpec, build_object
+    from gkb.errors import MeshError
+    from gkb.hands import get_hand
+    from gkb.tasks.grasp import build_scene
+
+    hand = get_hand("barrett")
+    obj = build_object(ObjectSpec(name="box", shape="box", extents=[0.06, 0.06, 0.15], material="wood", weight=0.3),
+                       hand)
+    trimesh.creation.box(extents=[60.0, 60.0, 60.0]).export(tmp_path / "crate_mm.stl")
+    with pytest.raises(MeshError) as err:
+        build_scene(obj, None, [{"name": "crate", "mesh": str(tmp_path / "crate_mm.stl"), "pose": {"xyz": [0, 0.2, 0]}}],
+                    support=False, support_extents=None, hand=hand)
+    msg = str(err.value)
+    assert msg.startswith("task.obstacles[0] (crate): mesh 'crate_mm.stl' is "), msg
+    assert "scale: 0.001" in msg and "object.scale" not in msg, msg

@@ -144,6 +144,8 @@ def test_user_yaml_of_meshes(tmp_path, hand):
          "name must be a non-empty text, got [1, 2]"),
         ({"name": " ", "extents": [0.05, 0.04, 0.09], "weight": 0.2, "material": "wood"}, "name must be a non-empty"),
         ({"name": "here", "mesh": ".", "weight": 0.2, "material": "wood"}, "is a directory"),
+        ({"name": "both", "shape": "cylinder", "radius": 0.02, "height": 0.1, "mesh": "blk.stl", "weight": 0.2,
+          "material": "wood"}, "gives both shape 'cylinder' and a mesh: one or the other"),
     ],
 )
 def test_bad_training_yaml_fails_before_any_training(tmp_path, hand, monkeypatch, entry, needle):

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from gkb.errors import ConfigError
+from gkb.errors import ConfigError, GkbError
 from gkb.tasks.common import object_spec  # noqa: F401  (the object of the run; here for callers of gkb.tasks.grasp)
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,10 @@ def build_scene(obj, pose, obstacles, *, support: bool, support_extents, hand, c
                 raise ConfigError(f"{label}: extents must be three lengths > 0 m, got {list(e)}")
             obs.append(Obstacle(name, X, extents=e))
         elif o.get("mesh"):
-            mesh = load_mesh(resolve_path(str(o["mesh"])), scale=float(o.get("scale", 1.0)))
+            try:
+                mesh = load_mesh(resolve_path(str(o["mesh"])), scale=float(o.get("scale", 1.0)))
+            except GkbError as exc:  # the obstacle's own key, not the object's
+                raise type(exc)(f"{label}: {str(exc).replace('object.scale=', 'scale: ')}") from None
             obs.append(Obstacle(name, X, pieces=decompose(mesh, cache_dir=cache_dir, name=name)))
         else:
             raise ConfigError(f"{label}: give extents (a box) or mesh (a file)")
