@@ -74,6 +74,24 @@ def _mesh_path(mesh, base_dir) -> str:
     return str(p if p.is_absolute() else Path(base_dir) / p)
 
 
+def check_entry(index: int, entry, keys, error) -> str | None:
+    """The checks every list of objects in a file shares (a training set, a novel set): the
+    entry is a mapping, its name (if given) a non-empty text, its keys among ``keys``.
+    ``error(index, name, problem)`` makes the one-line error naming the entry. Returns the
+    entry's name (None when not given)."""
+    from collections.abc import Mapping
+
+    if not isinstance(entry, Mapping):
+        raise error(index, None, f"must be a mapping of {', '.join(keys)}, not {entry!r}")
+    name = entry.get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip()):
+        raise error(index, None, f"name must be a non-empty text, got {name!r}")
+    unknown = sorted(set(entry) - set(keys))
+    if unknown:
+        raise error(index, name, f"unknown keys {unknown}; known: {', '.join(keys)}")
+    return name
+
+
 def spec_from_mapping(m: dict[str, Any] | ObjectSpec, *, base_dir: str | os.PathLike | None = None) -> ObjectSpec:
     """The :class:`ObjectSpec` of a mapping (a config group, an entry of a file).
 

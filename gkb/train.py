@@ -226,7 +226,7 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
     unknown material, a missing, zero or negative weight, a bad scale, com or dimension, a
     duplicate name. An empty set is an error too.
     """
-    from gkb.catalog import SHAPES, ObjectSpec
+    from gkb.catalog import SHAPES, ObjectSpec, check_entry
     from gkb.materials import get_material
 
     entries = _plain(entries)
@@ -237,15 +237,8 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     specs, seen = [], {}
     for i, e in enumerate(entries):
-        if not isinstance(e, Mapping):
-            raise _entry_error(i, None, source, f"must be a mapping of {', '.join(ENTRY_KEYS)}, not {e!r}")
+        name = check_entry(i, e, ENTRY_KEYS, lambda k, who, problem: _entry_error(k, who, source, problem))
         e = dict(e)
-        name = e.get("name")
-        if name is not None and (not isinstance(name, str) or not name.strip()):
-            raise _entry_error(i, None, source, f"name must be a non-empty text, got {name!r}")
-        unknown = sorted(set(e) - set(ENTRY_KEYS))
-        if unknown:
-            raise _entry_error(i, name, source, f"unknown keys {unknown}; known: {', '.join(ENTRY_KEYS)}")
         if e.get("mesh") and e.get("shape") not in (None, "mesh"):
             raise _entry_error(i, name, source, f"gives both shape '{e['shape']}' and a mesh: one or the other")
         shape = e.get("shape") or ("mesh" if e.get("mesh") else None)

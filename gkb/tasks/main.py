@@ -98,23 +98,14 @@ def novel_specs(doc: dict, path: Path) -> list:
     format of a training file's: a mesh (``shape: mesh`` implied, a relative path taken from
     the set's file's folder) or a primitive, a material and a weight (kg) each, unique names.
     The first bad entry is a one-line :class:`ConfigError` naming it."""
-    from collections.abc import Mapping
-
-    from gkb.catalog import SHAPES, ObjectSpec, spec_from_mapping
+    from gkb.catalog import SHAPES, ObjectSpec, check_entry, spec_from_mapping
     from gkb.errors import GkbError
     from gkb.materials import get_material
 
     keys = tuple(ObjectSpec.__dataclass_fields__)
     specs, seen = [], {}
     for i, e in enumerate(doc["objects"]):
-        if not isinstance(e, Mapping):
-            raise _novel_error(i, None, path, f"must be a mapping of {', '.join(keys)}, not {e!r}")
-        name = e.get("name")
-        if name is not None and (not isinstance(name, str) or not name.strip()):
-            raise _novel_error(i, None, path, f"name must be a non-empty text, got {name!r}")
-        unknown = sorted(set(e) - set(keys))
-        if unknown:
-            raise _novel_error(i, name, path, f"unknown keys {unknown}; known: {', '.join(keys)}")
+        name = check_entry(i, e, keys, lambda k, who, problem: _novel_error(k, who, path, problem))
         if not e.get("mesh") and not e.get("shape"):
             raise _novel_error(i, name, path, "needs a mesh (mesh: PATH) or a shape "
                                               f"({', '.join(x for x in SHAPES if x != 'mesh')})")
