@@ -62,7 +62,6 @@ import socket
 import sqlite3
 import time
 import urllib.parse
-from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -300,6 +299,7 @@ class ImportReport:
     skipped: list[str] = field(default_factory=list)  # names of the types not imported: the store has them
     runs: int = 0  # runs added
     forces: int = 0  # force-table values added
+    force_overlap: bool = False  # some types skipped, others imported: their force values all added
 
 
 def copy_store(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
@@ -407,19 +407,28 @@ class GraspStore:
 
         SQLite keeps a store in WAL mode with two files beside it (``-wal``, ``-shm``) that
         even a reader creates; in a folder where they cannot be created the store is opened
-        ``immutable`` (nothing can write it there) unless a non-empty ``-wal`` file holds
-        writes not yet merged into the store, which immutable reading would not see."""
+        ``immutable``, which takes no locks and reads no ``-wal``. That is safe only when
+        no process has the store open: a writer (one that may write the folder, or opened
+        the store before the folder became read-only) always has its ``-wal`` and ``-shm``
+        files there, and a rollback ``-journal`` is a write in progress. So the store is read
+        immutable when none of them is beside it, or on a read-only file system with no
+        unmerged writes (nothing can write there); otherwise it is refused."""
         folder = self._folder()
         if not os.access(folder, os.W_OK):
-            wal = self.path.with_name(self.path.name + "-wal")
+            side = {ext: self.path.with_name(self.path.name + ext) for ext in ("-wal", "-shm", "-journal")}
+            sizes = {ext: f.stat().st_size for ext, f in side.items() if f.exists()}
             try:
-                unmerged = wal.stat().st_size > 0
-            except OSError:
-                unmerged = False
-            if unmerged:
+                read_only_fs = bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+            except (OSError, AttributeError):
+                read_only_fs = False
+            unmerged = sizes.get("-wal", 0) > 0 or "-journal" in sizes
+            if unmerged or (sizes and not read_only_fs):
+                what = (f"has unmerged writes in '{side['-wal'].name}'" if sizes.get("-wal", 0) > 0 else
+                        f"has a write in progress ('{side['-journal'].name}')" if "-journal" in sizes else
+                        f"may be open in another process (its {' and '.join(sorted(sizes))} files are beside it)")
                 raise self._error(
-                    f"cannot be read here: its folder '{folder}' is read-only and the store has unmerged writes "
-                    f"in '{wal.name}': copy the store with its -wal file to a writable folder and open it there"
+                    f"cannot be read here: its folder '{folder}' is read-only and the store {what}: copy the store "
+                    "with the files beside it to a writable folder and open it there"
                 )
             self._immutable = True
             if not self.readonly:
@@ -1075,9 +1084,12 @@ class GraspStore:
         - ``existing='skip'`` (the default): a type whose name the store has already is not
           imported (it is in the report's ``skipped``); a run the store has already (same
           start, host, process, task, backend, hand and source) is not copied again, and
-          neither is a run only skipped types belong to; a cell of the force table takes
-          only the export's values the store does not hold yet (counted as a multiset), so
-          importing one export twice changes nothing the second time;
+          neither is a run only skipped types belong to. The force table does not record
+          which type a value came from: when every type is skipped (one export imported
+          twice) none of its values is added, so the second import changes nothing; when
+          some are imported, all its values are (a skipped type's may then count twice: the
+          report's ``force_overlap``), for a value equal to one the store holds may be an
+          imported type's own evidence;
         - ``existing='add'``: every type, run and force-table value is added, whatever the
           store has (importing one export twice gives two types of each name and counts the
           force table's evidence twice).
@@ -1154,14 +1166,19 @@ class GraspStore:
                         merged = ForceTable(ft.edges, current.default_force if len(current) else ft.default_force)
                         for (m, b), forces in current.cells().items():
                             merged._cells.setdefault((m, b), []).extend(forces)
+                        # The table does not record which type a value came from: with every type
+                        # skipped (the same file imported again) none of its values is new; with
+                        # some, all are added (a skipped type's may then count twice, which the
+                        # warning says), since dropping values equal to the store's would drop the
+                        # evidence of imported types that happens to coincide (a 1 N grid).
+                        take = not report.skipped or bool(keep)
+                        if take and report.skipped:
+                            report.force_overlap = True
                         for (m, b), forces in ft.cells().items():
-                            held = Counter(current.cells().get((m, b), [])) if skip else Counter()
-                            for value in forces:
-                                if held[value] > 0:
-                                    held[value] -= 1
-                                    continue
-                                merged._cells.setdefault((m, b), []).append(value)
-                                report.forces += 1
+                            if not take:
+                                break
+                            merged._cells.setdefault((m, b), []).extend(forces)
+                            report.forces += len(forces)
                         if merged.to_dict() != current.to_dict():
                             self._write_force_table(con, merged)
             return report

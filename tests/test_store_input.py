@@ -248,6 +248,27 @@ def test_a_store_with_unmerged_writes_in_a_read_only_folder(tmp_path, lock):
     assert files(folder) == before
 
 
+def test_a_store_open_in_a_writer_is_not_read_immutable(tmp_path, lock):
+    """A writer that opened the store before its folder became read-only (or may write it)
+    keeps writing through its -wal: a reader here must not read the file as immutable and
+    miss those writes; it says why it cannot read instead."""
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    path = small_store(folder / "kb.sqlite")
+    writer = GraspStore(path)
+    try:
+        writer.check_writable()  # opened: its -wal and -shm files are beside the store
+        assert (folder / "kb.sqlite-shm").exists()
+        lock(folder)
+        with pytest.raises(StoreError) as err:
+            GraspStore(path, readonly=True)
+        one_line(err, str(path), "read-only", "may be open in another process", "writable folder")
+        writer.add_type(make_type(7))  # the writer goes on
+        assert writer.count_types() == 3
+    finally:
+        writer.close()
+
+
 def test_a_store_in_a_read_only_folder_on_the_command_line(tmp_path, lock):
     folder = tmp_path / "ro"
     folder.mkdir()
@@ -389,9 +410,26 @@ def test_an_import_adds_only_the_new_types_and_their_evidence(tmp_path):
         second = store.export_json(tmp_path / "second.json")
     with GraspStore(a) as store:
         report = store.import_json_report(second)
-        assert report.skipped == ["type 0"] and report.ids == [2] and report.runs == 1 and report.forces == 1
+        assert report.skipped == ["type 0"] and report.ids == [2] and report.runs == 1
         assert [t.name for t in store.types()] == ["type 0", "type 1"] and len(store.runs()) == 2
-        assert store.force_table().cells()[("wood", 3)] == [6.1, 6.3, 7.0]
+        # the table does not say which value is whose: all are added, and the report says so
+        assert report.forces == 4 and report.force_overlap  # type 0's three values again, and 7.0
+        assert sorted(store.force_table().cells()[("wood", 3)]) == [6.1, 6.1, 6.3, 6.3, 7.0]
+
+
+def test_an_imported_types_evidence_equal_to_the_stores_is_kept(tmp_path):
+    """A new type whose least holding force equals a value the store holds (forces come on a
+    1 N grid) brings its own evidence: an equal value is not a duplicate."""
+    a = small_store(tmp_path / "a.sqlite", n=1)  # wood evidence 6.1 and 6.3
+    b = tmp_path / "b.sqlite"
+    with GraspStore(b) as store:
+        run = store.start_run(task="train", backend="mujoco")
+        store.save_type(make_type(1), force_sample=(0.31, "wood", 6.1), run_id=run)
+        out = store.export_json(tmp_path / "b.json")
+    with GraspStore(a) as store:
+        report = store.import_json_report(out)
+        assert report.ids == [2] and report.skipped == [] and report.forces == 1 and not report.force_overlap
+        assert sorted(store.force_table().cells()[("wood", 3)]) == [6.1, 6.1, 6.3]
 
 
 def test_an_unknown_existing_mode_is_refused(tmp_path):

@@ -318,6 +318,9 @@ def run_import(cfg: DictConfig) -> dict:
     for name in report.skipped:
         log.warning("task=import: the store has a type named '%s' already: not imported (task.existing=add "
                     "imports it anyway)", name)
+    if report.force_overlap:
+        log.warning("task=import: the force table keeps no record of which type each value came from: all of "
+                    "%s's values were added, the skipped types' included (they may count twice)", source)
     print(format_import(report, source, path, total, replace))
     return {"task": "import", "store": str(path), "path": str(source), "type_ids": report.ids,
             "skipped": report.skipped, "types": total}
