@@ -64,7 +64,10 @@ def config_error_line(exc: BaseException) -> str:
         override = lines[0].split(": ", 1)[1]
         at = lines[0][lines[1].index("^"):]
         key, _, value = override.partition("=")
-        return f"cannot parse the override '{override}' at '{at}': quote the value for Hydra, as in '{key}=\"{value}\"'"
+        line = f"cannot parse the override '{override}' at '{at}'"
+        if value and value.endswith(at):  # in the value: quoting it helps
+            line += f": quote the value for Hydra, as in '{key}=\"{value}\"'"
+        return line
     parts: list[str] = []
     key = ""
     for e in (exc, exc.__cause__):
@@ -96,18 +99,24 @@ def _config_errors() -> tuple[type[BaseException], ...]:
     return HydraException, OmegaConfBaseException
 
 
+_in_task: list[bool] = [False]  # a task is running: a Hydra or OmegaConf error now is gkb's own bug
+
+
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
 def _hydra_main(cfg: DictConfig):
     from gkb.tasks import run_task
 
+    _in_task[0] = True  # left set when the task raises: main() tells its errors from the config's
     try:
-        return run_task(cfg)
+        result = run_task(cfg)
     except GkbError as exc:
         if _verbose():
             raise
         sys.stderr.write(f"gkb: error: {exc}\n")
         sys.stderr.flush()
         sys.exit(exc.exit_code)
+    _in_task[0] = False
+    return result
 
 
 def main() -> None:
@@ -121,12 +130,15 @@ def main() -> None:
     user_full = os.environ.get("HYDRA_FULL_ERROR", "") not in ("", "0")
     verbose = user_full or _verbose_argv(sys.argv[1:])
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing and exiting 1
+    _in_task[0] = False
     try:
         _hydra_main()
     except KeyboardInterrupt:
         sys.stderr.write("gkb: interrupted\n")
         sys.exit(130)
     except (GkbError, *_config_errors()) as exc:  # a GkbError comes here when verbose
+        if _in_task[0] and not isinstance(exc, GkbError):
+            raise  # raised by a task's code, not by the command line's config: a traceback
         if verbose:
             import traceback
 

@@ -53,3 +53,27 @@ def test_an_obstacle_mesh_in_millimetres_names_the_obstacles_scale(tmp_path):
     msg = str(err.value)
     assert msg.startswith("task.obstacles[0] (crate): mesh 'crate_mm.stl' is "), msg
     assert "scale: 0.001" in msg and "object.scale" not in msg, msg
+
+
+def test_an_omegaconf_error_inside_a_task_is_a_bug_with_its_traceback(tmp_path, monkeypatch):
+    """Only the command line's config gets the one-line treatment: the same kind of error
+    raised by a task's own code is gkb's bug and keeps its traceback."""
+    import sys
+
+    from omegaconf.errors import ConfigKeyError
+
+    import gkb.app
+    import gkb.tasks
+
+    def broken(cfg):
+        raise ConfigKeyError("Key 'nosuch' is not in struct")
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(gkb.tasks, "run_task", broken)
+    monkeypatch.setattr(sys, "argv", ["gkb", "task=info"])
+    with pytest.raises(ConfigKeyError):
+        gkb.app.main()
+    monkeypatch.setattr(sys, "argv", ["gkb", "task=info", "nosuch=1"])
+    with pytest.raises(SystemExit) as end:  # the command line's: one line, exit 2
+        gkb.app.main()
+    assert end.value.code == 2
