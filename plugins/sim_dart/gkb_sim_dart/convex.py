@@ -360,9 +360,10 @@ def _sphere_bound(c, R, h, sc, sr):
 
 
 @_jit
-def _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, normal):
+def _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, normal, witness, c_out):
     """Signed distance of the box to target t; closest points (pb on the target) and the
-    unit normal pointing from the box into the target."""
+    unit normal pointing from the box into the target. In penetration the points are
+    computed only with ``witness`` (the distance needs none); ``c_out`` is scratch."""
     d = _gjk(c, R, h, V, vo[t], vo[t + 1], pa, pb)
     if d >= 0.0:
         for e in range(3):
@@ -371,21 +372,18 @@ def _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, normal):
     depth = _sat(c, R, h, V, vo[t], vo[t + 1], N, no[t], no[t + 1], E, eo[t], eo[t + 1], normal)
     if depth < 0.0:  # touching within _TOUCH but separated along an axis
         depth = 0.0
-    # where they touch: GJK's closest points once the box is moved back out along the normal,
-    # just clear of the target. The box's deepest corner is no witness when a face is deepest
-    # (a box face on a piece's vertex: the corner may lie beside the piece altogether).
-    back = depth + _TOUCH * 10.0
-    cx, cy, cz = c[0] - back * normal[0], c[1] - back * normal[1], c[2] - back * normal[2]
-    c_out = np.empty(3)
-    c_out[0], c_out[1], c_out[2] = cx, cy, cz
-    n0, n1, n2 = normal[0], normal[1], normal[2]
-    if _gjk(c_out, R, h, V, vo[t], vo[t + 1], pa, pb) > 0.0:
-        pa[0], pa[1], pa[2] = pa[0] + back * n0, pa[1] + back * n1, pa[2] + back * n2
-    else:  # not clear (rounding): the box's deepest corner, moved back onto the target's surface
-        ax, ay, az = _box_support(c, R, h, n0, n1, n2)
-        pa[0], pa[1], pa[2] = ax, ay, az
-        pb[0], pb[1], pb[2] = ax - depth * n0, ay - depth * n1, az - depth * n2
-    normal[0], normal[1], normal[2] = n0, n1, n2
+    if witness:
+        # where they touch, on the target: GJK's closest point once the box is moved back out
+        # along the normal, just clear of the target. The box's deepest corner is no witness
+        # when a face is deepest (a box face on a piece's vertex: the corner may lie beside
+        # the piece altogether).
+        back = depth + _TOUCH * 10.0
+        for e in range(3):
+            c_out[e] = c[e] - back * normal[e]
+        if _gjk(c_out, R, h, V, vo[t], vo[t + 1], pa, pb) <= 0.0:
+            # not clear (rounding): the box's deepest corner, moved back onto the target's surface
+            ax, ay, az = _box_support(c, R, h, normal[0], normal[1], normal[2])
+            pb[0], pb[1], pb[2] = ax - depth * normal[0], ay - depth * normal[1], az - depth * normal[2]
     return -depth
 
 
@@ -401,6 +399,7 @@ def link_distances(bT, bh, bl, nl, V, vo, N, no, E, eo, sc, sr, mask, distmax):
     pa = np.empty(3)
     pb = np.empty(3)
     nrm = np.empty(3)
+    c_out = np.empty(3)
     c = np.empty(3)
     R = np.empty((3, 3))
     for k in range(bT.shape[0]):
@@ -434,7 +433,7 @@ def link_distances(bT, bh, bl, nl, V, vo, N, no, E, eo, sc, sr, mask, distmax):
                 if bounds[i] < best:
                     best = bounds[i]
                 break
-            d = _pair(c, R, h, order[i], V, vo, N, no, E, eo, pa, pb, nrm)
+            d = _pair(c, R, h, order[i], V, vo, N, no, E, eo, pa, pb, nrm, False, c_out)
             if d < best:
                 best = d
         L = bl[k]
@@ -453,6 +452,7 @@ def pair_contacts(bT, bh, V, vo, N, no, E, eo, sc, sr, mask, margin):
     pa = np.empty(3)
     pb = np.empty(3)
     nrm = np.empty(3)
+    c_out = np.empty(3)
     c = np.empty(3)
     R = np.empty((3, 3))
     for k in range(bT.shape[0]):
@@ -464,7 +464,7 @@ def pair_contacts(bT, bh, V, vo, N, no, E, eo, sc, sr, mask, margin):
         for t in range(nt):
             if not mask[t] or _sphere_bound(c, R, h, sc[t], sr[t]) >= margin:
                 continue
-            d = _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, nrm)
+            d = _pair(c, R, h, t, V, vo, N, no, E, eo, pa, pb, nrm, True, c_out)
             if d < margin:
                 rows[n, 0] = k
                 rows[n, 1] = t
