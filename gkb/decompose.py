@@ -62,6 +62,7 @@ __all__ = [
     "inside_pieces",
     "is_convex",
     "is_manifold",
+    "needs_coacd",
     "repair_mesh",
     "shipped_cache_dir",
     "simplify_hull",
@@ -630,12 +631,20 @@ def _convex_parts(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     cutting can run astray on it for minutes, because the parts overlap and the whole
     intersects itself."""
     try:
+        if not 2 <= mesh.body_count <= MAX_PARTS:
+            return []
         parts = mesh.split(only_watertight=False)
     except Exception:  # a split needs the face graph; a degenerate mesh has none worth using
         return []
     if not 2 <= len(parts) <= MAX_PARTS or not all(is_convex(p) for p in parts):
         return []
     return [p.convex_hull for p in parts]
+
+
+def needs_coacd(mesh: trimesh.Trimesh) -> bool:
+    """Whether :func:`decompose` runs CoACD on ``mesh`` (and caches its pieces): not for a
+    convex mesh, nor for one of separate closed convex parts."""
+    return not _convex_parts(mesh) and not is_convex(repair_mesh(mesh))
 
 
 def decompose(
@@ -685,6 +694,9 @@ def decompose(
     if not np.all(np.isfinite(mesh.vertices)):
         raise MeshError(f"cannot decompose {label}: it has non-finite vertices")
 
+    parts = _convex_parts(mesh)  # before any cache: such a mesh is its own decomposition, always
+    if parts:
+        return parts
     key = cache_key(mesh, params)
     path = None
     if use_cache:
@@ -702,9 +714,6 @@ def decompose(
     if is_convex(repaired):
         return [repaired.convex_hull]
 
-    parts = _convex_parts(repaired)
-    if parts:
-        return parts
     log.info("decomposing %s into convex pieces with CoACD (once: they are cached%s)", label,
              f" in {path.parent}" if path is not None else "")
     pieces = _run_coacd(repaired, params, label)

@@ -510,13 +510,14 @@ def write_decompositions(out: Path | None = None, *, check: bool = False) -> lis
     a run builds it (the checked-in ``.obj`` read and scaled by :func:`gkb.objects.load_mesh`)
     and decomposed by :func:`gkb.decompose.decompose` with its default settings into ``out``
     (default: :func:`gkb.decompose.shipped_cache_dir`), so the files have the names and
-    format of the user cache. Convex objects (phone, icosahedron) need no file. Files of
+    format of the user cache. Convex objects (phone, icosahedron), and objects of separate convex
+    parts, need no file. Files of
     ``out`` no object needs any more are removed.
 
     With ``check`` nothing is written: the names of the missing or stale files are returned.
     """
     from gkb.catalog import build_object, spec_from_mapping  # noqa: PLC0415
-    from gkb.decompose import CoacdParams, cache_key, decompose, is_convex, repair_mesh, shipped_cache_dir  # noqa: PLC0415
+    from gkb.decompose import CoacdParams, cache_key, decompose, needs_coacd, shipped_cache_dir  # noqa: PLC0415
     from gkb.hands import get_hand  # noqa: PLC0415
 
     out = Path(out) if out is not None else shipped_cache_dir()
@@ -525,7 +526,7 @@ def write_decompositions(out: Path | None = None, *, check: bool = False) -> lis
     for entry in novel_conf()["objects"]:
         # as the main job builds it: a mesh implies shape mesh, relative paths from the conf's folder
         obj = build_object(spec_from_mapping(entry, base_dir=novel_conf_path().parent), hand, decompose=False)
-        if is_convex(repair_mesh(obj.mesh)):
+        if not needs_coacd(obj.mesh):  # convex, or of convex parts: no file
             continue
         wanted[f"{cache_key(obj.mesh, CoacdParams())}.npz"] = obj
     problems = [name for name in wanted if not (out / name).is_file()]
