@@ -79,8 +79,6 @@ def check_entry(index: int, entry, keys, error) -> str | None:
     entry is a mapping, its name (if given) a non-empty text, its keys among ``keys``.
     ``error(index, name, problem)`` makes the one-line error naming the entry. Returns the
     entry's name (None when not given)."""
-    from collections.abc import Mapping
-
     if not isinstance(entry, Mapping):
         raise error(index, None, f"must be a mapping of {', '.join(keys)}, not {entry!r}")
     name = entry.get("name")
