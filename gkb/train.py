@@ -208,79 +208,84 @@ def _plain(value):
 # The training set
 
 
-def _entry_error(index: int, name: str | None, source: str, problem: str) -> ConfigError:
+def _entry_error(index: int, name: str | None, source: str, problem: str, kind: str = "training") -> ConfigError:
     who = f"'{name}'" if name else f"#{index + 1}"
-    return ConfigError(f"training object {who} (entry {index + 1} of {source}): {problem}")
+    return ConfigError(f"{kind} object {who} (entry {index + 1} of {source}): {problem}")
 
 
 def _positive(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
 
 
-def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = None, source: str = "train.objects"):
+def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = None, source: str = "train.objects",
+                   kind: str = "training"):
     """Check every entry of a training set and return their :class:`~gkb.catalog.ObjectSpec`.
 
     Relative mesh paths are taken from ``base_dir`` (the YAML file's folder; default the
     working directory). Raises a one-line :class:`ConfigError` naming the first bad entry:
     not a mapping, an unknown key, an unknown shape, a missing mesh file, a missing or
     unknown material, a missing, zero or negative weight, a bad scale, com or dimension, a
-    duplicate name. An empty set is an error too.
+    duplicate name. An empty set is an error too. ``kind`` names the set in the errors
+    (the main job's novel set has the same format: ``"novel"``).
     """
     from gkb.catalog import SHAPES, ObjectSpec, check_entry
     from gkb.materials import get_material
 
+    def bad(index, name, problem):
+        return _entry_error(index, name, source, problem, kind)
+
     entries = _plain(entries)
     if entries is None or isinstance(entries, (str, bytes)) or not isinstance(entries, Sequence):
-        raise ConfigError(f"{source}: the training set must be a list of objects, not {type(entries).__name__}")
+        raise ConfigError(f"{source}: the {kind} set must be a list of objects, not {type(entries).__name__}")
     if not entries:
-        raise ConfigError(f"{source}: the training set has no objects")
+        raise ConfigError(f"{source}: the {kind} set has no objects")
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     specs, seen = [], {}
     for i, e in enumerate(entries):
-        name = check_entry(i, e, ENTRY_KEYS, lambda k, who, problem: _entry_error(k, who, source, problem))
+        name = check_entry(i, e, ENTRY_KEYS, bad)
         e = dict(e)
         if e.get("mesh") and e.get("shape") not in (None, "mesh"):
-            raise _entry_error(i, name, source, f"gives both shape '{e['shape']}' and a mesh: one or the other")
+            raise bad(i, name, f"gives both shape '{e['shape']}' and a mesh: one or the other")
         shape = e.get("shape") or ("mesh" if e.get("mesh") else None)
         if shape is None:
-            raise _entry_error(i, name, source, f"needs a mesh (mesh: PATH) or a shape ({', '.join(s for s in SHAPES if s != 'mesh')})")
+            raise bad(i, name, f"needs a mesh (mesh: PATH) or a shape ({', '.join(s for s in SHAPES if s != 'mesh')})")
         if shape not in SHAPES:
-            raise _entry_error(i, name, source, f"unknown shape '{shape}'; known: {', '.join(SHAPES)}")
+            raise bad(i, name, f"unknown shape '{shape}'; known: {', '.join(SHAPES)}")
         mesh = None
         if shape == "mesh":
             if not e.get("mesh"):
-                raise _entry_error(i, name, source, "shape 'mesh' needs mesh: PATH")
+                raise bad(i, name, "shape 'mesh' needs mesh: PATH")
             p = Path(os.path.expanduser(str(e["mesh"])))
             if not p.is_absolute():
                 p = base / p
-            if p.is_dir():
-                raise _entry_error(i, name, source, f"mesh file '{p}' is a directory, not a mesh file")
-            if not p.is_file():
-                raise _entry_error(i, name, source, f"mesh file '{p}' does not exist")
-            mesh = str(p)
             name = name or p.stem
+            if p.is_dir():
+                raise bad(i, name, f"mesh file '{p}' is a directory, not a mesh file")
+            if not p.is_file():
+                raise bad(i, name, f"mesh file '{p}' does not exist")
+            mesh = str(p)
         name = str(name or f"object{i + 1}")
         if name in seen:
-            raise _entry_error(i, name, source, f"the name is used by entry {seen[name] + 1} too")
+            raise bad(i, name, f"the name is used by entry {seen[name] + 1} too")
         if "material" not in e or e["material"] is None:
-            raise _entry_error(i, name, source, "needs a material (material: NAME)")
+            raise bad(i, name, "needs a material (material: NAME)")
         try:
             material = get_material(e["material"]).name
         except GkbError as exc:
-            raise _entry_error(i, name, source, str(exc)) from None
+            raise bad(i, name, str(exc)) from None
         if "weight" not in e or e["weight"] is None:
-            raise _entry_error(i, name, source, "needs a weight in kg (weight: W > 0)")
+            raise bad(i, name, "needs a weight in kg (weight: W > 0)")
         if not _positive(e["weight"]):
-            raise _entry_error(i, name, source, f"weight must be a number > 0 kg, got {e['weight']!r}")
+            raise bad(i, name, f"weight must be a number > 0 kg, got {e['weight']!r}")
         scale = e.get("scale", 1.0)
         if not _positive(scale):
-            raise _entry_error(i, name, source, f"scale must be a number > 0, got {scale!r}")
+            raise bad(i, name, f"scale must be a number > 0, got {scale!r}")
         com = e.get("com")
         if com is not None:
             if isinstance(com, (str, bytes)) or not isinstance(com, Sequence) or len(com) != 3 or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in com
             ):
-                raise _entry_error(i, name, source, f"com must be 3 numbers (m), got {com!r}")
+                raise bad(i, name, f"com must be 3 numbers (m), got {com!r}")
             com = [float(v) for v in com]
         kw: dict[str, Any] = {}
         if shape == "box":
@@ -288,12 +293,12 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
             if ext is None or isinstance(ext, (str, bytes)) or not isinstance(ext, Sequence) or len(ext) != 3 or not all(
                 _positive(v) for v in ext
             ):
-                raise _entry_error(i, name, source, f"a box needs extents: [x, y, z] > 0 m, got {ext!r}")
+                raise bad(i, name, f"a box needs extents: [x, y, z] > 0 m, got {ext!r}")
             kw["extents"] = [float(v) for v in ext]
         elif shape == "cylinder":
             for key in ("radius", "height"):
                 if not _positive(e.get(key)):
-                    raise _entry_error(i, name, source, f"a cylinder needs {key} > 0 m, got {e.get(key)!r}")
+                    raise bad(i, name, f"a cylinder needs {key} > 0 m, got {e.get(key)!r}")
                 kw[key] = float(e[key])
         seen[name] = i
         specs.append(ObjectSpec(name=name, shape=shape, mesh=mesh, scale=float(scale), weight=float(e["weight"]),
@@ -353,23 +358,30 @@ def load_training_set(settings: TrainConfig, *, cwd: str | os.PathLike | None = 
     return specs, settings, source
 
 
-def build_training_objects(specs, hand, *, cache_dir=None, source: str = "the training set") -> list:
-    """Build every object (mesh read and checked, the hand able to grasp it, convex pieces);
-    the first failure is a one-line :class:`ConfigError` naming the entry."""
+def build_training_objects(specs, hand, *, cache_dir=None, source: str = "the training set", kind: str = "training",
+                           min_length: float = 0.015, seconds: list | None = None) -> list:
+    """Build every object (mesh read and checked, the hand able to grasp it and, at least
+    ``min_length`` m long, hold it; convex pieces); the first failure is a one-line
+    :class:`ConfigError` naming the entry (``kind`` as in :func:`training_specs`). Each
+    object's building time is appended to ``seconds`` when given."""
     from gkb.catalog import build_object
     from gkb.decompose import decompose
     from gkb.novel import check_graspable
 
     objects = []
     for i, spec in enumerate(specs):
+        t0 = time.perf_counter()
         try:
             obj = build_object(spec, hand, decompose=False)
-            check_graspable(obj, hand)  # before CoACD: an object out of the hand's range is an error
+            check_graspable(obj, hand, min_length)  # before CoACD: an object out of the hand's range is an error
             obj.pieces = decompose(obj.mesh, cache_dir=cache_dir, name=obj.name)
-            objects.append(obj)
         except GkbError as exc:
             text = str(exc).replace("object.scale=", "scale: ")  # an entry's key, not the object group's
-            raise _entry_error(i, spec.name, source, text) from None
+            text = text.removeprefix(f"object '{spec.name}': ")  # the entry is named once
+            raise _entry_error(i, spec.name, source, text, kind) from None
+        objects.append(obj)
+        if seconds is not None:
+            seconds.append(time.perf_counter() - t0)
     return objects
 
 

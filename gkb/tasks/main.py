@@ -88,74 +88,28 @@ def load_novel(name: str) -> tuple[dict, Path]:
     return doc, p
 
 
-def _novel_error(index: int, name, path: Path, problem: str) -> ConfigError:
-    who = f"'{name}'" if name else f"#{index + 1}"
-    return ConfigError(f"novel object {who} (entry {index + 1} of {path}): {problem}")
-
-
 def novel_specs(doc: dict, path: Path) -> list:
-    """The checked :class:`~gkb.catalog.ObjectSpec` of every object of a novel set, the
-    format of a training file's: a mesh (``shape: mesh`` implied, a relative path taken from
-    the set's file's folder) or a primitive, a material and a weight (kg) each, unique names.
-    The first bad entry is a one-line :class:`ConfigError` naming it."""
-    from gkb.catalog import SHAPES, ObjectSpec, check_entry, spec_from_mapping
-    from gkb.errors import GkbError
-    from gkb.materials import get_material
+    """The checked :class:`~gkb.catalog.ObjectSpec` of every object of a novel set: a
+    training file's format and checks (:func:`gkb.train.training_specs`: a mesh, its
+    relative path taken from the set's file's folder, or a primitive with its dimensions, a
+    material and a weight each, unique names). The first bad entry is a one-line
+    :class:`ConfigError` naming it."""
+    from gkb.train import training_specs
 
-    keys = tuple(ObjectSpec.__dataclass_fields__)
-    specs, seen = [], {}
-    for i, e in enumerate(doc["objects"]):
-        name = check_entry(i, e, keys, lambda k, who, problem: _novel_error(k, who, path, problem))
-        if not e.get("mesh") and not e.get("shape"):
-            raise _novel_error(i, name, path, "needs a mesh (mesh: PATH) or a shape "
-                                              f"({', '.join(x for x in SHAPES if x != 'mesh')})")
-        if e.get("material") is None:
-            raise _novel_error(i, name, path, "needs a material (material: NAME)")
-        w = e.get("weight")
-        if w is None:
-            raise _novel_error(i, name, path, "needs a weight in kg (weight: W > 0)")
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w <= 0:
-            raise _novel_error(i, name, path, f"weight must be a number > 0 kg, got {w!r}")
-        try:
-            get_material(e["material"])
-            spec = spec_from_mapping(e, base_dir=path.parent)
-        except GkbError as exc:
-            raise _novel_error(i, name, path, str(exc)) from None
-        if spec.shape not in SHAPES:
-            raise _novel_error(i, name, path, f"unknown shape '{spec.shape}'; known: {', '.join(SHAPES)}")
-        label = spec.name or Path(str(spec.mesh)).stem
-        if label in seen:
-            raise _novel_error(i, label, path, f"the name is used by entry {seen[label] + 1} too")
-        seen[label] = i
-        specs.append(spec)
-    return specs
+    return training_specs(doc["objects"], base_dir=path.parent, source=str(path), kind="novel")
 
 
 def build_novel_objects(specs, path: Path, hand, *, min_length: float, cache_dir=None) -> list:
     """``[(object, seconds its building and decomposition took)]``: every novel object built
-    and checked as training checks its set (the mesh read and checked, weight, material and
-    centre of mass, the hand able to grasp and hold it: :func:`gkb.novel.check_graspable`;
-    convex pieces) before anything runs; the first failure is a one-line
-    :class:`ConfigError` naming the entry."""
-    from gkb.catalog import build_object
-    from gkb.decompose import decompose
-    from gkb.errors import GkbError
-    from gkb.novel import check_graspable
+    and checked as training builds and checks its set (:func:`gkb.train.build_training_objects`:
+    the mesh, the hand able to grasp and hold it, convex pieces) before anything runs; the
+    first failure is a one-line :class:`ConfigError` naming the entry."""
+    from gkb.train import build_training_objects
 
-    objs = []
-    for i, spec in enumerate(specs):
-        try:
-            t0 = time.perf_counter()
-            obj = build_object(spec, hand, decompose=False)
-            check_graspable(obj, hand, min_length)  # before CoACD: an object the hand cannot grasp is an error
-            obj.pieces = decompose(obj.mesh, cache_dir=cache_dir, name=obj.name)
-        except GkbError as exc:
-            name = spec.name or Path(str(spec.mesh)).stem
-            text = str(exc).replace("object.scale=", "scale: ").replace("object.scale", "scale")  # the entry's key
-            text = text.removeprefix(f"object '{name}': ")  # the entry is named once
-            raise _novel_error(i, name, path, text) from None
-        objs.append((obj, time.perf_counter() - t0))
-    return objs
+    seconds: list[float] = []
+    objs = build_training_objects(specs, hand, cache_dir=cache_dir, source=str(path), kind="novel",
+                                  min_length=min_length, seconds=seconds)
+    return list(zip(objs, seconds))
 
 
 def novel_scenes(doc: dict, path: Path, objects: dict, hand, cache_dir=None) -> list:
