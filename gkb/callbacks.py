@@ -52,11 +52,17 @@ class CrossvalCallback(Callback):
         from gkb.validation import compare, format_table, write_report
 
         sweep_dir = Path(config.hydra.sweep.dir)
+        # when this sweep started, on the file system's own clock (a file server's may differ
+        # from this machine's): Hydra writes multirun.yaml into the sweep dir as it starts
+        try:
+            started = (sweep_dir / "multirun.yaml").stat().st_mtime
+        except OSError:
+            started = self._started
         runs, stale = [], []
         for path in sweep_dir.glob("**/validate.json"):
             # written before this sweep started (with a margin for coarse file times): an
             # earlier sweep's into the same directory
-            if self._started is not None and path.stat().st_mtime < self._started - 2.0:
+            if started is not None and path.stat().st_mtime < started - 2.0:
                 stale.append(path)
                 continue
             run = json.loads(path.read_text())

@@ -255,7 +255,13 @@ def training_specs(entries: Sequence, *, base_dir: str | os.PathLike | None = No
         if shape == "mesh":
             if not e.get("mesh"):
                 raise bad(i, name, "shape 'mesh' needs mesh: PATH")
-            p = Path(os.path.expanduser(str(e["mesh"])))
+            from gkb.resources import ASSET_SCHEME, resolve_path
+
+            text = str(e["mesh"])
+            try:  # assets://REL names a file shipped with gkb; other paths are the user's
+                p = Path(resolve_path(text)) if text.startswith(ASSET_SCHEME) else Path(os.path.expanduser(text))
+            except FileNotFoundError as exc:
+                raise bad(i, name, str(exc)) from None
             if not p.is_absolute():
                 p = base / p
             name = name or p.stem

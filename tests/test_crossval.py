@@ -275,3 +275,24 @@ def test_two_jobs_of_one_backend_on_one_set_agree(tmp_path):
     p = report["pairs"]["mujoco (job 0)-mujoco (job 1)"]
     assert p["grasps"] == 2 and p["different_start"] == 0 and p["agreement"] == 1.0  # one engine, one result
     assert_tables_well_formed((tmp_path / "sweep" / "crossval.md").read_text())
+
+
+def test_the_sweeps_start_is_read_on_the_file_systems_clock(tmp_path):
+    """A file server's clock behind this machine's: the sweep's jobs wrote validate.json
+    'before' the callback's own start time, but after Hydra's multirun.yaml of this sweep,
+    which is what tells this sweep's jobs from an earlier one's."""
+    back = time.time() - 600  # the server's clock, ten minutes behind
+    (tmp_path / "multirun.yaml").write_text("hydra: {}\n")
+    os.utime(tmp_path / "multirun.yaml", (back, back))
+    cb = CrossvalCallback()
+    cb._started = time.time()
+    cfg = OmegaConf.create({"task": {"name": "validate"}, "hydra": {"sweep": {"dir": str(tmp_path)}}})
+    for r in (record("pybullet", [True] * 4, job=0, overrides=["+sim=pybullet"]),
+              record("mujoco", [True] * 4, job=1, overrides=["+sim=mujoco"])):
+        d = tmp_path / str(r["job"])
+        d.mkdir()
+        (d / "validate.json").write_text(json.dumps(r))
+        os.utime(d / "validate.json", (back + 5, back + 5))
+    cb.on_multirun_end(cfg)
+    report = json.loads((tmp_path / "crossval.json").read_text())
+    assert report["backends"] == ["pybullet", "mujoco"] and list(report["pairs"]) == ["mujoco-pybullet"]

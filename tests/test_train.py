@@ -455,3 +455,13 @@ def test_sweep_jobs_racing_to_create_one_store_all_open_it(tmp_path):
         assert [q.get(timeout=10) for _ in procs] == ["ok"] * 3
         with GraspStore(path, readonly=True) as s:
             assert s.schema_version == SCHEMA_VERSION
+
+
+def test_a_training_mesh_may_name_a_file_shipped_with_gkb():
+    from gkb.resources import assets_dir
+    from gkb.train import training_specs
+
+    [spec] = training_specs([{"mesh": "assets://objects/novel/flask.obj", "weight": 0.25, "material": "glass"}])
+    assert spec.name == "flask" and Path(spec.mesh) == (assets_dir() / "objects/novel/flask.obj").resolve()
+    with pytest.raises(ConfigError, match="does not name a file in gkb's assets"):
+        training_specs([{"mesh": "assets://../outside.obj", "weight": 0.25, "material": "glass"}])
