@@ -77,3 +77,21 @@ def test_an_omegaconf_error_inside_a_task_is_a_bug_with_its_traceback(tmp_path, 
     with pytest.raises(SystemExit) as end:  # the command line's: one line, exit 2
         gkb.app.main()
     assert end.value.code == 2
+
+
+def test_the_grasp_tasks_base_is_opened_read_only_unless_it_learns(tmp_path):
+    """Grasping without learning reads the store read-only (nothing can be written through
+    it); learning opens it for writing, and checks first that the writes would succeed."""
+    from gkb.store import GraspStore, StoreError
+    from gkb.tasks.grasp import open_base
+    from test_store_input import make_type
+
+    path = tmp_path / "kb.sqlite"
+    with GraspStore(path) as s:
+        s.add_type(make_type(0))
+    with open_base(path) as store:
+        assert store.readonly
+        with pytest.raises(StoreError, match="read-only"):
+            store.add_type(make_type(1))
+    with open_base(path, write=True) as store:
+        assert not store.readonly and store.add_type(make_type(1)) == 2
