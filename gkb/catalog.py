@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gkb.errors import ConfigError, MeshError
+from gkb.errors import ConfigError
 from gkb.hand import HandModel
 
 log = logging.getLogger(__name__)
@@ -148,11 +148,6 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
             source = resolve_path(str(spec.mesh))
         except FileNotFoundError as exc:
             raise ConfigError(f"object '{spec.name}': {exc}") from None
-        where = Path(source).absolute()  # the full path looked at, whatever the working directory
-        if where.is_dir():
-            raise MeshError(f"mesh file '{where}' is a directory, not a mesh file")
-        if not where.is_file():
-            raise MeshError(f"mesh file '{where}' does not exist")
     obj = objects.make_object(source, name=spec.name or None, weight=spec.weight, material=spec.material, com=spec.com,
                               scale=spec.scale, max_volume=hand.max_graspable_volume)
     if decompose:

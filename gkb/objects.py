@@ -247,10 +247,10 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     label = p.name
     if not _positive_finite(scale):
         raise MeshError(f"mesh '{label}': scale must be a finite number > 0, not {scale!r}")
-    if p.is_dir():
-        raise MeshError(f"mesh file '{path}' is a directory, not a mesh file")
+    if p.is_dir():  # named by the full path looked at, whatever the working directory
+        raise MeshError(f"mesh file '{p.absolute()}' is a directory, not a mesh file")
     if not p.is_file():
-        raise MeshError(f"mesh file '{path}' does not exist")
+        raise MeshError(f"mesh file '{p.absolute()}' does not exist")
     suffix = p.suffix.lower().lstrip(".")
     formats = trimesh.available_formats()
     if suffix not in formats:

@@ -605,6 +605,10 @@ def _set_of(run: dict) -> dict | None:
     return gs if isinstance(gs, dict) and gs.get("fingerprint") else None
 
 
+def _fingerprint(run: dict) -> str | None:
+    return (_set_of(run) or {}).get("fingerprint")
+
+
 def _set_settings(gs: dict | None) -> dict:
     """A grasp set's settings as the config keys that give them (``task.seed``: 0, ...)."""
     if gs is None:
@@ -654,7 +658,7 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
         "unavailable": {l: r["reason"] for l, r in zip(labels, runs) if not r["available"]},
         "runs": {l: {"sim": r["sim"], "available": bool(r["available"]), "job": r.get("job"),
                      "overrides": r.get("overrides"), "path": r.get("path"),
-                     "grasp_set": (_set_of(r) or {}).get("fingerprint")} for l, r in zip(labels, runs)},
+                     "grasp_set": _fingerprint(r)} for l, r in zip(labels, runs)},
         "grasp_sets": [],
         "pairs": {},
         "grasps": {},
@@ -669,7 +673,7 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
             "by_kind": {k: [sum(g["held"] for g in gs if (g.get("kind") or "") == k),
                             sum((g.get("kind") or "") == k for g in gs)]
                         for k in dict.fromkeys(g.get("kind") or "" for g in gs)},
-            "sim": r["sim"], "grasp_set": (_set_of(r) or {}).get("fingerprint"),
+            "sim": r["sim"], "grasp_set": _fingerprint(r),
         }
         for g in gs:
             report["grasps"].setdefault(g["id"], {})[l] = {"held": g["held"], "epsilon": g["epsilon"],
@@ -677,7 +681,7 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
                                                            "kind": g.get("kind", "")}
     groups: dict = {}  # fingerprint -> the runs (labels) of that set, in the runs' order
     for l, r in zip(labels, runs):
-        groups.setdefault((_set_of(r) or {}).get("fingerprint"), []).append((l, r))
+        groups.setdefault(_fingerprint(r), []).append((l, r))
     several = len(groups) > 1
     differ = _set_differences([_set_of(g[0][1]) for g in groups.values()]) if several else {}
     for fp, members in groups.items():
