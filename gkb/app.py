@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
 
 import hydra
@@ -100,6 +101,27 @@ def _config_errors() -> tuple[type[BaseException], ...]:
 
 
 _in_task: list[bool] = [False]  # a task is running: a Hydra or OmegaConf error now is gkb's own bug
+_interrupted: list[bool] = [False]  # SIGINT arrived during this run
+
+
+def _on_sigint(signum, frame):
+    _interrupted[0] = True
+    signal.default_int_handler(signum, frame)
+
+
+def _is_interrupt(exc: BaseException) -> bool:
+    """Ctrl-C, also when it arrived inside compiled code that reports it as another error
+    (numba's dispatcher turns it into a ``SystemError`` whose cause is the interrupt)."""
+    if _interrupted[0]:
+        return True
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
@@ -131,14 +153,31 @@ def main() -> None:
     verbose = user_full or _verbose_argv(sys.argv[1:])
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing and exiting 1
     _in_task[0] = False
+    _interrupted[0] = False
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         _hydra_main()
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if isinstance(exc, SystemExit) or not _is_interrupt(exc):
+            _report(exc, verbose)
+            raise
         sys.stderr.write("gkb: interrupted\n")
         sys.exit(130)
-    except (GkbError, *_config_errors()) as exc:  # a GkbError comes here when verbose
+    finally:
+        if previous is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous)
+        if not user_full:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+def _report(exc: BaseException, verbose: bool) -> None:
+    """Ends the run on a gkb or config error with its one line and exit code; returns for
+    anything else (the caller re-raises it, with its traceback)."""
+    if isinstance(exc, (GkbError, *_config_errors())):  # a GkbError comes here when verbose
         if _in_task[0] and not isinstance(exc, GkbError):
-            raise  # raised by a task's code, not by the command line's config: a traceback
+            return  # raised by a task's code, not by the command line's config: a traceback
         if verbose:
             import traceback
 
@@ -146,9 +185,6 @@ def main() -> None:
         else:
             sys.stderr.write(f"gkb: error: {exc if isinstance(exc, GkbError) else config_error_line(exc)}\n")
         sys.exit(exc.exit_code if isinstance(exc, GkbError) else ConfigError.exit_code)
-    finally:
-        if not user_full:
-            os.environ.pop("HYDRA_FULL_ERROR", None)
 
 
 if __name__ == "__main__":

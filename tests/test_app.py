@@ -156,6 +156,19 @@ def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
     assert err.strip().splitlines()[-1] == "gkb: interrupted" and "Traceback" not in err, err
 
 
+def test_ctrl_c_inside_compiled_code_is_still_an_interrupt():
+    from gkb.app import _is_interrupt
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:  # as numba's dispatcher reports it
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") from ki
+    except SystemError as exc:
+        assert _is_interrupt(exc)
+    assert not _is_interrupt(SystemError("a real error"))
+
+
 def test_help_runs(tmp_path):
     r = gkb("--help", cwd=tmp_path)
     assert r.returncode == 0 and "task" in r.stdout
