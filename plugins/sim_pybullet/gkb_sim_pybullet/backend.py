@@ -115,6 +115,7 @@ DEFAULTS: dict[str, Any] = {
     "enable_sat": False,
     "primitive_boxes": True,
     "friction_anchor": True,
+    "cone_friction": False,
     "object_linear_damping": 0.0,
     "object_angular_damping": 0.0,
     "position_gain": 0.1,
@@ -159,7 +160,8 @@ def _options(options: dict[str, Any]) -> dict[str, Any]:
     number("contact_breaking_threshold", strict=True)
     number("max_joint_velocity", allow_none=True, strict=True)
     number("distance_cutoff", allow_none=True, strict=True)
-    for key in ("enable_sat", "polyhedral_features", "friction_anchor", "correct_margins", "primitive_boxes"):
+    for key in ("enable_sat", "polyhedral_features", "friction_anchor", "correct_margins", "primitive_boxes",
+                "cone_friction"):
         if not isinstance(opts[key], bool):
             raise ConfigError(f"sim.{key} must be true or false, got {opts[key]!r}")
     return opts
@@ -330,6 +332,7 @@ class _World:
             frictionERP=float(opts["friction_erp"]),
             contactBreakingThreshold=float(opts["contact_breaking_threshold"]),
             enableSAT=int(sat),
+            enableConeFriction=int(opts["cone_friction"]),
             physicsClientId=cid,
         )
         p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)

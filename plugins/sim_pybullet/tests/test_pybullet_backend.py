@@ -384,3 +384,16 @@ def test_a_flat_faced_hull_is_held_firmly(hand):
     obj.pieces = [mesh]
     firm = box_grasp_holds("pybullet", hand, obj)[0::2]  # 10 N a finger
     assert all(h for h, _ in firm) and max(d for _, d in firm) < 0.5 * HoldConfig().max_displacement
+
+
+def test_cone_friction_reaches_the_solver_and_holds_alike(hand, box):
+    """Coulomb's circle or two clamped tangent directions: the same grasps hold, by nearly the
+    same displacements, and the option does reach Bullet (the trajectories differ)."""
+    from gkb.testing import assert_holds_alike, box_grasp_holds
+
+    square = box_grasp_holds("pybullet", hand, box, {"cone_friction": False})
+    circle = box_grasp_holds("pybullet", hand, box, {"cone_friction": True})
+    assert_holds_alike(square, circle, 0.25 * HoldConfig().max_displacement)
+    assert [d for _, d in square] != [d for _, d in circle]
+    with pytest.raises(ConfigError, match="cone_friction"):
+        create_simulator("pybullet", hand, {"cone_friction": "yes"})

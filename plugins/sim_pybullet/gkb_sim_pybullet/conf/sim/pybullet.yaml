@@ -36,6 +36,14 @@ primitive_boxes: true
 # 50 iterations; 0.65 deg with anchors at 20).
 friction_anchor: true
 
+# Bullet's implicit cone friction: true clamps a contact's friction impulse to Coulomb's
+# circle (mu times the normal impulse); false (the default) clamps two tangent directions
+# each to mu, as DART's solver does (the first along the sliding velocity, so a sliding
+# contact gets mu exactly). A hold test costs 9-11 % less with false; on 864 validation
+# grasps (seeds 0-7) the verdicts agree with MuJoCo and DART as often either way (see
+# the plugin's README).
+cone_friction: false
+
 # Linear and angular damping of the free object (pybullet's default is 0.04).
 object_linear_damping: 0.0
 object_angular_damping: 0.0
