@@ -7,7 +7,11 @@ group of its distribution, e.g. in its ``pyproject.toml``::
     [project.entry-points."gkb.backends"]
     mysim = "gkb_sim_mysim.plugin"
 
-The built-in backends (pybullet, DART, MuJoCo) are plugins of exactly this kind.
+The built-in backends (pybullet, DART, MuJoCo) are plugins of exactly this kind. Every hook
+takes no arguments and a plugin implements any of them. A plugin whose module raises on
+import, whose hook raises or returns something of another type than its specification
+says, or that implements a ``gkb_`` function that is no hook here (a misspelt name) is
+listed by ``gkb task=info`` as broken, with the reason, and the other plugins still work.
 """
 
 from __future__ import annotations
@@ -32,15 +36,19 @@ def gkb_backends() -> list[BackendSpec]:
     Each :class:`gkb.plugins.BackendSpec` names a backend and says how to load its
     :class:`gkb.sim.Simulator` class. Loading must be lazy: the plugin module itself must
     import without the physics engine, so a missing engine is reported as unavailable
-    (with the reason and the install hint) instead of breaking every other backend. Two
-    backends with the same name are an error.
+    (with the reason and the install hint) instead of breaking every other backend. The
+    name is what ``+sim=NAME`` takes (no spaces, commas, quotes, ``=`` or ``/``) and the
+    :attr:`gkb.sim.Simulator.name` of the loaded class. A name two plugins register cannot
+    be used (asking for it says which plugins; the other backends are not affected).
     """
 
 
 @hookspec
 def gkb_config_search_paths() -> list[str]:
-    """Return Hydra search-path entries (``pkg://package.conf`` or ``file://dir``) holding this
-    plugin's configs, e.g. ``sim/<name>.yaml`` with the backend's options under ``sim``."""
+    """Return a list of Hydra search-path entries (``pkg://package.conf`` or ``file://dir``)
+    holding this plugin's configs, e.g. ``sim/<name>.yaml`` (``name: <name>`` and the backend's
+    options, which reach the simulator as its ``options``); ``gkb +sim=<name>`` selects it.
+    The yaml files must be shipped as package data."""
 
 
 @hookspec

@@ -2,9 +2,12 @@
 
 Plugins are found through the ``gkb.backends`` entry-point group and registered with pluggy
 under their entry-point name; each one's ``gkb_backends`` hook returns
-:class:`BackendSpec` objects. A plugin module that raises on import is recorded as broken
-(with the reason) and the others still load. ``GKB_DISABLE_PLUGINS=a,b`` blocks plugins by
-entry-point name. Tests add throw-away plugins with :func:`register` / :func:`unregister`.
+:class:`BackendSpec` objects. A plugin module that raises on import, or whose hook raises or
+returns something of the wrong type, is recorded as broken (with the reason, listed by
+``gkb task=info`` and :func:`broken_plugins`) and the others still load. A backend name that
+two plugins register is unusable (:func:`get_backend` says which plugins), the other
+backends are not affected. ``GKB_DISABLE_PLUGINS=a,b`` blocks plugins by entry-point name.
+Tests add throw-away plugins with :func:`register` / :func:`unregister`.
 """
 
 from __future__ import annotations
@@ -48,6 +51,15 @@ class BackendSpec:
     description: str = ""
     requires: tuple[str, ...] = ()
 
+    def __post_init__(self) -> None:
+        # the name is what ``+sim=NAME`` and ``default_sim=NAME`` take on the command line
+        if not isinstance(self.name, str) or not self.name or any(c.isspace() or c in ",=+~/\\'\"" for c in self.name):
+            raise BackendError(f"BackendSpec.name must be a non-empty name without spaces, quotes or any of "
+                               f",=+~/\\ (it is what +sim=NAME takes), got {self.name!r}")
+        if not callable(self.load):
+            raise BackendError(f"BackendSpec '{self.name}': load must be a function returning the "
+                               f"gkb.sim.Simulator subclass, got {type(self.load).__name__}")
+
 
 @dataclass
 class BackendInfo:
@@ -58,6 +70,7 @@ class BackendInfo:
     available: bool | None = None  # None: not probed yet
     reason: str = ""
     cls: type | None = field(default=None, repr=False)
+    also_by: tuple[str, ...] = ()  # the other plugins that register this name: it is unusable
 
     @property
     def name(self) -> str:
@@ -66,17 +79,28 @@ class BackendInfo:
     def probe(self) -> bool:
         """Import the engine once; remember whether it worked and why not."""
         if self.available is None:
+            from gkb.sim import Simulator
+
             try:
-                self.cls = self.spec.load()
-                self.available = True
+                cls = self.spec.load()
             except Exception as exc:  # an engine failing to import must not break the others
                 self.available = False
                 self.reason = f"{type(exc).__name__}: {exc}".strip()
+            else:
+                if isinstance(cls, type) and issubclass(cls, Simulator):
+                    self.cls, self.available = cls, True
+                else:
+                    self.available = False
+                    self.reason = (f"the load function of plugin '{self.plugin}' returned {cls!r}, "
+                                   "not a gkb.sim.Simulator subclass")
         return bool(self.available)
 
 
 @dataclass
 class BrokenPlugin:
+    """A plugin gkb could not use: its module raised on import, or one of its hooks raised or
+    returned something else than the hook's specification says."""
+
     name: str
     reason: str
 
@@ -89,6 +113,43 @@ class _Registry:
 
 
 _reg = _Registry()
+
+
+def _mark_broken(name: str, reason: str) -> None:
+    if not any(b.name == name and b.reason == reason for b in _reg.broken):
+        _reg.broken.append(BrokenPlugin(name, reason))
+        log.warning("gkb plugin '%s' is broken: %s", name, reason)
+
+
+def _answers(hook: str, check: Callable[[Any], Any]) -> list[tuple[str, Any]]:
+    """Each plugin's answer to the no-argument hook ``hook``, checked by ``check`` (which
+    returns the answer to use or raises), in pluggy's calling order (the plugin registered last
+    first), by plugin name. A plugin whose hook raises, or whose answer ``check`` refuses, is
+    recorded as broken and left out: one plugin's bug does not take the others down."""
+    pm = plugin_manager()
+    out: list[tuple[str, Any]] = []
+    for impl in reversed(getattr(pm.hook, hook).get_hookimpls()):
+        name = pm.get_name(impl.plugin) or repr(impl.plugin)
+        try:
+            answer = check(impl.function())
+        except Exception as exc:
+            _mark_broken(name, f"its {hook}() hook raised {type(exc).__name__}: {exc}")
+            continue
+        out.append((name, answer))
+    return out
+
+
+def _list_of(kind: type, what: str) -> Callable[[Any], list]:
+    def check(answer: Any) -> list:
+        if answer is None:
+            return []
+        if not isinstance(answer, (list, tuple)) or not all(isinstance(a, kind) for a in answer):
+            got = type(answer).__name__ if not isinstance(answer, (list, tuple)) else \
+                f"a list holding {', '.join(sorted({type(a).__name__ for a in answer if not isinstance(a, kind)}))}"
+            raise TypeError(f"it must return a list of {what}, got {got}")
+        return list(answer)
+
+    return check
 
 
 def plugin_manager() -> pluggy.PluginManager:
@@ -106,10 +167,25 @@ def plugin_manager() -> pluggy.PluginManager:
                 _reg.broken.append(BrokenPlugin(ep.name, f"{type(exc).__name__}: {exc}"))
                 log.warning("gkb plugin '%s' failed to import: %s", ep.name, exc)
                 continue
-            pm.register(plugin, name=ep.name)
+            try:
+                pm.register(plugin, name=ep.name)
+                _check_hooks(pm, plugin)
+            except Exception as exc:  # hooks pluggy refuses, or hooks gkb does not have
+                if pm.is_registered(plugin):
+                    pm.unregister(plugin)
+                _reg.broken.append(BrokenPlugin(ep.name, f"{type(exc).__name__}: {exc}"))
+                log.warning("gkb plugin '%s' cannot be registered: %s", ep.name, exc)
         pm.check_pending()
         _reg.pm = pm
     return _reg.pm
+
+
+def _check_hooks(pm: pluggy.PluginManager, plugin: Any) -> None:
+    """A plugin's hook implementations are all gkb hooks (a misspelt name is an error)."""
+    unknown = sorted(c.name for c in pm.get_hookcallers(plugin) or [] if not c.has_spec())
+    if unknown:
+        known = ", ".join(n for n in dir(hookspecs) if n.startswith("gkb_"))
+        raise BackendError(f"unknown hook {', '.join(unknown)} (gkb's hooks: {known})")
 
 
 def reload_plugins() -> None:
@@ -120,35 +196,49 @@ def reload_plugins() -> None:
 
 
 def register(plugin: Any, name: str | None = None) -> None:
-    """Register a plugin object or module by hand (tests, notebooks)."""
-    plugin_manager().register(plugin, name=name)
+    """Register a plugin object or module by hand (tests, notebooks); a hook that is not one of
+    gkb's (a misspelt name) is a :class:`BackendError` and the plugin is not registered."""
+    pm = plugin_manager()
+    pm.register(plugin, name=name)
+    try:
+        _check_hooks(pm, plugin)
+    except BackendError:
+        pm.unregister(plugin)
+        raise
     _reg._backends = None
 
 
 def unregister(plugin: Any = None, name: str | None = None) -> None:
+    """Take out a plugin :func:`register` added (by the object or by its name)."""
     plugin_manager().unregister(plugin, name=name)
     _reg._backends = None
 
 
 def broken_plugins() -> list[BrokenPlugin]:
-    plugin_manager()
+    """The plugins that could not be used, with why (as ``gkb task=info`` lists them)."""
+    backends()  # a hook that raises is found when it is called: call every one
+    config_search_paths()
+    plugin_hands()
     return list(_reg.broken)
 
 
 def backends() -> dict[str, BackendInfo]:
-    """Every registered backend by name. Two plugins registering one name is an error."""
+    """Every registered backend by name, sorted. A name two plugins register is listed once,
+    unavailable, its reason naming both plugins; :func:`get_backend` refuses it."""
     if _reg._backends is None:
-        pm = plugin_manager()
         found: dict[str, BackendInfo] = {}
-        for impl in pm.hook.gkb_backends.get_hookimpls():
-            plugin_name = pm.get_name(impl.plugin) or repr(impl.plugin)
-            for spec in impl.function() or []:
-                if spec.name in found:
-                    raise BackendError(
-                        f"backend '{spec.name}' is registered twice: by plugins '{found[spec.name].plugin}' "
-                        f"and '{plugin_name}'"
-                    )
-                found[spec.name] = BackendInfo(spec, plugin_name)
+        owners: dict[str, list[str]] = {}
+        answers = _answers("gkb_backends", _list_of(BackendSpec, "gkb.plugins.BackendSpec"))
+        for plugin_name, specs in reversed(answers):  # in registration order
+            for spec in specs:
+                owners.setdefault(spec.name, []).append(plugin_name)
+                if spec.name not in found:
+                    found[spec.name] = BackendInfo(spec, plugin_name)
+        for name, by in owners.items():
+            if len(by) > 1:
+                info = found[name]
+                info.available, info.also_by = False, tuple(by[1:])
+                info.reason = f"backend '{name}' is registered twice: by plugins {' and '.join(repr(p) for p in by)}"
         _reg._backends = dict(sorted(found.items()))
     return _reg._backends
 
@@ -164,6 +254,8 @@ def get_backend(name: str) -> BackendInfo:
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
         raise BackendError(f"unknown backend '{name}'; installed: {known}")
     info = table[name]
+    if info.also_by:
+        raise BackendError(f"{info.reason}: uninstall one of them, or block one with {DISABLE_ENV}=<plugin>")
     if not info.probe():
         hint = f"; install it with: {info.spec.install_hint}" if info.spec.install_hint else ""
         raise BackendError(f"backend '{name}' is unavailable ({info.reason}){hint}")
@@ -176,14 +268,25 @@ def create_simulator(name: str, hand: HandModel, options: dict[str, Any] | None 
 
 
 def config_search_paths() -> list[str]:
+    """Every plugin's Hydra search-path entries (``gkb_config_search_paths``)."""
     paths: list[str] = []
-    for group in plugin_manager().hook.gkb_config_search_paths():
-        paths += list(group or [])
+    for _, group in _answers("gkb_config_search_paths", _list_of(str, "search-path strings (pkg://... or file://...)")):
+        paths += group
     return paths
 
 
+def _hand_table(answer: Any) -> dict:
+    if answer is None:
+        return {}
+    if not isinstance(answer, dict) or not all(isinstance(k, str) and callable(v) for k, v in answer.items()):
+        raise TypeError(f"it must return a dict of hand names to functions building a gkb.hand.HandModel, "
+                        f"got {type(answer).__name__}")
+    return answer
+
+
 def plugin_hands() -> dict[str, Callable[[], HandModel]]:
+    """Every plugin's hands by name (``gkb_hands``)."""
     out: dict[str, Callable[[], HandModel]] = {}
-    for group in plugin_manager().hook.gkb_hands():
-        out.update(group or {})
+    for _, group in _answers("gkb_hands", _hand_table):
+        out.update(group)
     return out

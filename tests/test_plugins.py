@@ -33,6 +33,12 @@ def fresh_registry():
     plugins.reload_plugins()
 
 
+@pytest.fixture()
+def no_installed_plugins(monkeypatch):
+    """Only the plugins a test registers: none of the installed ones."""
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: [])
+
+
 def test_a_registered_plugin_provides_its_backend():
     p = _plugin(BackendSpec("dummy", load=lambda: _Dummy, install_hint="pip install dummy"))
     plugins.register(p, name="dummy-plugin")
@@ -42,11 +48,99 @@ def test_a_registered_plugin_provides_its_backend():
     assert "dummy" not in plugins.backends()
 
 
-def test_a_duplicate_backend_name_is_an_error():
+class _Other(Simulator):
+    name = "other"
+
+
+def test_a_duplicate_backend_name_is_an_error_for_that_name_only(no_installed_plugins):
     plugins.register(_plugin(BackendSpec("dummy", load=lambda: _Dummy)), name="a")
-    plugins.register(_plugin(BackendSpec("dummy", load=lambda: _Dummy)), name="b")
-    with pytest.raises(BackendError, match="backend 'dummy' is registered twice: by plugins 'a' and 'b'"):
-        plugins.backends()
+    plugins.register(_plugin(BackendSpec("dummy", load=lambda: _Dummy), BackendSpec("other", load=lambda: _Other)),
+                     name="b")
+    table = plugins.backends()  # listing the backends works: task=info shows the clash
+    assert not table["dummy"].probe() and "registered twice: by plugins 'a' and 'b'" in table["dummy"].reason
+    with pytest.raises(BackendError, match="backend 'dummy' is registered twice: by plugins 'a' and 'b'") as e:
+        plugins.get_backend("dummy")
+    assert plugins.DISABLE_ENV in str(e.value) and "\n" not in str(e.value)
+    assert plugins.get_backend("other").cls is _Other  # the other backends are not affected
+    assert plugins.available_backends() == ["other"]
+
+
+def _raising(hook):
+    mod = types.SimpleNamespace()
+
+    @hookimpl
+    def impl():
+        raise RuntimeError(f"bug in {hook}")
+
+    impl.__name__ = hook
+    setattr(mod, hook, hookimpl(impl))
+    return mod
+
+
+@pytest.mark.parametrize("hook", ["gkb_backends", "gkb_config_search_paths", "gkb_hands"])
+def test_a_hook_that_raises_breaks_its_plugin_only(hook, no_installed_plugins):
+    good = _plugin(BackendSpec("dummy", load=lambda: _Dummy))
+    good.gkb_config_search_paths = hookimpl(lambda: ["pkg://good.conf"])
+    good.gkb_hands = hookimpl(lambda: {"goodhand": lambda: None})
+    plugins.register(good, name="good")
+    plugins.register(_raising(hook), name="buggy")
+    assert plugins.get_backend("dummy").cls is _Dummy
+    assert plugins.config_search_paths() == ["pkg://good.conf"]
+    assert list(plugins.plugin_hands()) == ["goodhand"]
+    broken = plugins.broken_plugins()
+    assert [(b.name, b.reason) for b in broken] == [("buggy", f"its {hook}() hook raised RuntimeError: bug in {hook}")]
+
+
+@pytest.mark.parametrize("hook, answer, expected", [
+    ("gkb_backends", BackendSpec("dummy", load=lambda: _Dummy), "must return a list of gkb.plugins.BackendSpec, got BackendSpec"),
+    ("gkb_backends", [{"name": "dummy"}], "must return a list of gkb.plugins.BackendSpec, got a list holding dict"),
+    ("gkb_config_search_paths", "pkg://mine.conf", "must return a list of search-path strings (pkg://... or file://...), got str"),
+    ("gkb_hands", ["barrett2"], "must return a dict of hand names to functions"),
+])
+def test_a_hook_answer_of_the_wrong_type_breaks_its_plugin(hook, answer, expected, no_installed_plugins):
+    mod = types.SimpleNamespace()
+    setattr(mod, hook, hookimpl(lambda: answer))
+    plugins.register(mod, name="wrong")
+    assert plugins.backends() == {} and plugins.config_search_paths() == [] and plugins.plugin_hands() == {}
+    (b,) = plugins.broken_plugins()
+    assert b.name == "wrong" and f"its {hook}() hook raised TypeError: it {expected}" in b.reason, b.reason
+
+
+@pytest.mark.parametrize("name", ["", "my sim", "a,b", "x=y", None])
+def test_a_backend_name_the_command_line_cannot_take_is_refused(name):
+    with pytest.raises(BackendError, match=r"BackendSpec.name must be a non-empty name without spaces.*got "):
+        BackendSpec(name, load=lambda: _Dummy)
+
+
+def test_a_backend_spec_needs_a_load_function():
+    with pytest.raises(BackendError, match="BackendSpec 'dummy': load must be a function returning the gkb.sim.Simulator "
+                                           "subclass, got NoneType"):
+        BackendSpec("dummy", load=None)
+
+
+def test_a_load_that_returns_no_simulator_class_makes_the_backend_unavailable(no_installed_plugins):
+    def forgot_return():
+        from gkb import sim  # noqa: F401
+
+    plugins.register(_plugin(BackendSpec("dummy", load=forgot_return), BackendSpec("obj", load=lambda: object)), name="p")
+    with pytest.raises(BackendError, match=r"backend 'dummy' is unavailable \(the load function of plugin 'p' returned "
+                                           r"None, not a gkb.sim.Simulator subclass\)"):
+        plugins.create_simulator("dummy", hand=None)
+    assert not plugins.backends()["obj"].probe() and "returned <class 'object'>" in plugins.backends()["obj"].reason
+
+
+def test_a_misspelt_hook_is_refused_and_breaks_its_plugin_only(monkeypatch):
+    typo = types.SimpleNamespace(gkb_backend=hookimpl(lambda: []))  # gkb_backends, misspelt
+    with pytest.raises(BackendError, match=r"unknown hook gkb_backend \(gkb's hooks: gkb_backends, "):
+        plugins.register(typo, name="typo")
+    assert plugins.plugin_manager().get_plugin("typo") is None
+    plugins.reload_plugins()
+    good = _plugin(BackendSpec("dummy", load=lambda: _Dummy))
+    eps = [_EP("typo", obj=typo), _EP("good", obj=good)]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: eps if group == plugins.ENTRY_POINT_GROUP else [])
+    assert plugins.get_backend("dummy").cls is _Dummy
+    (b,) = plugins.broken_plugins()
+    assert b.name == "typo" and "unknown hook gkb_backend" in b.reason
 
 
 def test_a_missing_engine_makes_the_backend_unavailable_not_the_others():
