@@ -12,9 +12,11 @@ width and height (length >= width >= height), right-handed; ``OBB.X_OB`` is B's 
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -201,10 +203,92 @@ def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:
             f"{MIN_THICKNESS:g} m)"
         )
     with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by a zero volume
-        volume = abs(float(mesh.volume))
+        # a closed mesh with some faces wound the other way (common in STL exports) has a
+        # volume of its flipped faces cancelling the others: measure it wound consistently
+        solid = mesh if mesh.is_winding_consistent else _repaired(mesh)
+        volume = abs(float(solid.volume))
     if volume <= 1e-6 * obb.volume:
         raise MeshError(f"mesh '{label}' is degenerate: its volume is zero")
     return obb
+
+
+def _sniff_format(head: bytes, size: int) -> str | None:
+    """The mesh format the first bytes of a file of ``size`` bytes look like, or None."""
+    if head[:4] == b"glTF":
+        return "glb"
+    if len(head) >= 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+        return "stl"  # binary STL: an 80-byte header, a triangle count, 50 bytes a triangle
+    text = head.lstrip()
+    if text[:4] == b"ply\n" or text[:5] == b"ply\r\n":
+        return "ply"
+    if text[:3] == b"OFF":
+        return "off"
+    if text[:5].lower() == b"solid" and b"facet" in head:
+        return "stl"
+    if b"<COLLADA" in head:
+        return "dae"
+    if text[:1] == b"{" and b'"asset"' in head:
+        return "gltf"
+    if re.search(rb"(?m)^\s*v\s+[-+.\d]", head) and b"\0" not in head:
+        return "obj"
+    return None
+
+
+def _format_hint(p: Path, suffix: str) -> str:
+    """': its contents look like a .X file' when they look like another format than ``suffix``."""
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4096)
+        size = p.stat().st_size
+    except OSError:
+        return ""
+    found = _sniff_format(head, size)
+    if found is None or found == suffix or {found, suffix} <= {"glb", "gltf"}:
+        return ""
+    return f" (its contents look like a .{found} file: is its extension wrong?)"
+
+
+def _is_decoding_error(exc: BaseException) -> bool:
+    """Whether ``exc`` (or what it was raised from) is trimesh failing to decode text: a
+    UnicodeDecodeError, or its fallback's missing character-set detector."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, UnicodeDecodeError) or (
+                isinstance(exc, ImportError) and "charset" in str(getattr(exc, "name", "") or exc)):
+            return True
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return False
+
+
+def _as_text(p: Path, exc: BaseException) -> str | None:
+    """The text of ``p`` in Latin-1 when trimesh failed to decode it and it is text (no NUL
+    byte) that is not UTF-8, else None."""
+    if not _is_decoding_error(exc):
+        return None
+    try:
+        data = p.read_bytes()
+    except OSError:
+        return None
+    if b"\0" in data:
+        return None  # binary data: not a text file in some encoding
+    try:
+        data.decode("utf-8")
+        return None
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
+
+
+def _wind_consistently(mesh: trimesh.Trimesh) -> None:
+    """Turn the faces of ``mesh`` wound against their neighbours (in place), when some are.
+
+    A closed mesh with some faces flipped (common in STL exports) would otherwise have the
+    wrong volume, centroid and inertia: the flipped faces count negative."""
+    if len(mesh.faces) == 0 or mesh.is_winding_consistent:
+        return
+    from gkb.decompose import _fix_winding  # noqa: PLC0415  (no CoACD needed)
+
+    _fix_winding(mesh)
 
 
 def _scene_to_mesh(scene: trimesh.Scene) -> trimesh.Trimesh:
@@ -256,26 +340,42 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     if suffix not in formats:
         readable = ", ".join(sorted(f for f in formats if f in {"obj", "stl", "ply", "off", "glb", "gltf", "dae"}))
         extra = " (install pycollada for dae)" if suffix == "dae" else ""
+        if not suffix:
+            raise MeshError(f"mesh '{label}' cannot be read: its name has no extension to tell its format "
+                            f"(trimesh here reads {readable}){_format_hint(p, suffix)}")
         raise MeshError(
             f"mesh '{label}' cannot be read: trimesh here reads {readable}, not '.{suffix}'{extra}"
         )
     try:
         # process=False: trimesh would silently drop non-finite vertices
-        scene = trimesh.load_scene(str(p), file_type=suffix, process=False)
+        try:
+            scene = trimesh.load_scene(str(p), file_type=suffix, process=False)
+        except Exception as exc:
+            text = _as_text(p, exc)
+            if text is None:
+                raise
+            # a text mesh in another encoding than UTF-8 (Latin-1 comments, say)
+            scene = trimesh.load_scene(io.BytesIO(text.encode("utf-8")), file_type=suffix, process=False,
+                                       resolver=trimesh.resolvers.FilePathResolver(str(p)))
         raw = _scene_to_mesh(scene)
     except Exception as exc:  # trimesh raises many kinds on bad input
-        text = str(exc).strip().splitlines()
-        detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
-        raise MeshError(f"mesh '{label}' cannot be read as .{suffix}: {detail}") from None
+        if _is_decoding_error(exc):
+            detail = "it holds binary data, not the text of a ." + suffix + " file"
+        else:
+            text = str(exc).strip().splitlines()
+            detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+        raise MeshError(f"mesh '{label}' cannot be read as .{suffix}: {detail}{_format_hint(p, suffix)}") from None
     if len(raw.faces) == 0:
         if p.stat().st_size > 0:  # a file with bytes in it that gave no triangle
-            raise MeshError(f"mesh '{label}' has no faces: it is not a .{suffix} mesh, or one without triangles")
+            raise MeshError(f"mesh '{label}' has no faces: it is not a .{suffix} mesh, or one without triangles"
+                            f"{_format_hint(p, suffix)}")
         raise MeshError(f"mesh '{label}' is empty: it has no faces")
     vertices = np.asarray(raw.vertices, dtype=np.float64)
     if not np.all(np.isfinite(vertices)):
         bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
         raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
     mesh = trimesh.Trimesh(vertices=vertices * float(scale), faces=raw.faces, process=True)
+    _wind_consistently(mesh)
     mesh.metadata["file_name"] = label
     mesh.metadata["file_path"] = str(p.resolve())
     validate_mesh(mesh, label)
@@ -322,14 +422,20 @@ class GraspObject:
         return self.material.friction
 
 
-def _solid_for_mass(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
-    """``mesh`` if watertight, else its repaired copy if that is watertight, else None."""
-    if mesh.is_watertight:
-        return mesh
+def _repaired(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     from gkb.decompose import repair_mesh  # noqa: PLC0415  (no CoACD needed)
 
-    repaired = repair_mesh(mesh)
-    return repaired if repaired.is_watertight else None
+    return repair_mesh(mesh)
+
+
+def _solid_for_mass(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """``mesh`` if watertight and consistently wound, else its repaired copy (winding made
+    consistent, holes capped) if that is, else None. A closed mesh with faces wound the
+    wrong way has a wrong volume and centroid: its flipped faces count negative."""
+    if mesh.is_watertight and mesh.is_winding_consistent:
+        return mesh
+    repaired = _repaired(mesh)
+    return repaired if repaired.is_watertight and repaired.is_winding_consistent else None
 
 
 def make_object(
@@ -378,6 +484,7 @@ def make_object(
         )
         if float(scale) != 1.0:
             mesh.apply_scale(float(scale))
+        _wind_consistently(mesh)
         if name is None and mesh.metadata.get("file_name"):
             name = Path(str(mesh.metadata["file_name"])).stem
         source = mesh.metadata.get("file_path")

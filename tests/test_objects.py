@@ -211,6 +211,66 @@ def test_zero_volume_mesh_is_degenerate(tmp_path):
         load_mesh(path)
 
 
+def _flip_some_faces(mesh, fraction, seed=0):
+    """``mesh`` with a random ``fraction`` of its faces wound the other way (still closed)."""
+    faces = np.array(mesh.faces)
+    idx = np.random.default_rng(seed).choice(len(faces), max(1, int(fraction * len(faces))), replace=False)
+    faces[idx] = faces[idx, ::-1]
+    return trimesh.Trimesh(np.array(mesh.vertices), faces, process=False)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "torus", "duck"])
+def test_closed_mesh_with_flipped_faces_has_its_true_weight_and_com(tmp_path, shape):
+    # STL exports often wind some facets the wrong way: the mesh is closed, but the flipped
+    # faces count negative in its volume and centroid
+    true = {"sphere": lambda: trimesh.creation.icosphere(radius=0.04),
+            "torus": lambda: trimesh.creation.torus(major_radius=0.04, minor_radius=0.012),
+            "duck": lambda: load_mesh(DUCK[0], scale=DUCK[1])}[shape]()
+    flipped = _flip_some_faces(true, 0.2)
+    assert flipped.is_watertight and not flipped.is_winding_consistent
+    path = tmp_path / f"{shape}.stl"
+    flipped.export(path)
+    density = get_material("plastic").density
+    for source in (path, flipped):
+        obj = make_object(source, material="plastic", max_volume=1e-3)
+        assert obj.weight == pytest.approx(density * true.volume, rel=1e-6)
+        assert np.allclose(obj.com, true.center_mass, atol=1e-6)
+        assert obj.mesh.is_winding_consistent and obj.mesh.volume == pytest.approx(true.volume, rel=1e-6)
+
+
+def test_closed_box_with_a_flipped_side_is_not_of_zero_volume(tmp_path):
+    box = box_mesh((0.08, 0.05, 0.04))
+    faces = np.array(box.faces)
+    faces[:4] = faces[:4, ::-1]  # two sides' faces: their volumes cancel the opposite sides'
+    path = tmp_path / "box.stl"
+    trimesh.Trimesh(box.vertices, faces, process=False).export(path)
+    obj = make_object(path, material="wood", max_volume=1e-3)
+    assert obj.weight == pytest.approx(get_material("wood").density * 0.08 * 0.05 * 0.04, rel=1e-6)
+
+
+def test_text_mesh_not_in_utf8_is_read(tmp_path):
+    path = tmp_path / "latin1_mug.obj"
+    path.write_bytes(b"# mod\xe8le cr\xe9\xe9 par Ren\xe9\n" + Path(mug_mesh_path()).read_bytes())
+    mesh = load_mesh(path)
+    assert len(mesh.faces) == len(load_mesh(mug_mesh_path()).faces)
+
+
+@pytest.mark.parametrize("written, named, found", [
+    ("stl", "obj", "stl"), ("glb", "stl", "glb"), ("obj", "stl", "obj"), ("obj", "ply", "obj"), ("stl", "", "stl"),
+])
+def test_a_mesh_with_the_wrong_extension_says_what_it_looks_like(tmp_path, written, named, found):
+    source = tmp_path / f"mug.{written}"
+    load_mesh(mug_mesh_path()).export(source)
+    path = tmp_path / (f"cup.{named}" if named else "cup")
+    path.write_bytes(source.read_bytes())
+    with pytest.raises(MeshError) as err:
+        load_mesh(path)
+    msg = str(err.value)
+    assert msg.startswith(f"mesh '{path.name}'") and "\n" not in msg
+    assert f"look like a .{found} file" in msg
+    assert "charset" not in msg and "ModuleNotFound" not in msg
+
+
 def test_millimetre_mesh_detected_and_scale_fixes_it(tmp_path):
     mug = load_mesh(mug_mesh_path())
     path = tmp_path / "mug.stl"
