@@ -73,7 +73,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Relative tolerance on ``hull volume - mesh volume`` under which a mesh counts as convex.
-CONVEX_RTOL = 1e-6
+#: A convex solid written with rounded coordinates is not exactly convex: V-HACD's hulls in
+#: pybullet_data's teddy (six significant digits) are up to 2e-6 short of their hulls. At
+#: 1e-4 the hull departs from such a mesh by microns on a hand-sized object.
+CONVEX_RTOL = 1e-4
 
 #: Version of the cache file layout; part of every cache key.
 _CACHE_FORMAT = 1
@@ -674,7 +677,7 @@ def decompose(
 
     Returns:
         Convex, closed ``trimesh.Trimesh`` pieces. A mesh already convex (its volume within
-        1e-6 relative of its hull's) gives ``[its convex hull]`` without running CoACD (and
+        1e-4 relative of its hull's, :data:`CONVEX_RTOL`) gives ``[its convex hull]`` without running CoACD (and
         without writing the cache); so does each part of a mesh of closed convex parts.
 
     Raises:

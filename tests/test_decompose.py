@@ -174,6 +174,27 @@ def test_a_mesh_of_convex_parts_is_its_own_decomposition(monkeypatch, tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing to cache
 
 
+def test_convex_parts_written_with_rounded_coordinates_are_their_own_decomposition(monkeypatch, tmp_path):
+    """pybullet_data's teddy is V-HACD's 15 hulls in one OBJ, written with six significant
+    digits: rounding leaves two of them a little short of their own hull (2e-6). They are
+    still its convex pieces, at once, not a CoACD run of tens of seconds."""
+    _no_coacd(monkeypatch)
+    teddy = load_mesh(DATA / "teddy2_VHACD_CHs.obj", scale=0.1)
+    parts = teddy.split(only_watertight=False)
+    assert not all((p.convex_hull.volume - p.volume) <= 1e-6 * p.convex_hull.volume for p in parts)
+    t0 = time.perf_counter()
+    pieces = decompose(teddy, cache_dir=tmp_path)
+    assert time.perf_counter() - t0 < 2.0
+    assert len(pieces) == len(parts) == 15
+    assert sum(p.volume for p in pieces) == pytest.approx(sum(p.volume for p in parts), rel=1e-5)
+    assert list(tmp_path.iterdir()) == []  # nothing to cache
+    # a dent is still a dent: a box with one face pushed in 2 % of its depth needs CoACD
+    box = box_mesh((0.04, 0.04, 0.04)).subdivide()
+    v = np.array(box.vertices)
+    v[np.isclose(v[:, 2], 0.02) & np.all(np.isclose(v[:, :2], 0.0), axis=1), 2] -= 0.0008
+    assert not is_convex(trimesh.Trimesh(v, box.faces, process=False))
+
+
 def test_coacd_says_when_it_starts(tmp_path, small_object, caplog):
     pytest.importorskip("coacd")
     with caplog.at_level(logging.INFO, logger="gkb.decompose"):
@@ -559,7 +580,9 @@ def test_self_intersecting_hulls_decompose_after_preprocessing(tmp_path):
     manifold preprocessing decomposes it."""
     pytest.importorskip("coacd")
     teddy = load_mesh(DATA / "teddy2_VHACD_CHs.obj", scale=0.1)
-    pieces = decompose(teddy, cache_dir=tmp_path)
+    # decompose() takes the teddy's hulls as its pieces: CoACD on the whole, as for a
+    # self-intersecting mesh whose parts are not convex
+    pieces = dec._run_coacd(repair_mesh(teddy), CoacdParams(), "teddy")
     assert len(pieces) >= 2
     assert sum(p.volume for p in pieces) == pytest.approx(teddy.convex_hull.volume, rel=0.6)
 
