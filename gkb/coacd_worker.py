@@ -36,6 +36,11 @@ _GIB = 1024**3
 class CoacdTimeout(DecompositionError):
     """CoACD did not finish within its time limit (not worth a second, longer try)."""
 
+#: what else a user can do about a mesh CoACD cannot decompose within its limits (gkb has no
+#: setting for CoACD's own parameters)
+_SIMPLER = ("give a simpler mesh (fewer faces, closed), or one made of closed convex parts, which are its pieces "
+            "without CoACD")
+
 #: what a child that hit its address-space cap says (C++, Python, OpenMP's thread stacks)
 _OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed")
 
@@ -85,16 +90,15 @@ def run(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, label: str,
         proc = subprocess.run([sys.executable, "-m", "gkb.coacd_worker"], input=buf.getvalue(), capture_output=True,
                               timeout=timeout)
     except subprocess.TimeoutExpired:
-        raise CoacdTimeout(f"CoACD did not finish {label} within {timeout:.3g} s (decompose.timeout_s or "
-                           "GKB_COACD_TIMEOUT): decompose it with coarser settings or supply convex pieces") from None
+        raise CoacdTimeout(f"CoACD did not finish {label} within {timeout:.3g} s: allow it longer "
+                           f"(decompose.timeout_s or GKB_COACD_TIMEOUT), or {_SIMPLER}") from None
     err = proc.stderr.decode("utf-8", "replace").strip().splitlines()
     if proc.returncode != 0:
         last = err[-1] if err else f"exit status {proc.returncode}"
         text = "\n".join(err)
         if any(k in text for k in _OUT_OF_MEMORY) or proc.returncode in (-9, 137):
-            raise DecompositionError(f"CoACD ran out of memory on {label} (limit {budget / _GIB:.3g} GiB, "
-                                     "decompose.memory_gib or GKB_COACD_MEMORY): decompose it with coarser settings "
-                                     "or supply convex pieces")
+            raise DecompositionError(f"CoACD ran out of memory on {label} (limit {budget / _GIB:.3g} GiB): allow "
+                                     f"it more (decompose.memory_gib or GKB_COACD_MEMORY), or {_SIMPLER}")
         raise DecompositionError(f"CoACD failed on {label}: {last}")
     with np.load(io.BytesIO(proc.stdout)) as z:
         n = len(z.files) // 2

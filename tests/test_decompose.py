@@ -531,8 +531,9 @@ def test_coacd_runs_out_of_memory_as_an_error_not_a_crash(small_object):
     from gkb import coacd_worker
 
     m = repair_mesh(small_object)
-    with pytest.raises(DecompositionError, match=r"ran out of memory on tiny \(limit 0.000977 GiB"):
+    with pytest.raises(DecompositionError, match=r"ran out of memory on tiny \(limit 0.000977 GiB") as err:
         coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", budget=1 << 20)
+    _what_to_do_is_what_a_user_can_do(str(err.value), "decompose.memory_gib")
     parts = coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny")  # and with room it works
     assert len(parts) >= 2 and all(len(v) >= 4 for v, _ in parts)
 
@@ -542,8 +543,15 @@ def test_coacd_time_limit(small_object):
     from gkb import coacd_worker
 
     m = repair_mesh(small_object)
-    with pytest.raises(DecompositionError, match=r"did not finish tiny within 0.01 s"):
+    with pytest.raises(DecompositionError, match=r"did not finish tiny within 0.01 s") as err:
         coacd_worker.run(m.vertices, m.faces, CoacdParams().as_dict(), "tiny", timeout=0.01)
+    _what_to_do_is_what_a_user_can_do(str(err.value), "decompose.timeout_s")
+
+
+def _what_to_do_is_what_a_user_can_do(msg, setting):
+    # the settings named are ones gkb has (no CoACD parameter is a setting), and so is the way out
+    assert setting in msg and "coarser settings" not in msg and "\n" not in msg
+    assert "closed convex parts" in msg
 
 
 @pytest.mark.parametrize("var,value", [("GKB_COACD_MEMORY", "lots"), ("GKB_COACD_MEMORY", "-1"),
