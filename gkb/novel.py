@@ -234,16 +234,30 @@ def candidates_for(t: ObjectType, obj, symmetric: bool = True, tol: float = 0.1)
 # Checks and force
 
 
+#: How many times wider than the widest box the open hand encloses an object may be: beyond
+#: it no part of it fits the hand (a unit error is 10x or 1000x); within it a handle, a rim
+#: or an edge can be grasped (pybullet_data's 100 mm mug, with its handle, holds in the
+#: 94 mm Barrett's palm grasps).
+WIDTH_FACTOR = 2.0
+
+
 def check_graspable(obj, hand, min_length: float = 0.015) -> None:
-    """Raise :class:`ConfigError` for an object the hand cannot grasp: larger than its largest
-    graspable box (size above 1, or a side beyond it) or shorter than ``min_length``."""
+    """Raise :class:`ConfigError` for an object the hand cannot grasp: its middle side more
+    than :data:`WIDTH_FACTOR` times the widest box the open hand encloses, or its longest side
+    shorter than ``min_length``. An object wider than that box but within the factor gets a
+    warning: only grasps of a part of it can hold. The longest side is not bounded (a rod or a
+    bottle is grasped across)."""
     e = np.sort(np.asarray(obj.obb.extents))[::-1]
     m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
-    if obj.size > 1.0 or e[1] > m[1] + 1e-9:
+    dims = f"{1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm"
+    if e[1] > WIDTH_FACTOR * m[1] + 1e-9:
         raise ConfigError(
-            f"object '{obj.name}': {1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm (size {obj.size:.2f}) is "
-            f"larger than the {hand.name} hand can grasp ({1e3 * m[0]:.0f} x {1e3 * m[1]:.0f} x {1e3 * m[2]:.0f} mm); "
-            "a mesh in other units? object.scale=0.001 for mm, 0.01 for cm")
+            f"object '{obj.name}': {dims} is larger than the {hand.name} hand can grasp (its middle side is more than "
+            f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); a mesh in other units? "
+            "object.scale=0.001 for mm, 0.01 for cm")
+    if e[1] > m[1] + 1e-9:
+        log.warning("object '%s': %s is wider than the %.0f mm the open %s hand encloses: only grasps of a part of it "
+                    "(a handle, a rim, an edge) can hold", obj.name, dims, 1e3 * m[1], hand.name)
     if e[0] < min_length:
         raise ConfigError(
             f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "

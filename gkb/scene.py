@@ -69,26 +69,32 @@ def boxes_overlap(Xa: np.ndarray, ha: np.ndarray, Xb: np.ndarray, hb: np.ndarray
     ``margin`` (m) grows every box: boxes closer than it count as overlapping; a negative
     margin lets them touch and interpenetrate that much.
     """
-    Ra, ca = Xa[:, None, :3, :3], Xa[:, None, :3, 3]
-    Rb, cb = Xb[None, :, :3, :3], Xb[None, :, :3, 3]
-    ha = ha[:, None, :] + 0.5 * margin
-    hb = hb[None, :, :] + 0.5 * margin
-    d = cb - ca  # (na, nb, 3)
+    ha = np.asarray(ha, dtype=np.float64) + 0.5 * margin
+    hb = np.asarray(hb, dtype=np.float64) + 0.5 * margin
+    d = Xb[None, :, :3, 3] - Xa[:, None, :3, 3]  # (na, nb, 3)
+    out = np.zeros(d.shape[:2], dtype=bool)
+    # pairs whose world-aligned bounding boxes are apart are separated (along a world axis):
+    # the 15-axis test is for the rest
+    wa = np.abs(Xa[:, :3, :3]) @ np.abs(ha)[..., None]  # (na, 3, 1): half extents along x, y, z
+    wb = np.abs(Xb[:, :3, :3]) @ np.abs(hb)[..., None]
+    i, j = np.nonzero(np.all(np.abs(d) <= wa[:, None, :, 0] + wb[None, :, :, 0], axis=-1))
+    if not len(i):
+        return out
+    A = np.swapaxes(Xa[i, :3, :3], -1, -2)  # (n, 3, 3): rows are a's axes
+    B = np.swapaxes(Xb[j, :3, :3], -1, -2)
+    d = d[i, j]
     # candidate axes: 3 of a, 3 of b, 9 cross products
-    A = np.swapaxes(Ra, -1, -2)  # rows are a's axes
-    B = np.swapaxes(Rb, -1, -2)
-    A = np.broadcast_to(A, d.shape[:2] + (3, 3))
-    B = np.broadcast_to(B, d.shape[:2] + (3, 3))
-    cross = np.cross(A[..., :, None, :], B[..., None, :, :]).reshape(d.shape[:2] + (9, 3))
-    axes = np.concatenate([A, B, cross], axis=-2)  # (na, nb, 15, 3)
+    cross = np.cross(A[:, :, None, :], B[:, None, :, :]).reshape(-1, 9, 3)
+    axes = np.concatenate([A, B, cross], axis=1)  # (n, 15, 3)
     norms = np.linalg.norm(axes, axis=-1)
     valid = norms > 1e-9
     axes = axes / np.where(valid, norms, 1.0)[..., None]
-    ra = np.sum(np.abs(np.einsum("...kj,...ij->...ki", axes, A)) * ha[..., None, :], axis=-1)
-    rb = np.sum(np.abs(np.einsum("...kj,...ij->...ki", axes, B)) * hb[..., None, :], axis=-1)
-    dist = np.abs(np.einsum("...kj,...j->...k", axes, d))
+    ra = np.sum(np.abs(axes @ np.swapaxes(A, -1, -2)) * ha[i][:, None, :], axis=-1)
+    rb = np.sum(np.abs(axes @ np.swapaxes(B, -1, -2)) * hb[j][:, None, :], axis=-1)
+    dist = np.abs((axes @ d[..., None])[..., 0])
     separated = (dist > ra + rb) & valid
-    return ~np.any(separated, axis=-1)
+    out[i, j] = ~np.any(separated, axis=-1)
+    return out
 
 
 def support_for(vertices_W: np.ndarray, extents=(0.6, 0.6, 0.3)) -> Obstacle:

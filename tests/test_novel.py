@@ -118,6 +118,24 @@ def test_boxes_overlap_agrees_with_sampling():
     assert boxes_overlap(I, np.full((1, 3), 0.01), make_pose(p=[0.019, 0, 0])[None], np.full((1, 3), 0.01))[0, 0]
 
 
+def test_boxes_overlap_in_batches_as_pair_by_pair():
+    rng = np.random.default_rng(2)
+    Xa = np.asarray([make_pose(rot_z(rng.uniform(0, 6)) @ rot_x(rng.uniform(0, 6)), rng.uniform(-1, 1, 3) * 0.1)
+                     for _ in range(60)])
+    Xb = np.asarray([make_pose(rot_x(rng.uniform(0, 6)), rng.uniform(-1, 1, 3) * 0.1) for _ in range(7)])
+    ha, hb = rng.uniform(0.005, 0.05, (60, 3)), rng.uniform(0.005, 0.08, (7, 3))
+    for margin in (0.0, 0.01, -0.002):
+        batch = boxes_overlap(Xa, ha, Xb, hb, margin)
+        pairs = [[bool(boxes_overlap(Xa[i:i + 1], ha[i:i + 1], Xb[j:j + 1], hb[j:j + 1], margin)[0, 0])
+                  for j in range(7)] for i in range(60)]
+        assert batch.tolist() == pairs and 0 < batch.sum() < batch.size
+    # two thin bars crossed at 45 deg whose world-aligned boxes overlap, their own faces apart
+    bar = np.array([[0.05, 0.005, 0.005]])
+    a, b = make_pose(rot_z(np.pi / 4), [0.0, 0.0, 0.0]), make_pose(rot_z(np.pi / 4), [0.02, -0.02, 0.0])
+    assert not boxes_overlap(a[None], bar, b[None], bar)[0, 0]
+    assert boxes_overlap(a[None], bar, make_pose(rot_z(-np.pi / 4), [0.02, -0.02, 0.0])[None], bar)[0, 0]
+
+
 def test_free_start_backs_off_from_a_table_and_reports_a_blocked_approach():
     obj = build_object(ObjectSpec(name="b", shape="box", extents=[0.05, 0.05, 0.06]), HAND, decompose=False)
     X_WO = make_pose(p=[0.0, 0.0, 0.03])  # resting on z = 0
@@ -154,6 +172,24 @@ def test_object_inside_an_obstacle_and_objects_the_hand_cannot_grasp_are_refused
     with pytest.raises(ConfigError, match="shorter than"):
         check_graspable(tiny, HAND)
     check_graspable(obj, HAND)
+
+
+def test_objects_wider_than_the_hand_but_graspable_by_a_part_or_across_are_not_refused(caplog):
+    import logging
+
+    mug = build_object(ObjectSpec(name="mug", shape="mug"), HAND, decompose=False)  # 115 x 100 x 82 mm, a handle
+    with caplog.at_level(logging.WARNING, logger="gkb.novel"):
+        check_graspable(mug, HAND)
+    assert "wider than the 94 mm" in caplog.text and "'mug'" in caplog.text
+    caplog.clear()
+    bottle = build_object(ObjectSpec(name="bottle", shape="cylinder", radius=0.04, height=0.3), HAND, decompose=False)
+    assert bottle.size > 1  # a bigger box than the hand encloses, held across its body
+    with caplog.at_level(logging.WARNING, logger="gkb.novel"):
+        check_graspable(bottle, HAND)
+    assert caplog.text == ""
+    in_cm = build_object(ObjectSpec(name="box_cm", shape="box", extents=[0.6, 0.5, 0.5]), HAND, decompose=False)
+    with pytest.raises(ConfigError, match="box_cm.*more than 2 x the 94 mm.*0.01 for cm"):
+        check_graspable(in_cm, HAND)
 
 
 def test_the_force_follows_weight_and_friction_or_the_look_up_table():
