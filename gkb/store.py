@@ -7,8 +7,10 @@ columns or JSON arrays of numbers (never pickles), so a float64 comes back bit f
 
 Several processes may use one store at once (the jobs of a Hydra sweep): it is in WAL mode
 (readers never wait for the writer), every write is one ``BEGIN IMMEDIATE`` transaction
-(writers queue for up to ``timeout`` seconds rather than fail), and a write interrupted by an
-exception or by the process being killed leaves the store as it was before.
+(writers queue for up to ``timeout`` seconds rather than fail; beyond it the error says so),
+and a write interrupted by an exception, by the process being killed or by a full disk leaves
+the store as it was before. A disk too full for SQLite's ``-shm`` file is said as such, not
+taken for a damaged store.
 
 Opening checks the file first, read-only: a file that is not an SQLite database, an SQLite
 database that is not a gkb store, a store written by a newer gkb, or a damaged file raises
@@ -28,6 +30,8 @@ Schema, version 2 (``PRAGMA user_version`` = 2, and ``meta``)::
         force_default (N)
     runs(id INTEGER PRIMARY KEY AUTOINCREMENT, started, finished, task, backend, hand,
          source, gkb_version, host, pid, config JSON)          -- what trained what, when
+         (a training's run is written with its first type; finished NULL: still running,
+         or stopped before its end (killed, interrupted), its committed types kept)
     types(id INTEGER PRIMARY KEY AUTOINCREMENT, name, material,
           length_mean, width_mean, height_mean REAL, shape_cov JSON (9 numbers, row-major),
           size_mean, size_std REAL, weight_mean, weight_std REAL (NULL: unknown),
@@ -46,7 +50,8 @@ Schema, version 2 (``PRAGMA user_version`` = 2, and ``meta``)::
 Version 1 kept pregrasps in the training object's mesh frame and had no ``stats``; such a
 store is refused with a message to train it again (the grasps cannot be moved to the box
 frame without the training meshes). Ids are never reused (AUTOINCREMENT). ``export_json`` writes the whole store as one JSON
-document (``format: gkb-store``) and ``import_json`` reads one back: checked as training
+document (``format: gkb-store``; each type with its ``run_id``, ``created`` and ``updated``,
+which an import keeps) and ``import_json`` reads one back: checked as training
 checks a type, and, like training, skipping the types whose name the store has already
 (``existing='add'`` adds them anyway; ``replace=True`` makes the store a copy of the document).
 """
@@ -192,13 +197,36 @@ def _one_line(exc: BaseException) -> str:
 _MAX_BUSY_MS = 2**31 - 1
 
 #: SQLite's primary result codes that mean "cannot open, lock or write", not "damaged":
-#: SQLITE_PERM, _BUSY, _LOCKED, _NOMEM, _READONLY, _CANTOPEN, _AUTH.
-_NOT_DAMAGE = frozenset({3, 5, 6, 7, 8, 14, 23})
+#: SQLITE_PERM, _BUSY, _LOCKED, _NOMEM, _READONLY, _IOERR (a failing or full disk: SQLite
+#: cannot make its -shm file), _FULL, _CANTOPEN, _AUTH.
+_NOT_DAMAGE = frozenset({3, 5, 6, 7, 8, 10, 13, 14, 23})
+
+#: SQLITE_BUSY and SQLITE_LOCKED: another connection holds the lock.
+_BUSY = frozenset({5, 6})
+
+#: The range of an SQLite INTEGER.
+_INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
+
+
+def _code(exc: sqlite3.Error) -> int | None:
+    code = getattr(exc, "sqlite_errorcode", None)
+    return code & 0xFF if isinstance(code, int) else None
 
 
 def _not_damage(exc: sqlite3.Error) -> bool:
-    code = getattr(exc, "sqlite_errorcode", None)
-    return isinstance(code, int) and (code & 0xFF) in _NOT_DAMAGE
+    return _code(exc) in _NOT_DAMAGE
+
+
+def _disk_full(folder: Path) -> bool:
+    try:
+        return os.statvfs(folder).f_bavail == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _integer(v) -> bool:
+    """An integer an SQLite INTEGER column can hold (not a bool)."""
+    return isinstance(v, int) and not isinstance(v, bool) and _INT_MIN <= v <= _INT_MAX
 
 
 def _problems(rows, n: int = 3) -> str:
@@ -262,13 +290,22 @@ def _nums(a) -> list:
 
 def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None) -> str | None:
     """What makes ``t`` a type training could not have made ("FIELD ...: PROBLEM"), or
-    None: an empty name, a shape, size or weight (or a sample or object row) <= 0, a pregrasp
-    whose X_OH is not a rigid transform or whose forces are negative, and, given the hand's
+    None: an empty name, a shape, size or weight (or a sample or object row) <= 0, a shape
+    (or an object row) longer than the longest object training takes
+    (:data:`gkb.objects.MAX_LENGTH`), counts beyond an SQLite INTEGER, a pregrasp whose X_OH
+    is not a rigid transform or whose forces or volume are negative, and, given the hand's
     ``spread_limits``, a pregrasp spread outside them."""
+    from gkb.objects import MAX_LENGTH
+
     if not str(t.name).strip():
         return "name must not be empty"
     if not np.all(t.shape_mean > 0):
         return f"shape_mean must be > 0 m, not {_nums(t.shape_mean)}"
+    if not np.all(t.shape_mean <= MAX_LENGTH):
+        return f"shape_mean must be at most {MAX_LENGTH:g} m (the longest object training takes), not {_nums(t.shape_mean)}"
+    for key in ("n_objects", "n_good_grasps"):
+        if not _integer(getattr(t, key)):
+            return f"{key} must be an integer of at most {_INT_MAX}, not {getattr(t, key)!r}"
     if not t.size_mean > 0:
         return f"size_mean must be > 0, not {t.size_mean!r}"
     if not (math.isnan(t.weight_mean) or t.weight_mean > 0):
@@ -277,12 +314,17 @@ def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None
         for i, row in enumerate(rows):
             if not (np.all(row[:4] > 0) and (math.isnan(row[4]) or row[4] > 0)):
                 return f"{key} row {i} must be > 0 (only a weight may be null), not {_nums(row)}"
+    for i, row in enumerate(t.objects):
+        if not np.all(row[:3] <= MAX_LENGTH):
+            return f"objects row {i} must be at most {MAX_LENGTH:g} m long, not {_nums(row)}"
     for k, g in enumerate(t.pregrasps):
         if not _rigid(g.X_OH):
             return f"pregrasp {k} X_OH is not a rigid transform (a rotation and a translation; no scale, shear or mirror)"
         forces = np.asarray(g.forces, dtype=np.float64).reshape(-1)
         if np.any(forces < 0):
             return f"pregrasp {k} forces must be >= 0 N, not {_nums(forces)}"
+        if not float(g.volume) >= 0:
+            return f"pregrasp {k} volume must be >= 0, not {float(g.volume)!r}"
         if spread_limits is not None:
             lo, hi = (float(v) for v in spread_limits)
             if not (lo - 1e-9 <= float(g.spread) <= hi + 1e-9):
@@ -455,7 +497,7 @@ class GraspStore:
         try:
             con = sqlite3.connect(self._ro_uri(), uri=True, timeout=self._busy_ms / 1000, isolation_level=None)
         except sqlite3.Error as exc:
-            raise self._error(f"cannot be opened: {_one_line(exc)}") from None
+            raise self._error(f"cannot be opened: {self._sqlite_problem(exc)}") from None
         try:
             con.execute(f"PRAGMA busy_timeout = {self._busy_ms}")
             self._check_schema(con)
@@ -466,10 +508,21 @@ class GraspStore:
             raise
         except sqlite3.DatabaseError as exc:
             if _not_damage(exc):
-                raise self._error(f"cannot be opened: {_one_line(exc)}") from None
+                raise self._error(f"cannot be opened: {self._sqlite_problem(exc)}") from None
             raise self._error(f"is damaged or not a database: {_one_line(exc)}") from None
         finally:
             con.close()
+
+    def _sqlite_problem(self, exc: sqlite3.Error) -> str:
+        """SQLite's error as one line, saying so when the disk is full or another process
+        holds the lock."""
+        what = _one_line(exc)
+        if _code(exc) in (10, 13) and _disk_full(self._folder()):
+            what += f" (no space is left on the disk of '{self._folder()}')"
+        elif _code(exc) in _BUSY:
+            what += (f" (another process has been writing to it for longer than the timeout, "
+                     f"{self.timeout:g} s: store.timeout)")
+        return what
 
     def _check_schema(self, con: sqlite3.Connection) -> None:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -514,7 +567,7 @@ class GraspStore:
             con.execute(f"PRAGMA busy_timeout = {self._busy_ms}")
             con.execute("PRAGMA foreign_keys = ON")
         except sqlite3.Error as exc:
-            raise self._error(f"cannot be opened: {_one_line(exc)}") from None
+            raise self._error(f"cannot be opened: {self._sqlite_problem(exc)}") from None
         return con
 
     def _wal(self) -> None:
@@ -528,11 +581,11 @@ class GraspStore:
                 break
             except sqlite3.OperationalError as exc:
                 if ("locked" not in str(exc) and "busy" not in str(exc)) or time.monotonic() > deadline:
-                    raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
+                    raise self._error(f"cannot switch to WAL mode: {self._sqlite_problem(exc)}") from None
                 time.sleep(delay)
                 delay = min(2 * delay, 0.5)
             except sqlite3.Error as exc:
-                raise self._error(f"cannot switch to WAL mode: {_one_line(exc)}") from None
+                raise self._error(f"cannot switch to WAL mode: {self._sqlite_problem(exc)}") from None
         if str(mode).lower() != "wal":
             raise self._error(f"cannot switch to WAL mode (journal mode is {mode})")
 
@@ -594,7 +647,7 @@ class GraspStore:
         try:
             con.execute("BEGIN IMMEDIATE")
         except sqlite3.Error as exc:
-            raise self._error(f"cannot start a write: {_one_line(exc)}") from None
+            raise self._error(f"cannot start a write: {self._sqlite_problem(exc)}") from None
         try:
             yield con
         except BaseException:
@@ -604,7 +657,7 @@ class GraspStore:
             con.execute("COMMIT")
         except sqlite3.Error as exc:
             con.rollback()
-            raise self._error(f"cannot commit: {_one_line(exc)}") from None
+            raise self._error(f"cannot commit: {self._sqlite_problem(exc)}") from None
 
     def _read_only_error(self) -> StoreError:
         return self._error(f"cannot be written: {self._unwritable}" if self._unwritable else "is open read-only")
@@ -623,7 +676,7 @@ class GraspStore:
             # SQLite grants BEGIN IMMEDIATE on a read-only file: only a write statement fails
             con.execute("UPDATE meta SET value = value WHERE key = 'application'")
         except sqlite3.Error as exc:
-            raise self._error(f"cannot be written: {_one_line(exc)}") from None
+            raise self._error(f"cannot be written: {self._sqlite_problem(exc)}") from None
         finally:
             if con.in_transaction:
                 con.rollback()
@@ -644,7 +697,7 @@ class GraspStore:
         except StoreError:
             raise
         except sqlite3.Error as exc:
-            raise self._error(_one_line(exc)) from None
+            raise self._error(self._sqlite_problem(exc)) from None
 
     @property
     def schema_version(self) -> int:
@@ -741,13 +794,13 @@ class GraspStore:
             _json(t.stats),
         )
 
-    def _insert_type(self, con, t: ObjectType, run_id, tid=None, created=None) -> int:
+    def _insert_type(self, con, t: ObjectType, run_id, tid=None, created=None, updated=None) -> int:
         now = _now()
         cur = con.execute(
             "INSERT INTO types (id, name, material, length_mean, width_mean, height_mean, shape_cov, "
             "size_mean, size_std, weight_mean, weight_std, n_objects, n_good_grasps, stats, run_id, created, updated) "
             "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (tid, *self._type_values(t), run_id, created or now, now),
+            (tid, *self._type_values(t), run_id, created or now, updated or created or now),
         )
         new_id = int(cur.lastrowid)
         self._insert_rows(con, new_id, t)
@@ -958,20 +1011,22 @@ class GraspStore:
             with self._read() as con:
                 types = self._load_types(con)
                 run_ids = dict(con.execute("SELECT id, run_id FROM types").fetchall())
+                times = {r[0]: (r[1], r[2]) for r in con.execute("SELECT id, created, updated FROM types")}
                 ft = self._load_force_table(con)
                 cur = con.execute("SELECT * FROM runs ORDER BY id")
                 names = [c[0] for c in cur.description]
                 runs = [dict(zip(names, row)) for row in cur.fetchall()]
                 meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
-            return types, run_ids, ft, runs, meta
+            return types, run_ids, times, ft, runs, meta
 
-        types, run_ids, ft, runs, meta = self._sql(go)
+        types, run_ids, times, ft, runs, meta = self._sql(go)
         for r in runs:
             r["config"] = json.loads(r["config"])
         docs = []
         for t in types:
             d = t.to_dict()
             d["run_id"] = run_ids.get(t.id)
+            d["created"], d["updated"] = times[t.id]
             docs.append(d)
         return {
             "format": EXPORT_FORMAT,
@@ -1003,7 +1058,7 @@ class GraspStore:
             raise StoreError(f"gkb store export '{target}' cannot be written: {_os_problem(exc, target)}") from None
         return target
 
-    def _parse_export(self, source: str, doc, spread_limits=None) -> tuple[list, dict, ForceTable | None, list]:
+    def _parse_export(self, source: str, doc, spread_limits=None) -> tuple[list, dict, ForceTable | None, list, dict]:
         def bad(problem: str) -> StoreError:
             return StoreError(f"gkb store export '{source}': {problem}")
 
@@ -1020,7 +1075,7 @@ class GraspStore:
         types_doc = doc.get("types")
         if not isinstance(types_doc, list):
             raise bad("'types' must be a list")
-        types, run_of = [], {}
+        types, run_of, times = [], {}, {}
         for i, d in enumerate(types_doc):
             try:
                 t = ObjectType.from_dict(d)
@@ -1029,11 +1084,17 @@ class GraspStore:
             problem = type_problem(t, spread_limits)
             if problem:
                 raise bad(f"type {i} '{t.name}': {problem}")
+            if t.id is not None and not (_integer(t.id) and t.id >= 1):
+                raise bad(f"type {i}: id must be an integer from 1 to {_INT_MAX} or null, not {t.id!r}")
             run_id = d.get("run_id")
-            if run_id is not None and (isinstance(run_id, bool) or not isinstance(run_id, int)):
+            if run_id is not None and not _integer(run_id):
                 raise bad(f"type {i}: run_id must be an integer or null")
+            stamps = (d.get("created"), d.get("updated"))
+            if any(v is not None and not isinstance(v, str) for v in stamps):
+                raise bad(f"type {i}: created and updated must be times (strings) or null, not {list(stamps)!r}")
             types.append(t)
             run_of[i] = run_id
+            times[i] = stamps
         ids = [t.id for t in types if t.id is not None]
         if len(ids) != len(set(ids)):
             raise bad("two types have the same id")
@@ -1049,18 +1110,28 @@ class GraspStore:
         fields = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
         clean = []
         for i, r in enumerate(runs):
-            if not isinstance(r, dict) or not isinstance(r.get("id"), int) or not isinstance(r.get("started"), str):
-                raise bad(f"run {i} needs an integer id and a started time")
+            if (not isinstance(r, dict) or not _integer(r.get("id")) or r["id"] < 1
+                    or not isinstance(r.get("started"), str)):
+                raise bad(f"run {i} needs an integer id from 1 to {_INT_MAX} and a started time")
+            for k in ("finished", "task", "backend", "hand", "source", "gkb_version", "host"):
+                if r.get(k) is not None and not isinstance(r[k], str):
+                    raise bad(f"run {i}: {k} must be a string or null, not {r[k]!r}")
+            if r.get("pid") is not None and not _integer(r["pid"]):
+                raise bad(f"run {i}: pid must be an integer or null, not {r['pid']!r}")
+            if r.get("config") is not None and not isinstance(r["config"], dict):
+                raise bad(f"run {i}: config must be an object or null, not {type(r['config']).__name__}")
             try:
                 cfg = _json(r.get("config") or {})
             except (TypeError, ValueError):
                 raise bad(f"run {i}: config is not JSON") from None
             clean.append({"id": r["id"], **{k: r.get(k) for k in fields if k != "config"}, "config": cfg})
         known_runs = {r["id"] for r in clean}
+        if len(known_runs) != len(clean):
+            raise bad("two runs have the same id")
         for i, rid in run_of.items():
             if rid is not None and rid not in known_runs:
                 raise bad(f"type {i}: run_id {rid} is not among the runs")
-        return types, run_of, ft, clean
+        return types, run_of, ft, clean, times
 
     def import_json(self, path: str | os.PathLike, *, replace: bool = False, existing: str = "skip",
                     spread_limits: tuple[float, float] | None = None) -> list[int]:
@@ -1104,7 +1175,7 @@ class GraspStore:
             raise StoreError(f"gkb store export '{source}' cannot be read: {_one_line(exc)}") from None
         except (ValueError, UnicodeDecodeError) as exc:
             raise StoreError(f"gkb store export '{source}' is not JSON: {_one_line(exc)}") from None
-        types, run_of, ft, runs = self._parse_export(source, doc, spread_limits)
+        types, run_of, ft, runs, times = self._parse_export(source, doc, spread_limits)
         cols = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
         ident = ("started", "task", "backend", "hand", "source", "host", "pid")
         skip = not replace and existing == "skip"
@@ -1151,7 +1222,9 @@ class GraspStore:
                 for i in keep:
                     t = types[i]
                     rid = run_map.get(run_of[i]) if run_of[i] is not None else None
-                    report.ids.append(self._insert_type(con, t, rid, tid=t.id if replace else None))
+                    created, updated = times[i]
+                    report.ids.append(self._insert_type(con, t, rid, tid=t.id if replace else None, created=created,
+                                                        updated=updated))
                 if ft is not None:
                     if replace:
                         self._write_force_table(con, ft)

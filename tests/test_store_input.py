@@ -610,3 +610,163 @@ def test_check_writable_asks_sqlite(tmp_path, lock, monkeypatch):
         one_line(err, str(path), "cannot be written", "readonly")
         assert not store.con.in_transaction
     assert files(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------
+# 10. an export holding numbers or fields no gkb store holds
+
+
+def _type0(key, value):
+    def f(doc):
+        doc["types"][0][key] = value
+
+    return f
+
+
+def _run0(key, value):
+    def f(doc):
+        doc["runs"][0][key] = value
+
+    return f
+
+
+def _huge_run_id(doc):
+    doc["runs"][0]["id"] = doc["types"][0]["run_id"] = 2**64
+
+
+def _pregrasp_volume(doc):
+    doc["types"][0]["pregrasps"][1]["volume"] = -1.0
+
+
+BAD_DOCS = [
+    (_type0("n_objects", 2**63), "type 0", "n_objects"),
+    (_type0("n_good_grasps", 10**30), "type 0", "n_good_grasps"),
+    (_type0("id", 2**63), "type 0", "id must be"),
+    (_huge_run_id, "type 0", "run_id"),
+    (_type0("shape_mean", [1e300, 1e300, 1e300]), "type 0", "shape_mean must be at most 2 m"),
+    (_type0("created", 5), "type 0", "created"),
+    (_pregrasp_volume, "type 0", "pregrasp 1 volume"),
+    (_run0("pid", 10**30), "run 0", "pid"),
+    (_run0("pid", "abc"), "run 0", "pid"),
+    (_run0("task", [1, 2]), "run 0", "task"),
+    (_run0("finished", 5), "run 0", "finished"),
+    (_run0("config", [1]), "run 0", "config"),
+    (lambda doc: doc["runs"].append(dict(doc["runs"][0])), "two runs have the same id", "two runs"),
+]
+
+
+@pytest.mark.parametrize("change, where, field", BAD_DOCS, ids=[f"{w}-{f}" for _, w, f in BAD_DOCS])
+def test_an_import_of_numbers_or_fields_no_store_holds_changes_nothing(tmp_path, change, where, field):
+    src = small_store(tmp_path / "src.sqlite", n=1)
+    with GraspStore(src, readonly=True) as store:
+        doc = store.to_dict()
+    change(doc)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    path = small_store(tmp_path / "kb.sqlite", n=2)
+    before = path.read_bytes()
+    for kwargs in ({}, {"existing": "add"}, {"replace": True}):
+        with GraspStore(path) as store:
+            with pytest.raises(StoreError) as err:
+                store.import_json(bad, **kwargs)
+        one_line(err, f"gkb store export '{bad}'", where, field)
+    assert path.read_bytes() == before and table_counts(path)["types"] == 2
+
+
+def test_an_import_of_a_huge_count_on_the_command_line(tmp_path):
+    src = small_store(tmp_path / "src.sqlite", n=1)
+    with GraspStore(src, readonly=True) as store:
+        doc = store.to_dict()
+    doc["types"][0]["n_good_grasps"] = 10**30
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    small_store(tmp_path / "gkb.sqlite")
+    src.unlink()
+    before = files(tmp_path)
+    r = gkb("task=import", "path=bad.json", "task.existing=add", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "n_good_grasps must be an integer of at most 9223372036854775807")
+    assert files(tmp_path) == before
+
+
+def test_a_round_trip_keeps_the_types_times(tmp_path):
+    src = small_store(tmp_path / "src.sqlite", n=2)
+    with GraspStore(src) as store:
+        t = store.get_type(2)
+        t.n_good_grasps += 1
+        store.replace_type(t)  # updated later than created
+        store.export_json(tmp_path / "kb.json")
+
+    def times(path):
+        con = sqlite3.connect(path)
+        try:
+            return con.execute("SELECT name, created, updated FROM types ORDER BY id").fetchall()
+        finally:
+            con.close()
+
+    original = times(src)
+    assert original[1][1] < original[1][2]
+    for kwargs in ({"replace": True}, {}):
+        copy = tmp_path / f"copy{len(kwargs)}.sqlite"
+        with GraspStore(copy) as store:
+            store.import_json(tmp_path / "kb.json", **kwargs)
+        assert times(copy) == original
+
+
+# ----------------------------------------------------------------------------------------
+# 11. a write that waits too long, a full disk: said as such
+
+
+def test_a_write_that_waits_beyond_the_timeout_says_so(tmp_path):
+    path = small_store(tmp_path / "kb.sqlite")
+    holder = sqlite3.connect(path, isolation_level=None)  # another writer, holding its lock
+    holder.execute("BEGIN IMMEDIATE")
+    try:
+        with GraspStore(path, timeout=0) as store:
+            for write in (lambda: store.add_type(make_type(5)), store.check_writable):
+                with pytest.raises(StoreError) as err:
+                    write()
+                one_line(err, str(path), "locked", "another process has been writing to it", "store.timeout")
+    finally:
+        holder.rollback()
+        holder.close()
+    assert table_counts(path)["types"] == 2
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 160 KiB tmpfs at ``tmp_path/disk`` (needs root and mount; skips otherwise)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not hasattr(os, "geteuid") or os.geteuid() != 0 or not shutil.which("mount"):
+        pytest.skip("mounting a small file system needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(disk)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=True)
+
+
+def _fill(folder):
+    with open(folder / "fill", "wb", buffering=0) as f:
+        try:
+            while True:
+                f.write(b"\0" * 4096)
+        except OSError:
+            pass
+
+
+def test_a_store_on_a_full_disk_is_not_called_damaged(tmp_path, tiny_disk):
+    path = tiny_disk / "kb.sqlite"
+    shutil.copy(small_store(tmp_path / "kb.sqlite"), path)
+    before = path.read_bytes()
+    _fill(tiny_disk)
+    for readonly in (False, True):
+        with pytest.raises(StoreError) as err:
+            GraspStore(path, readonly=readonly)
+        message = one_line(err, str(path), "cannot be opened", f"no space is left on the disk of '{tiny_disk}'")
+        assert "damaged" not in message
+    assert path.read_bytes() == before
+    (tiny_disk / "fill").unlink()
+    with GraspStore(path) as store:
+        assert store.count_types() == 2
