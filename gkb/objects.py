@@ -159,9 +159,13 @@ def _positive_finite(x) -> bool:
 
 
 def _unit_hint(length: float) -> str:
+    """What the unit of a mesh ``length`` units long may be, with the length each scale gives
+    (a part of a few millimetres drawn in millimetres is as long as a hand-sized one in
+    centimetres: the user can tell them apart, gkb cannot)."""
+    mm, cm = f"{length:.3g} mm", f"{10 * length:.3g} mm"
     if length >= 20.0:
-        return "is it in millimetres? set object.scale=0.001"
-    return "is it in centimetres? set object.scale=0.01"
+        return f"is it in millimetres? set object.scale=0.001 (it is then {mm} long; 0.01 for centimetres: {cm})"
+    return f"is it in centimetres? set object.scale=0.01 (it is then {cm} long; 0.001 for millimetres: {mm})"
 
 
 def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:

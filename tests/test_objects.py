@@ -290,6 +290,21 @@ def test_centimetre_sized_mesh_hint():
         load_mesh(RANDOM[0][0])
 
 
+def test_a_mesh_in_other_units_is_told_the_length_each_scale_gives(tmp_path):
+    # 15 units: a 15 cm part in centimetres, or a 15 mm part in millimetres; the hint says what
+    # each scale makes of it, so following it cannot silently turn a 15 mm part into 15 cm
+    path = tmp_path / "clip.stl"
+    box_mesh((15.0, 6.0, 4.0)).export(path)
+    with pytest.raises(MeshError) as err:
+        load_mesh(path)
+    msg = str(err.value)
+    assert "object.scale=0.01 (it is then 150 mm long" in msg and "0.001 for millimetres: 15 mm" in msg
+    big = tmp_path / "panel.stl"
+    box_mesh((80.0, 50.0, 4.0)).export(big)
+    with pytest.raises(MeshError, match=r"object.scale=0.001 \(it is then 80 mm long; 0.01 for centimetres: 800 mm\)"):
+        load_mesh(big)
+
+
 @pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf"), "big"])
 def test_bad_scale(scale):
     with pytest.raises(MeshError, match="'mug.obj': scale must be"):
