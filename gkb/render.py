@@ -88,6 +88,7 @@ TEXT = (0.12, 0.12, 0.14)
 
 AMBIENT, DIFFUSE = 0.38, 0.62
 EDGE_DARKEN = 0.45  # factor on silhouette and crease pixels
+OCCLUDER_OPACITY = 0.3  # an obstacle in front of the grasp, over it (render_image's see_through)
 CREASE_COS = math.cos(math.radians(35.0))  # neighbouring faces bent more than this: a crease
 DEPTH_JUMP = 0.03  # relative depth step between neighbouring pixels that counts as an edge
 MAX_SIDE = 8192  # pixels
@@ -321,10 +322,14 @@ def _edges(ids: np.ndarray, zbuf: np.ndarray, tri_item: np.ndarray, normals: np.
 
 
 def render_image(meshes: Iterable, *, width: int = 640, height: int = 480, camera: Camera | None = None,
-                 background=BACKGROUND, outline: bool = True) -> np.ndarray:
+                 background=BACKGROUND, outline: bool = True, see_through: int | None = None) -> np.ndarray:
     """Draw ``meshes`` (items ``(vertices_W, faces, rgb)``, see :class:`MeshItem`) as an
     (height, width, 3) uint8 RGB image. ``camera``: default :func:`frame_camera` on every
-    vertex from a three-quarter view above. ``outline`` darkens silhouettes and creases."""
+    vertex from a three-quarter view above. ``outline`` darkens silhouettes and creases.
+
+    ``see_through=k``: the items from the k-th on are see-through where they hide one of the
+    first k (a wall between the camera and a grasp is drawn over it at
+    :data:`OCCLUDER_OPACITY`, the grasp showing through), opaque elsewhere."""
     width, height = _check_size(width, height)
     bg = np.asarray(background, dtype=np.float64)
     if bg.shape != (3,) or not np.all((bg >= 0.0) & (bg <= 1.0)):
@@ -333,9 +338,23 @@ def render_image(meshes: Iterable, *, width: int = 640, height: int = 480, camer
     if camera is None:
         pts = np.vstack([it.vertices for it in items]) if items else np.zeros((0, 3))
         camera = frame_camera(pts, aspect=width / height)
+    image, owner = _draw(items, width, height, camera, bg, outline)
+    if see_through is not None and 0 < int(see_through) < len(items):
+        k = int(see_through)
+        behind, behind_owner = _draw(items[:k], width, height, camera, bg, outline)
+        hidden = (owner >= k) & (behind_owner >= 0)
+        image[hidden] = OCCLUDER_OPACITY * image[hidden] + (1.0 - OCCLUDER_OPACITY) * behind[hidden]
+    return np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(height, width, 3)
+
+
+def _draw(items: list[MeshItem], width: int, height: int, camera: Camera, bg: np.ndarray,
+          outline: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The picture of ``items`` as (height * width, 3) floats, and per pixel the index of the
+    item drawn there (-1: background)."""
     right, up, forward = camera.axes()
     image = np.empty((height * width, 3))
     image[:] = bg
+    owner = np.full(height * width, -1, dtype=np.int64)
     if items:
         offsets = np.cumsum([0] + [len(it.vertices) for it in items])
         V = np.vstack([it.vertices for it in items])
@@ -358,10 +377,11 @@ def render_image(meshes: Iterable, *, width: int = 640, height: int = 480, camer
         fg = ids >= 0
         ids[fg] = front[ids[fg]]
         image[fg] = colours[ids[fg]] * shade[ids[fg], None]
+        owner[fg] = item_of[ids[fg]]
         if outline:
             mark = _edges(ids.reshape(height, width), zbuf.reshape(height, width), item_of, normals)
             image[mark.ravel()] *= EDGE_DARKEN
-    return np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(height, width, 3)
+    return image, owner
 
 
 # ----------------------------------------------------------------------------------------
@@ -560,7 +580,7 @@ def render_grasp(path, hand: "HandModel", X_WH: np.ndarray, q: np.ndarray, obj: 
     panels = []
     for direction, up in _grasp_views(np.asarray(X_WH, dtype=np.float64))[:views]:
         camera = frame_camera(focus, direction, up=up, aspect=width / height)
-        panels.append(render_image(items, width=width, height=height, camera=camera))
+        panels.append(render_image(items, width=width, height=height, camera=camera, see_through=n_focus))
     if len(panels) == 2:
         seam = np.full((height, 2, 3), 200, dtype=np.uint8)
         image = np.hstack([panels[0][:, :-1], seam, panels[1][:, 1:]])

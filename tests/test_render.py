@@ -137,6 +137,19 @@ def test_nearer_box_hides_the_farther_one(order):
     assert np.all(img[2, 2] == background_u8())
 
 
+def test_a_see_through_occluder_shows_what_it_hides():
+    grasp = box_item((0.1, 0.1, 0.1), make_pose(p=(0.0, 0.2, 0.0)), BLUE)
+    wall = box_item((0.6, 0.02, 0.6), make_pose(p=(0.0, -0.2, 0.0)), RED)
+    camera = Camera(eye=(0.0, -1.0, 0.0), target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0), fov=40.0)
+    opaque = render_image([grasp, wall], width=160, height=120, camera=camera, outline=False).astype(int)
+    ghost = render_image([grasp, wall], width=160, height=120, camera=camera, outline=False, see_through=1).astype(int)
+    r, g, b = opaque[60, 80]
+    assert r > 2 * b  # the wall hides the box
+    r, g, b = ghost[60, 80]
+    assert b > r and b > g  # the box shows through the wall
+    assert np.array_equal(ghost[5, 80], opaque[5, 80]) and ghost[5, 80, 0] > 2 * ghost[5, 80, 2]  # the wall elsewhere
+
+
 def test_up_is_up_in_the_picture():
     low = box_item((0.1, 0.1, 0.1), make_pose(p=(0.0, 0.0, -0.2)), RED)
     high = box_item((0.1, 0.1, 0.1), make_pose(p=(0.0, 0.0, 0.2)), BLUE)
