@@ -619,6 +619,6 @@ def test_cli_decompose_limits(tmp_path):
     common = ["task=execute", "object=mesh", f"object.mesh={mesh}", "object.scale=0.05",
               f"cache_dir={tmp_path / 'cache'}"]
     one_line_error(gkb(*common, "decompose.timeout_s=0.01", cwd=tmp_path),
-                   "CoACD did not finish duck within 0.01 s (decompose.timeout_s")
+                   "CoACD did not finish duck within 0.01 s: allow it longer (decompose.timeout_s")
     one_line_error(gkb(*common, "decompose.memory_gib=0", cwd=tmp_path), "decompose.memory_gib must be a number > 0")
     assert not list((tmp_path / "cache").glob("*.npz"))  # nothing half-decomposed was cached
