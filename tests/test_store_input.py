@@ -770,3 +770,67 @@ def test_a_store_on_a_full_disk_is_not_called_damaged(tmp_path, tiny_disk):
     (tiny_disk / "fill").unlink()
     with GraspStore(path) as store:
         assert store.count_types() == 2
+
+
+# ----------------------------------------------------------------------------------------
+# importing into a store that does not exist yet
+
+
+def _dead_pid() -> int:
+    pid = 999_999
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return pid
+        except OSError:
+            pass
+        pid -= 1
+
+
+def test_an_import_killed_midway_leaves_nothing_the_next_one_keeps(tmp_path):
+    small_store(tmp_path / "src.sqlite", n=2)
+    r = gkb("task=export", "store.path=src.sqlite", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    stale = tmp_path / f".gkb.sqlite.import-{_dead_pid()}"
+    for f in (stale, stale.with_name(stale.name + "-wal")):
+        f.write_bytes(b"half an import")
+    alive = tmp_path / f".gkb.sqlite.import-{os.getpid()}"  # an import still running: left alone
+    alive.write_bytes(b"")
+    r = gkb("task=import", "path=kb.json", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0 and "(2 types now)" in r.stdout, r.stderr
+    assert not stale.exists() and not stale.with_name(stale.name + "-wal").exists() and alive.exists()
+
+
+def test_two_imports_creating_one_store_keep_both(tmp_path, monkeypatch):
+    """The second import to finish building its new store finds the first's in place: it
+    imports into that store instead of renaming its own over it."""
+    from hydra import compose, initialize_config_dir
+
+    import gkb.app  # noqa: F401  (registers the config schema and search path)
+    import gkb.store
+    from gkb.resources import conf_dir
+    from gkb.tasks.train import run_import
+
+    small_store(tmp_path / "src.sqlite", n=2)
+    with GraspStore(tmp_path / "src.sqlite") as s:
+        s.export_json(tmp_path / "kb.json")
+    target = tmp_path / "kb.sqlite"
+    real = gkb.store.GraspStore.import_json_report
+    calls = []
+
+    def racing(self, *args, **kwargs):
+        if not calls:  # while this import builds its store, another one finishes
+            small_store(target, n=3, runs=False)
+        calls.append(self.path)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(gkb.store.GraspStore, "import_json_report", racing)
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["task=import", f"path={tmp_path / 'kb.json'}",
+                                                       f"store.path={target}", "task.existing=add"])
+    out = run_import(cfg)
+    assert out["types"] == 5 and len(calls) == 2 and calls[1] == target
+    with GraspStore(target, readonly=True) as s:
+        assert s.count_types() == 5
+    assert not list(tmp_path.glob(".kb.sqlite.import-*"))

@@ -17,6 +17,7 @@ error and is left as it was.
 
 from __future__ import annotations
 
+import glob
 import logging
 import math
 import os
@@ -292,29 +293,33 @@ def run_import(cfg: DictConfig) -> dict:
     spread_limits = tuple(float(v) for v in get_hand(cfg.hand.name).spread_limits)
     path = store_path(cfg)
     timeout = float(cfg.store.timeout)
-    if path.exists():
-        with open_store(path, timeout) as store:
-            store.check_writable()
-            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits)
-            total = store.count_types()
-    else:
-        # a new store: built beside it and renamed into place, so a bad file creates nothing
+    report = total = None
+    if not path.exists():
+        # a new store: built beside it and linked into place, so a bad file creates nothing
         if not path.parent.is_dir():
             raise ConfigError(f"store.path: the folder of '{path}' does not exist")
+        _remove_stale_imports(path)
         tmp = path.with_name(f".{path.name}.import-{os.getpid()}")
         try:
             with GraspStore(tmp, timeout=timeout) as store:
                 report = store.import_json_report(source, replace=replace, existing=existing,
                                                   spread_limits=spread_limits)
                 total = store.count_types()
-                store.con.execute("PRAGMA journal_mode = DELETE")  # one file to rename
-            os.replace(tmp, path)
+                store.con.execute("PRAGMA journal_mode = DELETE")  # one file to link
+            if not _link_new(tmp, path):
+                report = None  # another process created the store meanwhile: import into it
         finally:
             for leftover in (tmp, tmp.with_name(tmp.name + "-wal"), tmp.with_name(tmp.name + "-shm")):
                 if leftover.exists():
                     leftover.unlink()
-        with GraspStore(path, timeout=timeout):
-            pass  # back to WAL mode
+        if report is not None:
+            with GraspStore(path, timeout=timeout):
+                pass  # back to WAL mode
+    if report is None:
+        with open_store(path, timeout) as store:
+            store.check_writable()
+            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits)
+            total = store.count_types()
     for name in report.skipped:
         log.warning("task=import: the store has a type named '%s' already: not imported (task.existing=add "
                     "imports it anyway)", name)
@@ -324,6 +329,42 @@ def run_import(cfg: DictConfig) -> dict:
     print(format_import(report, source, path, total, replace))
     return {"task": "import", "store": str(path), "path": str(source), "type_ids": report.ids,
             "skipped": report.skipped, "types": total}
+
+
+def _link_new(tmp: Path, path: Path) -> bool:
+    """Put the built store ``tmp`` at ``path`` unless a file is there by now (two imports
+    creating one store at once: the second must not replace the first's); False then. A file
+    system without hard links gets a rename."""
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        return False
+    except OSError:
+        if path.exists():
+            return False
+        os.replace(tmp, path)
+    return True
+
+
+def _remove_stale_imports(path: Path) -> None:
+    """Delete the half-built stores that killed imports into ``path`` left beside it (named
+    ``.NAME.import-PID``, their process gone)."""
+    prefix = f".{path.name}.import-"
+    for f in path.parent.glob(glob.escape(prefix) + "*"):
+        pid = f.name[len(prefix):].split("-", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # still running
+        except ProcessLookupError:
+            pass
+        except OSError:
+            continue  # alive, another user's
+        try:
+            f.unlink()
+        except OSError:
+            pass
 
 
 def format_import(report, source, path, total: int, replace: bool) -> str:
