@@ -7,13 +7,19 @@ A backend plugin (first- or third-party) runs them on itself with one import::
     class TestMySimContract(BackendContract):
         backend = "mysim"
 
-The cases load the Barrett hand, a box, a cylinder and obstacles; they check distances
-against geometry known by hand, closing, contacts, quality, the hold test's verdicts,
-obstacles (seen by the hand, never by the object, removable), reset, determinism, bad input
-and teardown. They take a few seconds on a fast engine.
+The cases load the Barrett hand, a box, a cylinder and obstacles; they check the backend's
+registration and its Hydra config (``sim/<name>.yaml``), distances against geometry known by
+hand, closing, contacts, quality, the hold test's verdicts, obstacles (seen by the hand,
+never by the object, removable), reset, determinism, bad input (an unknown option) and
+teardown. They take a few seconds on a fast engine; a case that runs longer than
+:attr:`BackendContract.time_limit` seconds (a close or a hold test that never ends) fails
+with the backend's name and what it was doing, where it would otherwise hang.
 """
 
 from __future__ import annotations
+
+import signal
+import threading
 
 import numpy as np
 import pytest
@@ -108,10 +114,36 @@ def assert_holds_alike(a: list[tuple[bool, float]], b: list[tuple[bool, float]],
 
 
 class BackendContract:
-    """Subclass with ``backend = "<name>"`` (and optionally ``options``) to run the contract."""
+    """Subclass with ``backend = "<name>"`` (and optionally ``options``, the backend's options as
+    its ``sim`` config gives them, and ``time_limit``, seconds a case may take) to run the
+    contract."""
 
     backend: str = ""
     options: dict | None = None
+    time_limit: float = 300.0
+
+    # -- a case that never ends fails instead of hanging -----------------------------------
+    @pytest.fixture(autouse=True)
+    def _time_limit(self, request):
+        usable = (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+                  and self.time_limit and not request.config.pluginmanager.hasplugin("timeout"))
+        if not usable:  # pytest-timeout, where installed, is in charge
+            yield
+            return
+
+        def expired(signum, frame):
+            pytest.fail(f"backend '{self.backend}': {request.node.name} took more than {self.time_limit:g} s "
+                        f"(BackendContract.time_limit); interrupted in {frame.f_code.co_qualname} "
+                        f"({frame.f_code.co_filename}:{frame.f_lineno}): a close or a hold test that never ends?",
+                        pytrace=True)
+
+        previous = signal.signal(signal.SIGALRM, expired)
+        signal.setitimer(signal.ITIMER_REAL, float(self.time_limit))
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, previous)
 
     # -- fixtures --------------------------------------------------------------------------
     @pytest.fixture(scope="class")
@@ -134,18 +166,67 @@ class BackendContract:
         from gkb.plugins import create_simulator
 
         s = create_simulator(self.backend, hand, self.options)
-        s.load_object(box)
-        yield s
-        s.close()
+        try:
+            s.load_object(box)
+            yield s
+        finally:
+            s.close()
 
     # -- registration ----------------------------------------------------------------------
     def test_registered_and_available(self):
         from gkb.plugins import backends, get_backend
 
-        assert self.backend in backends(), f"backend '{self.backend}' is not registered through gkb_backends"
+        assert self.backend, f"{type(self).__name__}.backend must name the backend under test"
+        assert self.backend in backends(), (f"backend '{self.backend}' is not registered through gkb_backends; "
+                                            f"registered: {', '.join(backends()) or 'none'}")
         info = get_backend(self.backend)
         assert issubclass(info.cls, Simulator)
-        assert info.cls.name == self.backend
+        assert info.cls.name == self.backend, (f"{info.cls.__qualname__}.name is {info.cls.name!r}, not the "
+                                               f"backend's name '{self.backend}'")
+
+    def test_sim_config_selects_the_backend(self):
+        """``gkb +sim=<backend>`` finds the backend's ``sim/<backend>.yaml`` (through its
+        ``gkb_config_search_paths`` hook), named after it, and the backend takes its options."""
+        from hydra import compose, initialize_config_dir
+        from hydra.errors import MissingConfigException
+        from omegaconf import OmegaConf
+
+        from gkb.config import register_schema
+        from gkb.plugins import backends, create_simulator
+        from gkb.resources import conf_dir
+        from gkb.searchpath import register as register_search_path
+
+        register_schema()
+        register_search_path()
+        try:
+            with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+                cfg = compose(config_name="config", overrides=[f"+sim={self.backend}"])
+        except MissingConfigException:
+            plugin = backends()[self.backend].plugin if self.backend in backends() else "?"
+            pytest.fail(f"gkb +sim={self.backend}: no sim/{self.backend}.yaml on gkb's config search path; "
+                        f"plugin '{plugin}' must return the package or directory holding it from its "
+                        "gkb_config_search_paths hook, and ship the yaml file (as package data)")
+        options = OmegaConf.to_container(cfg.sim, resolve=True)
+        assert options.pop("name", None) == self.backend, (
+            f"sim/{self.backend}.yaml must say 'name: {self.backend}' (it says {cfg.sim.get('name')!r})")
+        with create_simulator(self.backend, get_hand("barrett"), options):
+            pass
+
+    def test_an_unknown_option_is_a_one_line_error(self):
+        """A misspelt option in ``sim`` is bad input: a :class:`gkb.errors.GkbError` naming it,
+        not silently ignored."""
+        from gkb.errors import GkbError
+        from gkb.plugins import create_simulator
+
+        bad = {**(self.options or {}), "no_such_option_xyz": 1}
+        try:
+            create_simulator(self.backend, get_hand("barrett"), bad).close()
+        except GkbError as exc:
+            msg = str(exc)
+        else:
+            pytest.fail(f"backend '{self.backend}' took the unknown option no_such_option_xyz: its simulator must "
+                        "raise gkb.errors.ConfigError naming an option it does not have (a misspelt sim.* override)")
+        assert "no_such_option_xyz" in msg and "\n" not in msg, f"the error must name the option on one line: {msg!r}"
 
     # -- distances -------------------------------------------------------------------------
     def test_palm_distance_matches_geometry(self, sim, hand):
@@ -274,11 +355,12 @@ class BackendContract:
             assert out.joints[hand.joint_index(f.proximal_joint)] < hand.joint(f.proximal_joint).upper - 0.1
         com_W = box.com
         for c in out.contacts:
-            assert np.linalg.norm(c.normal) == pytest.approx(1.0, abs=1e-6)
-            assert np.dot(c.normal, com_W - c.point) > 0.0, "contact normals must point into the object"
-            # the point lies on the box surface (within the contact margin)
-            assert np.max(np.abs(c.point) - np.array([0.025, 0.025, 0.05])) < 2e-3
-            assert 0.0 < c.mu < 3.0
+            seen = f"contact of {c.link} at {np.round(c.point, 4).tolist()}, normal {np.round(c.normal, 3).tolist()}"
+            assert np.linalg.norm(c.normal) == pytest.approx(1.0, abs=1e-6), f"{seen}: the normal must be a unit vector"
+            assert np.dot(c.normal, com_W - c.point) > 0.0, f"{seen}: contact normals must point into the object"
+            assert np.max(np.abs(c.point) - np.array([0.025, 0.025, 0.05])) < 2e-3, (
+                f"{seen}: the point must lie on the box's surface (half extents 25, 25, 50 mm)")
+            assert 0.0 < c.mu < 3.0, f"{seen}: friction {c.mu} out of (0, 3)"
         assert out.epsilon > 0.0, "a three-finger grasp around a box is force closure"
         sim.set_hand(out.X_WH, out.joints)
         d = sim.link_distances(hand.link_names, distmax=0.01)

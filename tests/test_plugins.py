@@ -1,6 +1,8 @@
 """The plugin system: hooks, entry points, duplicates, unavailable and broken backends."""
 
 import importlib.metadata
+import os
+import re
 import types
 
 import pytest
@@ -197,3 +199,123 @@ def test_every_hook_is_prefixed_and_documented():
     assert hooks == ["gkb_backends", "gkb_config_search_paths", "gkb_hands"]
     for n in hooks:
         assert getattr(hookspecs, n).__doc__
+
+
+# -- the contract kit (gkb.testing) on backends that break it ------------------------------
+_KIT_CASES = '''
+import numpy as np
+from gkb import plugins
+from gkb.errors import ConfigError
+from gkb.plugins import BackendSpec, hookimpl
+from gkb.testing import BackendContract
+from gkb_sim_mujoco.backend import MujocoSimulator
+
+
+class Wrong(MujocoSimulator):
+    name = "wrong"
+    defect = ""
+
+    def __init__(self, hand, options=None):
+        options = dict(options or {})
+        self.defect = options.pop("defect", "")
+        if self.defect != "ignores_options":
+            super().__init__(hand, options)
+        else:
+            super().__init__(hand, {})
+
+    def load_object(self, obj, X_WO=None):
+        if self.defect == "load_raises":
+            raise RuntimeError("cannot load")
+        super().load_object(obj, X_WO)
+
+    def close(self):
+        if self.defect == "load_raises":
+            open(CLOSED, "a").write("closed\\n")
+        super().close()
+
+    def contacts(self, margin):
+        cs = super().contacts(margin)
+        if self.defect == "normals":
+            for c in cs:
+                c.normal = -np.asarray(c.normal)
+        return cs
+
+    def hold(self, outcome, forces, config=None):
+        while self.defect == "endless_hold":
+            pass
+        return super().hold(outcome, forces, config)
+
+
+class Plugin:
+    @hookimpl
+    def gkb_backends(self):
+        return [BackendSpec("wrong", load=lambda: Wrong)]
+
+
+plugins.register(Plugin(), name="wrong-plugin")
+
+
+class TestNormals(BackendContract):
+    backend, options = "wrong", {"defect": "normals"}
+
+
+class TestEndlessHold(BackendContract):
+    backend, options, time_limit = "wrong", {"defect": "endless_hold"}, 2
+
+
+class TestIgnoresOptions(BackendContract):
+    backend, options = "wrong", {"defect": "ignores_options"}
+
+
+class TestLoadRaises(BackendContract):
+    backend, options = "wrong", {"defect": "load_raises"}
+'''
+
+
+@pytest.fixture(scope="module")
+def kit_run(tmp_path_factory):
+    """The contract's cases that the defects below break, run by pytest in a child process."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("gkb_sim_mujoco.backend")
+    d = tmp_path_factory.mktemp("kit")
+    (d / "test_wrong.py").write_text(f"CLOSED = {str(d / 'closed.txt')!r}\n" + _KIT_CASES)
+    cases = "Normals and (execute_closes or sim_config) or EndlessHold and firm_grasp " \
+            "or IgnoresOptions and unknown_option or LoadRaises and palm_distance"
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist", "-k", cases,
+                        str(d / "test_wrong.py")], capture_output=True, text=True, cwd=d, timeout=300,
+                       env={**os.environ, "COLUMNS": "1000"})
+    return r.stdout + r.stderr, d
+
+
+def test_kit_names_a_contact_whose_normal_points_out_of_the_object(kit_run):
+    out, _ = kit_run
+    assert re.search(r"AssertionError: contact of f\d_\w+ at \[.*\], normal \[.*\]: contact normals must point into "
+                     r"the object", out), out[-3000:]
+
+
+def test_kit_fails_a_hold_that_never_ends_instead_of_hanging(kit_run):
+    out, _ = kit_run
+    assert "backend 'wrong': test_firm_grasp_holds took more than 2 s (BackendContract.time_limit); " \
+           "interrupted in Wrong.hold" in out, out[-3000:]
+
+
+def test_kit_wants_the_backends_sim_config(kit_run):
+    out, _ = kit_run
+    assert "gkb +sim=wrong: no sim/wrong.yaml on gkb's config search path; plugin 'wrong-plugin' must return" in out, \
+        out[-3000:]
+
+
+def test_kit_wants_an_unknown_option_refused(kit_run):
+    out, _ = kit_run
+    assert "FAILED test_wrong.py::TestIgnoresOptions::test_an_unknown_option_is_a_one_line_error - Failed: backend " \
+           "'wrong' took the unknown option no_such_option_xyz: its simulator must raise gkb.errors.ConfigError" in out, \
+        out[-3000:]
+
+
+def test_kit_closes_a_simulator_whose_load_object_raised(kit_run):
+    out, d = kit_run
+    assert "ERROR test_wrong.py::TestLoadRaises::test_palm_distance_matches_geometry - RuntimeError: cannot load" in out, \
+        out[-3000:]
+    assert (d / "closed.txt").read_text() == "closed\n"
