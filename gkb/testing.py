@@ -13,7 +13,9 @@ hand, closing, contacts, quality, the hold test's verdicts, obstacles (seen by t
 never by the object, removable), reset, determinism, bad input (an unknown option) and
 teardown. They take a few seconds on a fast engine; a case that runs longer than
 :attr:`BackendContract.time_limit` seconds (a close or a hold test that never ends) fails
-with the backend's name and what it was doing, where it would otherwise hang.
+with the backend's name and what it was doing, where it would otherwise hang (on POSIX, by
+SIGALRM in the main thread: a loop in Python is stopped, a call stuck inside an engine's
+compiled code only when it returns; pytest-timeout, when installed, is left in charge).
 """
 
 from __future__ import annotations
