@@ -320,6 +320,7 @@ class MujocoSimulator(Simulator):
         self._d: mujoco.MjData | None = None
         self._closed = False
         self._in_dynamics = False
+        self._c = np.zeros(3)  # the object's body frame B in O: its centre of mass
         self._build()
         self.set_hand(self.X_WH, self.q)
 
@@ -390,11 +391,16 @@ class MujocoSimulator(Simulator):
                     raise BackendError(f"mujoco: object '{obj.name}' has no convex pieces: decompose it first "
                                        "(gkb.catalog.build_object does)")
                 pieces = [obj.mesh.convex_hull]
-            body = spec.worldbody.add_body(name=_OBJECT_BODY, pos=self.X_WO[:3, 3].tolist(),
+            # the body frame B is O moved to the centre of mass: a free body whose frame lies far
+            # from its mass (a mesh drawn metres from its origin) couples the free joint's
+            # rotation and translation so strongly that the step loses accuracy (a box 1 m from
+            # its origin moved 3x as far in a hold test as at it, at 10 m it was thrown)
+            c = self._c = np.asarray(obj.com, float).copy()
+            body = spec.worldbody.add_body(name=_OBJECT_BODY, pos=self._body_pos(self.X_WO).tolist(),
                                            quat=_quat(self.X_WO[:3, :3]).tolist())
             body.explicitinertial = True
             body.mass = float(obj.weight)
-            body.ipos = np.asarray(obj.com, float).tolist()
+            body.ipos = [0.0, 0.0, 0.0]
             w, iq = _principal(object_inertia(obj))
             body.inertia = w.tolist()
             body.iquat = iq.tolist()
@@ -412,7 +418,7 @@ class MujocoSimulator(Simulator):
                 box = box_pose(piece) if o["primitive_boxes"] else None
                 cyl = cylinder_pose(piece) if o["primitive_cylinders"] and box is None else None
                 prim = box is not None or cyl is not None
-                spec.add_mesh(name=f"gkb_piece{k}", uservert=v.ravel().tolist(),
+                spec.add_mesh(name=f"gkb_piece{k}", uservert=(v - c).ravel().tolist(),
                               inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
                 # the mesh answers the distance queries of the close; in the dynamics a box piece
                 # is MuJoCo's box instead (the same solid, analytic box-box contacts) and a
@@ -422,14 +428,15 @@ class MujocoSimulator(Simulator):
                 if cyl is not None:
                     X_OC, radius, length = cyl
                     body.add_geom(name=f"{_PRIM_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                                  size=[radius, 0.5 * length, 0], pos=X_OC[:3, 3].tolist(),
+                                  size=[radius, 0.5 * length, 0], pos=(X_OC[:3, 3] - c).tolist(),
                                   quat=_quat(X_OC[:3, :3]).tolist(), contype=1, conaffinity=0, **common)
                 if box is not None:
                     X_OB, ext = box
                     body.add_geom(name=f"{_PRIM_PREFIX}{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                                  size=(0.5 * ext).tolist(), pos=X_OB[:3, 3].tolist(),
+                                  size=(0.5 * ext).tolist(), pos=(X_OB[:3, 3] - c).tolist(),
                                   quat=_quat(X_OB[:3, :3]).tolist(), contype=1, conaffinity=0, **common)
-                planes.append(_planes(piece))
+                N, off = _planes(piece)
+                planes.append((N, off - N @ c))  # in B
         for k, ob in enumerate(self.obstacles):
             X = np.asarray(ob.X_WB, float)
             if ob.extents is not None:
@@ -512,7 +519,7 @@ class MujocoSimulator(Simulator):
                 dtype=np.intp)  # the geoms the distance queries measure: one per piece
             self._piece_of_geom = {int(g): k for k, g in enumerate(self._pieces)}
             self._obj_qpos = d.qpos[self._obj_qadr:self._obj_qadr + 7]
-            self._com_key = tuple(float(v) for v in m.body_ipos[self._obj_body])  # the centre of mass in O
+            self._com_key = tuple(float(v) for v in self._c)  # the centre of mass in O: B's origin
         self._obstacle_geoms = np.asarray(
             [g for g in range(m.ngeom) if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("gkb_obstacle")],
             dtype=np.intp)
@@ -615,6 +622,11 @@ class MujocoSimulator(Simulator):
         self.q = q
         self._qlist = q.tolist()
 
+    def _body_pos(self, X_WO: np.ndarray) -> np.ndarray:
+        """Where the object's body frame B (O moved to the centre of mass) is in W."""
+        X = np.asarray(X_WO, dtype=float)
+        return X[:3, :3] @ self._c + X[:3, 3]
+
     def set_object_pose(self, X_WO: np.ndarray) -> None:
         m, d = self._model()
         X = np.array(X_WO, dtype=float)
@@ -622,7 +634,7 @@ class MujocoSimulator(Simulator):
         if self.obj is None:
             return
         qp = self._obj_qpos
-        qp[:3] = X[:3, 3]
+        qp[:3] = self._body_pos(X)
         mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(X[:3, :3]).ravel())
         d.qvel[self._obj_dof:self._obj_dof + 6] = 0.0
         mujoco.mj_kinematics(m, d)
@@ -770,7 +782,7 @@ class MujocoSimulator(Simulator):
         self._qpos[self._qadr] = self.q
         if self.obj is not None:
             qp = self._obj_qpos
-            qp[:3] = self.X_WO[:3, 3]
+            qp[:3] = self._body_pos(self.X_WO)
             mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
         m.opt.gravity[:] = 0.0
         self._version += 1
@@ -821,13 +833,12 @@ class MujocoSimulator(Simulator):
         R = np.empty(9)
         mujoco.mju_quat2Mat(R, quat)
         X[:3, :3] = R.reshape(3, 3)
-        X[:3, 3] = qp[:3]
+        X[:3, 3] = qp[:3] - X[:3, :3] @ self._c
         return X
 
     def object_com_pose(self, com_O: np.ndarray):
-        """In a hold test, straight from the free joint's coordinates (the position of O and its
-        quaternion): the centre of mass is O's position plus the quaternion's turn of the
-        body's inertial offset, with no 4x4 matrices."""
+        """In a hold test, straight from the free joint's coordinates (the position of B, the
+        centre of mass, and its quaternion), with no 4x4 matrices."""
         if not (self._in_dynamics and self.obj is not None and self._obj_qpos is not None) \
                 or tuple(map(float, com_O)) != self._com_key:
             return super().object_com_pose(com_O)
@@ -837,12 +848,7 @@ class MujocoSimulator(Simulator):
         n = math.sqrt(w * w + a * a + b * b + c * c)
         if not (math.isfinite(x + y + z) and math.isfinite(n) and n > 0.0):
             return None
-        w, a, b, c = w / n, a / n, b / n, c / n
-        px, py, pz = self._com_key
-        # v + 2 w (u x v) + 2 u x (u x v), u = (a, b, c)
-        tx, ty, tz = 2.0 * (b * pz - c * py), 2.0 * (c * px - a * pz), 2.0 * (a * py - b * px)
-        return ((x + px + w * tx + b * tz - c * ty, y + py + w * ty + c * tx - a * tz, z + pz + w * tz + a * ty - b * tx),
-                (w, a, b, c))
+        return (x, y, z), (w / n, a / n, b / n, c / n)
 
     def dynamics_end(self) -> None:
         m, d = self._model()
@@ -868,7 +874,7 @@ class MujocoSimulator(Simulator):
         m, d = self._m, self._d
         obj = self.obj
         weight_N = obj.weight * G
-        cx, cy, cz = (float(v) for v in obj.com)
+        cx, cy, cz = 0.0, 0.0, 0.0  # the centre of mass in B
         target, limits = drive_targets(self, outcome, forces, cfg.squeeze)
         self.set_hand(outcome.X_WH, outcome.joints)
         self.dynamics_begin(target, limits, cfg.timestep)
@@ -994,7 +1000,7 @@ class MujocoSimulator(Simulator):
             X_WH = np.asarray(o.X_WH, dtype=float)
             d0.qpos[self._qadr] = np.asarray(o.joints, dtype=float)
             qp = d0.qpos[self._obj_qadr:self._obj_qadr + 7]
-            qp[:3] = self.X_WO[:3, 3]
+            qp[:3] = self._body_pos(self.X_WO)
             mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
             d0.ctrl[self._act] = np.clip(target, lo, hi)
             d0.mocap_pos[0] = X_WH[:3, 3]
@@ -1077,18 +1083,14 @@ class MujocoSimulator(Simulator):
         q = x[..., o_qpos:o_qpos + 7]
         with np.errstate(invalid="ignore", divide="ignore"):
             u = q[..., 3:7] / np.linalg.norm(q[..., 3:7], axis=-1, keepdims=True)
-        c = np.asarray(self.obj.com, float)
-        v = u[..., 1:4]
-        t = 2.0 * np.cross(v, np.broadcast_to(c, v.shape))
-        com = q[..., :3] + c + u[..., :1] * t + np.cross(v, t)
-        return com, u
+        return q[..., :3].copy(), u  # B's origin is the centre of mass
 
     def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, t_settle: float,
                dt: float, partial: bool = False):
         """:meth:`hold`'s verdict on one rollout's states (the settled one, then one per load
         step); None when the rollout stopped early on a MuJoCo warning (its time stalls);
         ``_PENDING`` when ``partial`` and the states end before a verdict."""
-        cx, cy, cz = (float(v) for v in self.obj.com)
+        cx, cy, cz = 0.0, 0.0, 0.0  # the centre of mass in B
 
         def pose(x):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)

@@ -96,7 +96,8 @@ def test_object_body_carries_the_objects_mass_properties(hand, mug):
         m = sim.model
         b = sim._obj_body
         assert m.body_mass[b] == pytest.approx(mug.weight)
-        np.testing.assert_allclose(m.body_ipos[b], mug.com, atol=1e-12)  # the body frame is O
+        np.testing.assert_allclose(m.body_ipos[b], 0.0, atol=1e-12)  # the body frame is O moved to the com
+        np.testing.assert_allclose(sim.data.xpos[b], X_WO[:3, :3] @ mug.com + X_WO[:3, 3], atol=1e-12)
         assert len(sim._pieces) == len(mug.pieces)  # one geom per convex piece
         dof = slice(sim._obj_dof, sim._obj_dof + 6)
         assert np.all(m.dof_armature[dof] == 0.0) and np.all(m.dof_damping[dof] == 0.0)
@@ -401,6 +402,22 @@ def test_a_cylinder_piece_on_its_side_gets_its_pose(hand, tmp_path):
         R = np.empty(9)
         mujoco.mju_quat2Mat(R, m.geom_quat[g])
         assert abs(R.reshape(3, 3)[:, 2] @ X_OC[:3, 2]) == pytest.approx(1.0, abs=1e-9)
-        np.testing.assert_allclose(m.geom_pos[g], X_OC[:3, 3], atol=1e-6)
+        np.testing.assert_allclose(m.geom_pos[g], X_OC[:3, 3] - obj.com, atol=1e-6)  # in the body frame
         assert m.geom_size[g][1] == pytest.approx(0.06, abs=1e-6)
         assert 0.03 * np.cos(np.pi / 48) < m.geom_size[g][0] < 0.03
+
+
+@pytest.mark.parametrize("offset", [1.0, 10.0])
+def test_a_mesh_drawn_far_from_its_origin_holds_as_at_it(hand, box, offset):
+    """A user's mesh metres from its own origin (an assembly's coordinates): the body frame is
+    at the centre of mass, so the hold test moves it as it moves the same box at the origin
+    (with the body frame at O, 1 m away moved it 3x as far and 10 m threw it)."""
+    from gkb.objects import make_object
+    from gkb.testing import assert_holds_alike, box_grasp_holds
+
+    shift = [offset, 0.0, 0.0]
+    far = make_object(box.mesh.copy().apply_translation(shift), name="far", weight=box.weight,
+                      material=box.material.name, max_volume=hand.max_graspable_volume)
+    far.pieces = [p.copy().apply_translation(shift) for p in box.pieces]
+    np.testing.assert_allclose(far.com, np.asarray(box.com) + shift, atol=1e-9)
+    assert_holds_alike(box_grasp_holds("mujoco", hand, box), box_grasp_holds("mujoco", hand, far), 1e-4)
