@@ -55,6 +55,9 @@ def config_error_line(exc: BaseException) -> str:
 
     if isinstance(exc, MissingConfigException) and exc.missing_cfg_file and "/" in exc.missing_cfg_file:
         group, name = exc.missing_cfg_file.rsplit("/", 1)
+        if group == "sim" and name in _backend_names():
+            return (f"backend '{name}' is installed but its plugin has no config sim/{name}.yaml on Hydra's "
+                    "search path (its gkb_config_search_paths hook, and the file in the package's data)")
         what = _GROUP_WORDS.get(group, f"{group} config")
         line = f"unknown {what} '{name}' ({group}={name})"
         if exc.options:
@@ -91,6 +94,15 @@ def config_error_line(exc: BaseException) -> str:
     if key and key not in line:
         line += f" ({key})"
     return line or type(exc).__name__
+
+
+def _backend_names() -> set[str]:
+    try:
+        from gkb.plugins import backends
+
+        return set(backends())
+    except Exception:
+        return set()
 
 
 def _config_errors() -> tuple[type[BaseException], ...]:

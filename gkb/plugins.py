@@ -164,7 +164,7 @@ def plugin_manager() -> pluggy.PluginManager:
             try:
                 plugin = ep.load()
             except Exception as exc:
-                _reg.broken.append(BrokenPlugin(ep.name, f"{type(exc).__name__}: {exc}"))
+                _reg.broken.append(BrokenPlugin(ep.name, f"importing it raised {type(exc).__name__}: {exc}"))
                 log.warning("gkb plugin '%s' failed to import: %s", ep.name, exc)
                 continue
             try:

@@ -319,3 +319,45 @@ def test_kit_closes_a_simulator_whose_load_object_raised(kit_run):
     assert "ERROR test_wrong.py::TestLoadRaises::test_palm_distance_matches_geometry - RuntimeError: cannot load" in out, \
         out[-3000:]
     assert (d / "closed.txt").read_text() == "closed\n"
+
+
+def test_info_names_an_unavailable_backend_and_a_broken_plugin_plainly(tmp_path, monkeypatch, capsys):
+    import sys
+
+    import gkb.app
+
+    def fails():
+        raise ImportError("no module named 'nosuchengine'")
+
+    plugins.register(_plugin(BackendSpec("ghost", load=fails)), name="ghost-plugin")  # no install hint
+    plugins.register(_plugin(BackendSpec("hinted", load=fails, install_hint="pip install hinted")), name="hinted-plugin")
+
+    class Buggy:
+        @hookimpl
+        def gkb_backends(self):
+            raise RuntimeError("bug")
+
+    plugins.register(Buggy(), name="buggy")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["gkb", "task=info", "hydra.run.dir=run"])
+    gkb.app.main()
+    out = capsys.readouterr().out
+    ghost = next(line for line in out.splitlines() if line.strip().startswith("ghost"))
+    assert "unavailable" in ghost and "nosuchengine" in ghost and "install:" not in ghost, ghost
+    assert "(install: pip install hinted)" in out
+    assert "plugin 'buggy' is broken: its gkb_backends() hook raised RuntimeError: bug" in out, out
+
+
+def test_a_backend_without_its_sim_config_is_named_as_installed(tmp_path, monkeypatch, capsys):
+    import sys
+
+    import gkb.app
+
+    plugins.register(_plugin(BackendSpec("ghost", load=lambda: _Dummy)), name="ghost-plugin")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["gkb", "+sim=ghost", "task=info", "hydra.run.dir=run"])
+    with pytest.raises(SystemExit) as end:
+        gkb.app.main()
+    err = capsys.readouterr().err.strip()
+    assert end.value.code == 2 and len(err.splitlines()) == 1, err
+    assert "backend 'ghost' is installed but its plugin has no config sim/ghost.yaml" in err, err

@@ -31,13 +31,15 @@ def run(cfg: DictConfig) -> dict:
     }
     out = ["backends:"]
     for r in rows:
-        mark = "available" if r["available"] else f"unavailable: {r['reason']} (install: {r['install_hint']})"
+        mark = "available" if r["available"] else f"unavailable: {r['reason']}"
+        if not r["available"] and r["install_hint"] and r["install_hint"] not in mark:
+            mark += f" (install: {r['install_hint']})"
         star = " (default)" if r["name"] == default else ""
         out.append(f"  {r['name']:<10} {mark}{star}")
     if not rows:
         out.append("  none installed: pip install ./plugins/sim_mujoco (or sim_pybullet, sim_dart)")
     for p in info["broken_plugins"]:
-        out.append(f"  plugin '{p['name']}' failed to import: {p['reason']}")
+        out.append(f"  plugin '{p['name']}' is broken: {p['reason']}")
     out.append("hands:")
     out += [f"  {n:<10} {d}" for n, d in info["hands"].items()]
     out.append("materials (friction against the finger pads, density kg/m^3):")

@@ -40,7 +40,7 @@ import dartpy as dart
 import numpy as np
 
 from gkb.decompose import box_pose, cylinder_pose
-from gkb.errors import BackendError
+from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
@@ -115,12 +115,15 @@ class DartSimulator(Simulator):
         super().__init__(hand, options)
         unknown = set(self.options) - set(DEFAULTS) - {"name"}
         if unknown:
-            raise BackendError(f"sim dart: unknown options {sorted(unknown)}; known: {', '.join(DEFAULTS)}")
+            raise ConfigError(f"sim: unknown dart option(s) {sorted(unknown)}; known: {', '.join(sorted(DEFAULTS))}")
         self.opt = {**DEFAULTS, **{k: v for k, v in self.options.items() if k != "name"}}
         if self.opt["kinematic_pieces"] not in ("full", "simplified"):
-            raise BackendError(f"sim dart: kinematic_pieces must be full or simplified, not {self.opt['kinematic_pieces']!r}")
+            raise ConfigError(f"sim.kinematic_pieces must be full or simplified, got {self.opt['kinematic_pieces']!r}")
+        for key, known in (("collision_detector", ("ode", "fcl", "bullet")), ("contact_solver", ("dantzig", "matrix_free"))):
+            if str(self.opt[key]).lower() not in known:  # before any DART object or temporary file exists
+                raise ConfigError(f"sim.{key} must be {', '.join(known[:-1])} or {known[-1]}, got {self.opt[key]!r}")
         if not isinstance(self.opt["primitive_cylinders"], bool):
-            raise BackendError(f"sim dart: primitive_cylinders must be true or false, not {self.opt['primitive_cylinders']!r}")
+            raise ConfigError(f"sim.primitive_cylinders must be true or false, got {self.opt['primitive_cylinders']!r}")
         if not convex.HAVE_NUMBA:
             log.warning("gkb-sim-dart: numba is not installed: distance queries run in plain Python (slow)")
         self._closed = False

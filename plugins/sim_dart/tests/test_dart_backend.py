@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gkb.catalog import ObjectSpec, build_object
-from gkb.errors import BackendError
+from gkb.errors import BackendError, ConfigError
 from gkb.testing import BackendContract, side_pose
 from gkb.transforms import axis_angle, make_pose
 
@@ -61,10 +61,14 @@ def test_config_lists_every_option():
 
 
 def test_unknown_option_is_an_error(hand):
-    with pytest.raises(BackendError, match="unknown options"):
+    with pytest.raises(ConfigError, match=r"sim: unknown dart option\(s\) \['colision_detector'\]"):
         _sim(hand, {"colision_detector": "ode"})
-    with pytest.raises(BackendError, match="collision_detector"):
+    with pytest.raises(ConfigError, match="sim.kinematic_pieces must be full or simplified"):
+        _sim(hand, {"kinematic_pieces": "some"})
+    with pytest.raises(ConfigError, match="sim.collision_detector must be ode, fcl or bullet, got 'nope'"):
         _sim(hand, {"collision_detector": "nope"})
+    with pytest.raises(ConfigError, match="sim.contact_solver must be dantzig or matrix_free"):
+        _sim(hand, {"contact_solver": "pgs"})
 
 
 def test_link_poses_match_forward_kinematics(hand):
@@ -225,7 +229,7 @@ def test_a_cylinder_piece_is_a_cylinder_in_the_dynamics_that_holds_as_its_hull(h
     # is an 8-sided prism, 2.3 mm inside the cylinder at its corners, and ODE's cylinder
     # contacts let one firm grasp turn the can 5 deg (and stay so)
     assert_holds_alike(as_cyl, as_hull, 0.6 * HoldConfig().max_displacement)
-    with pytest.raises(BackendError, match="primitive_cylinders must be true or false"):
+    with pytest.raises(ConfigError, match="sim.primitive_cylinders must be true or false"):
         _sim(hand, {"primitive_cylinders": "yes"})
 
 

@@ -103,7 +103,7 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
     given.pop("name", None)
     unknown = sorted(set(given) - set(DEFAULT_OPTIONS))
     if unknown:
-        raise ConfigError(f"sim (mujoco): unknown options {unknown}; known: {', '.join(sorted(DEFAULT_OPTIONS))}")
+        raise ConfigError(f"sim: unknown mujoco option(s) {unknown}; known: {', '.join(sorted(DEFAULT_OPTIONS))}")
     opts.update(given)
     for key, table in (("integrator", _INTEGRATORS), ("cone", _CONES), ("solver", _SOLVERS), ("jacobian", _JACOBIANS)):
         if str(opts[key]).lower() not in table:
