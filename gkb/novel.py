@@ -87,7 +87,7 @@ from gkb.transforms import axis_angle, inv, make_pose
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Candidate", "GraspSettings", "NovelResult", "box_symmetries", "candidates_for", "check_graspable",
+__all__ = ["Candidate", "GraspSettings", "NovelResult", "box_symmetries", "candidates_for", "check_graspable", "graspable_problem",
            "grasp_novel", "learn", "planner_force", "transfer_grasp"]
 
 
@@ -241,28 +241,41 @@ def candidates_for(t: ObjectType, obj, symmetric: bool = True, tol: float = 0.1)
 WIDTH_FACTOR = 2.0
 
 
+def graspable_problem(obj, hand, min_length: float = 0.015) -> tuple[str, str] | None:
+    """``("error" | "warning", message)`` when the hand cannot grasp ``obj`` or only a part of
+    it (see :func:`check_graspable`), None when it fits."""
+    e = np.sort(np.asarray(obj.obb.extents))[::-1]
+    m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
+    dims = f"{1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm"
+    if e[1] > WIDTH_FACTOR * m[1] + 1e-9:
+        return "error", (
+            f"object '{obj.name}': {dims} is larger than the {hand.name} hand can grasp (its middle side is more than "
+            f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); a mesh in other units? "
+            "object.scale=0.001 for mm, 0.01 for cm")
+    if e[0] < min_length:
+        return "error", (
+            f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
+            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? check object.scale "
+            "(1 for a mesh in metres)")
+    if e[1] > m[1] + 1e-9:
+        return "warning", (f"object '{obj.name}': {dims} is wider than the {1e3 * m[1]:.0f} mm the open {hand.name} "
+                           "hand encloses: only grasps of a part of it (a handle, a rim, an edge) can hold")
+    return None
+
+
 def check_graspable(obj, hand, min_length: float = 0.015) -> None:
     """Raise :class:`ConfigError` for an object the hand cannot grasp: its middle side more
     than :data:`WIDTH_FACTOR` times the widest box the open hand encloses, or its longest side
     shorter than ``min_length``. An object wider than that box but within the factor gets a
     warning: only grasps of a part of it can hold. The longest side is not bounded (a rod or a
     bottle is grasped across)."""
-    e = np.sort(np.asarray(obj.obb.extents))[::-1]
-    m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
-    dims = f"{1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm"
-    if e[1] > WIDTH_FACTOR * m[1] + 1e-9:
-        raise ConfigError(
-            f"object '{obj.name}': {dims} is larger than the {hand.name} hand can grasp (its middle side is more than "
-            f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); a mesh in other units? "
-            "object.scale=0.001 for mm, 0.01 for cm")
-    if e[1] > m[1] + 1e-9:
-        log.warning("object '%s': %s is wider than the %.0f mm the open %s hand encloses: only grasps of a part of it "
-                    "(a handle, a rim, an edge) can hold", obj.name, dims, 1e3 * m[1], hand.name)
-    if e[0] < min_length:
-        raise ConfigError(
-            f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
-            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? check object.scale "
-            "(1 for a mesh in metres)")
+    problem = graspable_problem(obj, hand, min_length)
+    if problem is None:
+        return
+    level, message = problem
+    if level == "error":
+        raise ConfigError(message)
+    log.warning("%s", message)
 
 
 def planner_force(t: ObjectType, cand: Candidate, obj, *, weight_known: bool, material_known: bool,

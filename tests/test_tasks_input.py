@@ -270,3 +270,14 @@ def test_picture_titles_and_summaries_say_what_the_grasp_is():
     text = "\n".join(summary_lines(r))
     assert "time to the first good grasp" not in text and "held" not in text
     assert "time spent without finding a good grasp: 41813.6 ms (not counting 23 ms of decomposition)" in text
+
+
+def test_execute_notes_an_object_out_of_the_hands_range_and_not_a_long_bottle(tmp_path):
+    trimesh.creation.box(extents=[0.001] * 3).export(tmp_path / "bead.stl")
+    r = gkb("task=execute", "object.mesh=bead.stl", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "note: object 'bead': its longest side is 1.0 mm, shorter than the 15 mm" in r.stdout, r.stdout
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["note"].startswith("object 'bead'")
+    r = gkb("task=execute", "object=cylinder", "object.radius=0.04", "object.height=0.3", "hydra.run.dir=run2",
+            cwd=tmp_path)
+    assert r.returncode == 0 and "note:" not in r.stdout and "size 1." in r.stdout, r.stdout

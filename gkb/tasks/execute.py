@@ -49,8 +49,12 @@ def run(cfg: DictConfig) -> dict:
             t2 = time.perf_counter()
             hold = sim.hold(outcome, forces, hold_cfg)
             t_hold = time.perf_counter() - t2
+    from gkb.novel import graspable_problem
+
+    problem = graspable_problem(obj, hand, float(cfg.grasp.min_length))  # a demonstration: noted, not refused
     result = {
         "task": "execute",
+        "note": None if problem is None else problem[1],
         "sim": name,
         "hand": hand.name,
         "object": {
@@ -75,9 +79,8 @@ def run(cfg: DictConfig) -> dict:
 def _summary(r: dict, path) -> None:
     lines = [f"gkb execute: {r['object']['name']} ({r['object']['material']}, {r['object']['weight']:.3f} kg, "
              f"size {r['object']['size']:.2f}) on {r['sim']}"]
-    if r["object"]["size"] > 1.0:
-        lines.append(f"  note: size {r['object']['size']:.3g} > 1: larger than the hand can grasp "
-                     f"(a mesh in other units? object.scale=0.01 for cm, 0.001 for mm)")
+    if r.get("note"):
+        lines.append(f"  note: {r['note']}")
     if r["failed"]:
         lines.append(f"  grasp failed: {r['reason']}")
     else:
