@@ -689,12 +689,14 @@ def _object_info(obj) -> dict:
 
 def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, train_sim, settings: GraspSettings,
           weight_known: bool = True, material_known: bool = True, search_cfg=None, hold_cfg=None, cluster=None,
-          ranges=None, thresholds=None, rng=None) -> dict:
+          ranges=None, thresholds=None, rng=None, run: dict | None = None) -> dict:
     """Update the base with what grasping ``obj`` taught (module docstring); return a summary.
 
     ``train_sim()`` gives a simulator without obstacles (a context manager) for a fresh
     exhaustive search; the object is loaded into it here. Each change is one transaction of
-    ``store``: nothing is written when an error is raised.
+    ``store``: nothing is written when an error is raised. ``run`` (``task``, ``backend``,
+    ``hand``, ``config``) is recorded as the run that made a new type, in its transaction,
+    with the object's mesh file (or name) as its source; a type joined keeps its run.
     """
     from gkb.cluster import condense_grasps
     from gkb.gkbtypes import absorb
@@ -767,7 +769,9 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
     u.stats = dict(u.stats)
     u.stats.update({"created_from": "novel object", "nearest_type": None if t is None else t.name, "reason": why,
                     "distinguishing_feature": None if check is None else check.worst})
-    tid = store.save_type(u, force_sample=(obj.weight, obj.material.name, res.force) if known else None)
+    new_run = None if run is None else {**run, "source": str(obj.source or obj.name)}
+    tid = store.save_type(u, force_sample=(obj.weight, obj.material.name, res.force) if known else None,
+                          new_run=new_run)
     return {"action": "new type", "type_id": tid, "type": u.name, "new_type": u.name, "reason": why,
             "distinguishing_feature": None if check is None else check.worst, "train_s": res.train_s,
             "first_good_s": res.first_good_s, "n_good_grasps": res.n_good, "n_pregrasps": len(u.pregrasps)}

@@ -720,14 +720,20 @@ class GraspStore:
 
         def go():
             with self._write() as con:
-                cur = con.execute(
-                    "INSERT INTO runs (started, task, backend, hand, source, gkb_version, host, pid, config) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (_now(), task, backend, hand, source, __version__, socket.gethostname(), os.getpid(), cfg),
-                )
-                return int(cur.lastrowid)
+                return self._insert_run(con, task, backend, hand, source, cfg)
 
         return self._sql(go)
+
+    def _insert_run(self, con, task: str, backend: str, hand: str, source: str, cfg: str,
+                    finished: bool = False) -> int:
+        now = _now()
+        cur = con.execute(
+            "INSERT INTO runs (started, finished, task, backend, hand, source, gkb_version, host, pid, config) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (now, now if finished else None, task, backend, hand, source, __version__, socket.gethostname(),
+             os.getpid(), cfg),
+        )
+        return int(cur.lastrowid)
 
     def finish_run(self, run_id: int) -> None:
         """Stamp a run's finishing time."""
@@ -826,23 +832,36 @@ class GraspStore:
         self.save_type(t, run_id=run_id)
 
     def save_type(self, t: ObjectType, *, force_sample: tuple | None = None, run_id: int | None = None,
-                  unless_named: bool = False) -> int | None:
+                  unless_named: bool = False, new_run: Mapping | None = None) -> int | None:
         """Store what one object taught the base, in one transaction; return the type's id.
 
         ``t`` is added as a new type when ``t.id`` is None and overwrites type ``t.id``
         otherwise. ``force_sample`` ``(weight kg, material, force N)`` is added to the force
         look-up table in the same transaction. With ``unless_named`` nothing is written and
         None returned when a type of ``t.name`` exists already (a sweep's jobs racing to
-        train one object). ``t`` is not modified.
+        train one object). ``new_run`` (``task``, ``backend``, ``hand``, ``source``, ``config``,
+        as :meth:`start_run` takes them) records, in the same transaction, the run that made a
+        new type (``run_id`` None), finished with it. ``t`` is not modified.
         """
         v = self._valid(t)
+        run_cfg = None
+        if new_run is not None:
+            try:
+                run_cfg = _json(dict(new_run.get("config") or {}))
+            except (TypeError, ValueError) as exc:
+                raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
 
         def go():
             with self._write() as con:
                 if unless_named and con.execute("SELECT 1 FROM types WHERE name = ?", (v.name,)).fetchone():
                     return None
                 if v.id is None:
-                    tid = self._insert_type(con, v, run_id)
+                    rid = run_id
+                    if rid is None and new_run is not None:
+                        rid = self._insert_run(con, str(new_run.get("task", "")), str(new_run.get("backend", "")),
+                                               str(new_run.get("hand", "")), str(new_run.get("source", "")),
+                                               run_cfg, finished=True)
+                    tid = self._insert_type(con, v, rid)
                 else:
                     row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
                     if row is None:

@@ -299,11 +299,17 @@ def test_other_material_founds_a_new_type_and_an_obstacle_blocks_its_side(kb):
             assert not boxes_overlap(Xh, hh, *scene.boxes).any()
         before = st.count_types()
         summary = learn(st, r, mug, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
-                        settings=GraspSettings(), search_cfg=QUICK, rng=0)
+                        settings=GraspSettings(), search_cfg=QUICK, rng=0,
+                        run={"task": "grasp", "backend": "mujoco", "hand": HAND.name, "config": {"grasp": {"budget": 60}}})
         assert summary["action"] == "new type" and summary["new_type"] == "mug"
         assert st.count_types() == before + 1
         new = st.get_type(summary["type_id"])
         assert new.material == "ceramic" and new.stats["created_from"] == "novel object" and new.pregrasps
+        # the run that made it: what it was, where the object came from, finished with it
+        run_id = st.con.execute("SELECT run_id FROM types WHERE id = ?", (summary["type_id"],)).fetchone()[0]
+        run = next(x for x in st.runs() if x["id"] == run_id)
+        assert run["task"] == "grasp" and run["backend"] == "mujoco" and run["finished"] is not None
+        assert run["source"] == str(mug.source) and run["config"] == {"grasp": {"budget": 60}}
 
 
 @needs_mujoco

@@ -33,6 +33,18 @@ def sim_choice(cfg: DictConfig) -> tuple[str, dict[str, Any]]:
     return str(name), options
 
 
+def run_config(cfg: DictConfig, backend: str, options: dict[str, Any], *groups: str) -> dict:
+    """What a run record keeps of the config: the search, hold and training settings (not
+    the training objects), the backend with its options, and any other ``groups``."""
+    out = {"search": OmegaConf.to_container(cfg.search, resolve=True),
+           "hold": OmegaConf.to_container(cfg.hold, resolve=True),
+           "train": {k: v for k, v in OmegaConf.to_container(cfg.train, resolve=True).items() if k != "objects"},
+           "sim": {"name": backend, **options}}
+    for g in groups:
+        out[g] = OmegaConf.to_container(cfg[g], resolve=True)
+    return out
+
+
 def _task_overrides() -> list[str] | None:
     """The run's command-line overrides (Hydra's ``overrides.task``); None outside Hydra."""
     try:

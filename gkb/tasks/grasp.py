@@ -183,7 +183,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     from gkb.plugins import create_simulator
     from gkb.quality import warm_up
     from gkb.search import SearchConfig
-    from gkb.tasks.common import output_dir, sim_choice, write_json
+    from gkb.tasks.common import output_dir, run_config, sim_choice, write_json
     from gkb.tasks.train import per_sim_path, store_path
     from gkb.train import ClusterConfig
 
@@ -224,7 +224,9 @@ def run_grasp(cfg: DictConfig) -> dict:
                                 settings=settings, weight_known=bool(task.weight_known),
                                 material_known=bool(task.material_known), search_cfg=search_cfg, hold_cfg=hold_cfg,
                                 cluster=getattr(train_cfg, "cluster", None) or ClusterConfig(),
-                                ranges=getattr(train_cfg, "ranges", None), rng=int(cfg.seed))
+                                ranges=getattr(train_cfg, "ranges", None), rng=int(cfg.seed),
+                                run={"task": "grasp", "backend": name, "hand": hand.name,
+                                     "config": run_config(cfg, name, options, "grasp")})
         n_types = store.count_types()
     out = honest_result(res.to_dict())
     out.update({"task": "grasp", "sim": name, "hand": hand.name, "store": str(path), "decompose_s": t_dec,

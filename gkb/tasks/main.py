@@ -153,7 +153,7 @@ def run_main(cfg: DictConfig) -> dict:
     from gkb.scene import Scene
     from gkb.search import SearchConfig, search
     from gkb.store import GraspStore, copy_store
-    from gkb.tasks.common import output_dir, sim_choice, write_json
+    from gkb.tasks.common import output_dir, run_config, sim_choice, write_json
     from gkb.tasks.grasp import grasp_settings, honest_result, picture, picture_title
     from gkb.tasks.train import _cwd, make_progress, per_sim_path, store_path
     from gkb.train import build_training_objects, load_training_set, train_set
@@ -248,7 +248,9 @@ def run_main(cfg: DictConfig) -> dict:
             learned = learn(store, res, obj, types, hand=hand, train_sim=new_sim, settings=settings,
                             search_cfg=search_cfg, hold_cfg=hold_cfg, cluster=train_settings.cluster,
                             ranges=train_settings.ranges, thresholds=train_settings.thresholds,
-                            rng=np.random.default_rng([int(cfg.seed), 1000 + i]))
+                            rng=np.random.default_rng([int(cfg.seed), 1000 + i]),
+                            run={"task": "main", "backend": backend, "hand": hand.name,
+                                 "config": run_config(cfg, backend, options, "grasp")})
             res.learned = learned
             row = honest_result(res.to_dict())
             row.update({"decompose_s": t_dec, "grasp_source": "knowledge base" if res.good else None,

@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from gkb.errors import ConfigError
 from gkb.tasks.common import output_dir, sim_choice, write_json
+from gkb.tasks.common import run_config as common_run_config
 from gkb.train import LogProgress, Progress, TrainResult
 
 log = logging.getLogger(__name__)
@@ -136,12 +137,7 @@ def run_train(cfg: DictConfig) -> dict:
     search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     path = store_path(cfg)
-    run_config = {
-        "search": OmegaConf.to_container(cfg.search, resolve=True),
-        "hold": OmegaConf.to_container(cfg.hold, resolve=True),
-        "train": {k: v for k, v in OmegaConf.to_container(cfg.train, resolve=True).items() if k != "objects"},
-        "sim": {"name": backend, **options},
-    }
+    run_config = common_run_config(cfg, backend, options)
     result = train_set(settings, backend=backend, hand=hand, store_path=path, search_cfg=search_cfg,
                        hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
                        progress=make_progress(settings.progress, settings.log_every_s), run_config=run_config,
