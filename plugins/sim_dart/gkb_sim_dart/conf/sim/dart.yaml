@@ -1,4 +1,4 @@
-# The DART backend (gkb-sim-dart). Select it with sim=dart.
+# The DART backend (gkb-sim-dart). Select it with `gkb +sim=dart`.
 name: dart
 # detector of the dynamics' contacts: ode (fastest with convex pieces of <= 16 vertices),
 # fcl (FCL in PRIMITIVE mode, ~1.6x slower on meshes) or bullet (GImpact meshes, ~25x slower)

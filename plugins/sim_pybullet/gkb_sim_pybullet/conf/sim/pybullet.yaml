@@ -1,4 +1,4 @@
-# The pybullet backend (gkb-sim-pybullet). Choose it with sim=pybullet.
+# The pybullet backend (gkb-sim-pybullet). Select it with `gkb +sim=pybullet`.
 name: pybullet
 
 # --- the hold test (the dynamic world) -------------------------------------------------------
