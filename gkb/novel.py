@@ -726,23 +726,31 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
                 break
     if joins is not None:
         t, check = joins
-        u = ObjectType.from_dict(t.to_dict())
-        absorb(u, lwh, obj.size, weight)
-        # the object's good grasps, from its box frame to the type's (updated) box
-        new = [replace(b, X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
-               for b in (to_box_frame(g, obj) for g in result.good_grasps)]
-        merged = list(t.pregrasps) + new
-        idx, _ = condense_grasps(merged, float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
-                                 tol=float(cluster.tol), target=(int(cluster.target[0]), int(cluster.target[1])),
-                                 seed=int(cluster.seed), method=cluster.method)
-        u.pregrasps = [merged[int(i)] for i in idx]
-        u.stats = dict(u.stats)
-        u.stats["absorbed"] = list(u.stats.get("absorbed", [])) + [obj.name]
+        kept = [0]
+
+        def join(current: ObjectType) -> ObjectType:
+            """The object absorbed into the type as the store holds it now (another process
+            may have changed it since ``types`` was read: its change is kept too)."""
+            u = ObjectType.from_dict(current.to_dict())
+            absorb(u, lwh, obj.size, weight)
+            # the object's good grasps, from its box frame to the type's (updated) box
+            new = [replace(b, X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
+                   for b in (to_box_frame(g, obj) for g in result.good_grasps)]
+            merged = list(current.pregrasps) + new
+            idx, _ = condense_grasps(merged, float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
+                                     tol=float(cluster.tol), target=(int(cluster.target[0]), int(cluster.target[1])),
+                                     seed=int(cluster.seed), method=cluster.method)
+            u.pregrasps = [merged[int(i)] for i in idx]
+            u.stats = dict(u.stats)
+            u.stats["absorbed"] = list(u.stats.get("absorbed", [])) + [obj.name]
+            kept[0] = int(sum(1 for i in idx if int(i) >= len(current.pregrasps)))
+            return u
+
         force = float(np.max(result.grasp.forces))
-        tid = store.save_type(u, force_sample=(obj.weight, obj.material.name, force) if known else None)
-        return {"action": "joined", "type_id": tid, "type": u.name, "new_type": None, "ratios": check.ratios,
+        u = store.modify_type(t.id, join, force_sample=(obj.weight, obj.material.name, force) if known else None)
+        return {"action": "joined", "type_id": u.id, "type": u.name, "new_type": None, "ratios": check.ratios,
                 "worst": check.worst, "n_objects": u.n_objects, "n_pregrasps": len(u.pregrasps),
-                "kept_new_grasps": int(sum(1 for i in idx if int(i) >= len(t.pregrasps)))}
+                "kept_new_grasps": kept[0]}
     # a new type, from a fresh exhaustive search on the object
     if t is None:
         why = "the base has no type for it"

@@ -863,25 +863,55 @@ class GraspStore:
                                                run_cfg, finished=True)
                     tid = self._insert_type(con, v, rid)
                 else:
-                    row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
-                    if row is None:
-                        raise self._error(f"has no object type {v.id}")
-                    tid = int(v.id)
-                    con.execute(
-                        "UPDATE types SET name = ?, material = ?, length_mean = ?, width_mean = ?, height_mean = ?, "
-                        "shape_cov = ?, size_mean = ?, size_std = ?, weight_mean = ?, weight_std = ?, n_objects = ?, "
-                        "n_good_grasps = ?, stats = ?, run_id = ?, updated = ? WHERE id = ?",
-                        (*self._type_values(v), row[0] if run_id is None else run_id, _now(), tid),
-                    )
-                    con.execute("DELETE FROM pregrasps WHERE type_id = ?", (tid,))
-                    con.execute("DELETE FROM type_samples WHERE type_id = ?", (tid,))
-                    self._insert_rows(con, tid, v)
+                    tid = self._update_type(con, v, run_id)
                 if force_sample is not None:
-                    weight, material, force = force_sample
-                    ft = self._load_force_table(con)
-                    ft.add(float(weight), str(material), float(force))
-                    self._write_force_table(con, ft)
+                    self._add_force_sample(con, force_sample)
                 return tid
+
+        return self._sql(go)
+
+    def _update_type(self, con, v: ObjectType, run_id: int | None) -> int:
+        """Overwrite type ``v.id`` (checked) with ``v``; ``run_id`` None keeps its run."""
+        row = con.execute("SELECT run_id FROM types WHERE id = ?", (int(v.id),)).fetchone()
+        if row is None:
+            raise self._error(f"has no object type {v.id}")
+        tid = int(v.id)
+        con.execute(
+            "UPDATE types SET name = ?, material = ?, length_mean = ?, width_mean = ?, height_mean = ?, "
+            "shape_cov = ?, size_mean = ?, size_std = ?, weight_mean = ?, weight_std = ?, n_objects = ?, "
+            "n_good_grasps = ?, stats = ?, run_id = ?, updated = ? WHERE id = ?",
+            (*self._type_values(v), row[0] if run_id is None else run_id, _now(), tid),
+        )
+        con.execute("DELETE FROM pregrasps WHERE type_id = ?", (tid,))
+        con.execute("DELETE FROM type_samples WHERE type_id = ?", (tid,))
+        self._insert_rows(con, tid, v)
+        return tid
+
+    def _add_force_sample(self, con, force_sample: tuple) -> None:
+        weight, material, force = force_sample
+        ft = self._load_force_table(con)
+        ft.add(float(weight), str(material), float(force))
+        self._write_force_table(con, ft)
+
+    def modify_type(self, type_id: int, change, *, force_sample: tuple | None = None) -> ObjectType:
+        """Read type ``type_id``, apply ``change`` (a function of the stored type that returns
+        the new one, the same id) and write the result, all in one write transaction: a
+        process that changes the type at the same time waits, and neither change is lost (an
+        object joining a type while another joins it too). ``force_sample`` as in
+        :meth:`save_type`. Returns the type as written."""
+
+        def go():
+            with self._write() as con:
+                found = self._load_types(con, "WHERE id = ?", (int(type_id),))
+                if not found:
+                    raise self._error(f"has no object type {type_id}")
+                new = change(found[0])
+                new.id = int(type_id)
+                v = self._valid(new)
+                self._update_type(con, v, None)
+                if force_sample is not None:
+                    self._add_force_sample(con, force_sample)
+                return new
 
         return self._sql(go)
 

@@ -277,6 +277,13 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
         assert t.n_objects == 2 and t.stats["absorbed"] == ["block"] and st.count_types() == 1
         assert 10 <= len(t.pregrasps) <= 15
         assert t.shape_mean[0] == pytest.approx((0.07 + 0.075) / 2, abs=1e-3)
+        # another process that read the base before this join joins the same object: both
+        # joins are kept (it absorbs into the type as stored, not as it read it)
+        again = learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                      settings=GraspSettings(), search_cfg=QUICK)
+        t = st.get_type(types[0].id)
+        assert again["action"] == "joined" and again["n_objects"] == 3
+        assert t.n_objects == 3 and t.stats["absorbed"] == ["block", "block"] and st.count_types() == 1
 
 
 @needs_mujoco
