@@ -83,3 +83,31 @@ def test_an_engine_error_fails_the_grasp_not_the_run(two, monkeypatch):
     bad = [g for g in run["grasps"] if g["failed_phase"] == "simulate"]
     assert len(run["grasps"]) == 3 and len(bad) == 1
     assert not bad[0]["held"] and "solver diverged" in bad[0]["reason"]
+
+
+def test_jobs_learning_like_objects_side_by_side_found_one_type(tmp_path):
+    """``gkb -m task=grasp object.mesh=a.obj,b.obj grasp.learn=true`` in two worker processes:
+    the same mug twice makes one type of two objects, as one job after the other does (each job
+    read the base before the other had written to it, and each founded a type of its own)."""
+    import shutil
+    import sqlite3
+
+    from gkb.resources import assets_dir
+
+    r = gkb("task=train", "train.only=[type3_metal_cylinder]", "store.path=kb.sqlite", "hydra.run.dir=train",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for name in ("a", "b"):
+        shutil.copy(assets_dir() / "objects" / "novel" / "mug.obj", tmp_path / f"{name}.obj")
+    r = gkb("-m", "task=grasp", "object.mesh=a.obj,b.obj", "grasp.learn=true", "store.path=kb.sqlite",
+            "task.picture=false", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "hydra.sweep.dir=sweep",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    learned = [json.loads((tmp_path / "sweep" / str(i) / "result.json").read_text())["learned"] for i in range(2)]
+    assert sorted(L["action"] for L in learned) == ["joined", "new type"], learned
+    assert learned[0]["type"] == learned[1]["type"]
+    with sqlite3.connect(tmp_path / "kb.sqlite") as con:
+        rows = con.execute("SELECT name, n_objects FROM types ORDER BY id").fetchall()
+        runs = con.execute("SELECT task, source FROM runs WHERE task = 'grasp'").fetchall()
+    assert [n for n, _ in rows] == ["type3_metal_cylinder", learned[0]["type"]] and rows[1][1] == 2, rows
+    assert len(runs) == 1 and runs[0][1].endswith(f"{learned[0]['type']}.obj"), runs

@@ -8,14 +8,19 @@ job's base for the backend: ``gkb.mujoco.sqlite`` beside it), opened read-only u
 it was. The run prints a summary and writes ``result.json`` and ``grasp.png`` into its
 directory (when no good grasp is found within ``grasp.budget``, they say so and show the best
 grasp executed, which was not hold-tested: ``held`` is null); with ``grasp.learn=true`` the
-object then updates the store (one transaction).
+object then updates the store (one transaction), and the types are read, grasped with and
+learned into by one process at a time (:func:`learning_lock`): the jobs of a sweep learning
+into one store learn as they would one after the other.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -117,6 +122,39 @@ def open_base(path: Path, timeout: float = 60.0, *, write: bool = False):
     return store
 
 
+def learning_lock_path(store: Path) -> Path:
+    """The file :func:`learning_lock` locks for the store at ``store`` (beside it, as
+    SQLite's own ``-wal`` and ``-shm`` files are)."""
+    store = Path(store)
+    return store.with_name(store.name + ".learn-lock")
+
+
+@contextmanager
+def learning_lock(store: Path) -> Iterator[None]:
+    """One process at a time learns into the store at ``store``: it reads the types, grasps
+    with them and writes what it learned before the next one reads them.
+
+    Each write is its own transaction, but what is written depends on the types read before
+    the grasp: two jobs of a sweep grasping like objects side by side each saw a base without
+    the other's object and each founded a type of its own (two types of one kind of object,
+    where one after the other the second joins the first's). The lock is an ``flock`` of a
+    file beside the store (not the store itself: SQLite's POSIX locks on it must stay its
+    own); the system releases it when the holder ends, however it ends."""
+    import fcntl
+
+    path = learning_lock_path(store)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("waiting for another process learning into %s", store)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def picture(path: Path, sim, outcome, obj, scene, title: str) -> Path | None:
     """Render an executed grasp (hand, object, obstacles, support) to ``path``; None when
     there is no grasp."""
@@ -198,8 +236,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     per_sim = per_sim_path(path, name)
     if not path.exists() and per_sim.exists():
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
-    with open_base(path, float(cfg.store.timeout), write=settings.learn) as store:
-        types, table = store.types(), store.force_table()
+    with open_base(path, float(cfg.store.timeout), write=settings.learn) as store, ExitStack() as learning:
         t0 = time.perf_counter()
         obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
         t_dec = time.perf_counter() - t0
@@ -208,6 +245,9 @@ def run_grasp(cfg: DictConfig) -> dict:
                             OmegaConf.to_container(task.obstacles, resolve=True), support=bool(task.support),
                             support_extents=list(task.support_extents), hand=hand, cache_dir=cfg.cache_dir)
         warm_up()
+        if settings.learn:  # the types read, grasped with and learned into by this process alone
+            learning.enter_context(learning_lock(path))
+        types, table = store.types(), store.force_table()
         with create_simulator(name, hand, options) as sim:
             sim.load_object(obj, scene.X_WO)
             for o in scene.obstacles:
