@@ -77,8 +77,10 @@ N_SEED = 10
 #: training object's value (a float is relative; ``{"absolute": a}`` is in the feature's unit).
 #: 20 % of every feature: a relative half-width r gives a deviation of about r / sqrt(3) =
 #: 0.115 of the mean (10 draws: 0.09-0.14 typically, at most r * sqrt(10/9) = 0.21). The
-#: paper's Table II has deviations of 0.4-0.7 in on 1-7 in sides (7-35 %), 0.081 on sizes
-#: 0.5-0.9 (9-16 %) and 6-13 % of the weight.
+#: paper's Table II has deviations of 0.4-0.7 in on 1-7 in sides (10-40 %), 0.081 on sizes
+#: 0.5-0.9 (9-16 %) and 5-13 % of the weight; they are not proportional to the means (the
+#: same 0.7 in on 2, 3 and 7 in sides, the same 0.081 on every size) although its text says
+#: they are: gkb follows the text.
 DEFAULT_RANGES: dict = {"length": 0.2, "width": 0.2, "height": 0.2, "size": 0.2, "weight": 0.2}
 
 #: Largest deviation a type may have after taking in an object, relative to the type's
