@@ -724,6 +724,16 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
             if c.joins:
                 joins = (u, c)
                 break
+    # a good grasp holds at the force it was executed with: the planner's scaled least force
+    # times force_safety. Kept as a least force (at the type's weight for a pregrasp), so that
+    # the next object's planner applies the safety factor once, not once more for every
+    # object the type has learned from
+    def least(g, type_weight: float):
+        w = obj.weight if weight_known else type_weight
+        scale = (type_weight / w if w > 0 and math.isfinite(type_weight) and type_weight > 0 else 1.0)
+        return replace(g, forces=np.asarray(g.forces, dtype=float) * scale / settings.force_safety)
+
+    f_least = float(np.max(result.grasp.forces)) / settings.force_safety if result.grasp is not None else None
     if joins is not None:
         t, check = joins
         kept = [0]
@@ -734,7 +744,7 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
             u = ObjectType.from_dict(current.to_dict())
             absorb(u, lwh, obj.size, weight)
             # the object's good grasps, from its box frame to the type's (updated) box
-            new = [replace(b, X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
+            new = [replace(least(b, u.weight_mean), X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
                    for b in (to_box_frame(g, obj) for g in result.good_grasps)]
             merged = list(current.pregrasps) + new
             idx, _ = condense_grasps(merged, float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
@@ -746,8 +756,7 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
             kept[0] = int(sum(1 for i in idx if int(i) >= len(current.pregrasps)))
             return u
 
-        force = float(np.max(result.grasp.forces))
-        u = store.modify_type(t.id, join, force_sample=(obj.weight, obj.material.name, force) if known else None)
+        u = store.modify_type(t.id, join, force_sample=(obj.weight, obj.material.name, f_least) if known else None)
         return {"action": "joined", "type_id": u.id, "type": u.name, "new_type": None, "ratios": check.ratios,
                 "worst": check.worst, "n_objects": u.n_objects, "n_pregrasps": len(u.pregrasps),
                 "kept_new_grasps": kept[0]}
@@ -766,9 +775,10 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
         res = train_object(tsim, obj, search_cfg, hold_cfg, cluster, rng, ranges=ranges)
     if res.type is None and result.good:
         # the search found nothing the base's grasp did: the type keeps that grasp
-        u = ObjectType.from_training_object(obj, pregrasps=[to_box_frame(g, obj) for g in result.good_grasps],
+        u = ObjectType.from_training_object(obj, pregrasps=[least(to_box_frame(g, obj), obj.weight)
+                                                            for g in result.good_grasps],
                                             ranges=ranges, rng=rng, name=obj.name, n_good_grasps=len(result.good_grasps))
-        res.force = float(np.max(result.grasp.forces))
+        res.force = f_least
     elif res.type is None:
         return {"action": "none", "type_id": None, "type": None, "new_type": None, "reason": why,
                 "warning": res.warning, "train_s": res.train_s}

@@ -277,6 +277,16 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
         assert t.n_objects == 2 and t.stats["absorbed"] == ["block"] and st.count_types() == 1
         assert 10 <= len(t.pregrasps) <= 15
         assert t.shape_mean[0] == pytest.approx((0.07 + 0.075) / 2, abs=1e-3)
+        # what it taught is kept as least forces: the planner's safety factor comes off, so the
+        # next object is not given it twice (nor once more for each object learned)
+        f_used = float(np.max(r.grasp.forces))
+        taught = [v for vals in st.force_table().cells().values() for v in vals]
+        assert any(v == pytest.approx(f_used / GraspSettings().force_safety) for v in taught), (f_used, taught)
+        assert not any(v == pytest.approx(f_used) for v in taught)
+        before = {tuple(np.round(g.X_OH.ravel(), 9)) for g in types[0].pregrasps}
+        for g in t.pregrasps:
+            if tuple(np.round(g.X_OH.ravel(), 9)) not in before:  # one of the block's grasps
+                assert np.max(g.forces) == pytest.approx(f_used * (t.weight_mean / 0.32) / GraspSettings().force_safety)
         # another process that read the base before this join joins the same object: both
         # joins are kept (it absorbs into the type as stored, not as it read it)
         again = learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
