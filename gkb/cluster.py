@@ -57,7 +57,11 @@ and the cluster centres ``v_i`` the medoids:
 
 The paper prints S's denominator as ``N_min d_min^2`` (the smallest cluster's size); the
 toolbox (its ``validity.m``) and the literature divide by the number of data points N, which
-makes S an average compactness over the squared smallest separation; gkb uses N. Both
+makes S an average compactness over the squared smallest separation; gkb uses N, what the
+toolbox the paper quotes computes (its SC paragraph is the toolbox's text). The choice
+matters: with N_min, K on the paper's training set (MuJoCo, PAM) would be 4 instead of 6 for
+type 2, 2 instead of 4 for type 3, 3 instead of 6 for type 4 and 3 instead of 5 for the wood
+cube, since N_min grows the denominator of the partitions with even clusters. Both
 indices need K >= 2 (for K = 1 they are infinite) and distinct centres.
 """
 
