@@ -61,7 +61,7 @@ makes S an average compactness over the squared smallest separation; gkb uses N,
 toolbox the paper quotes computes (its SC paragraph is the toolbox's text). The choice
 matters: with N_min, K on the paper's training set (MuJoCo, PAM) would be 4 instead of 6 for
 type 2, 2 instead of 4 for type 3, 3 instead of 6 for type 4 and 3 instead of 5 for the wood
-cube, since N_min grows the denominator of the partitions with even clusters. Both
+cube: N_min penalises a partition that has a small cluster. Both
 indices need K >= 2 (for K = 1 they are infinite) and distinct centres.
 """
 
