@@ -52,7 +52,7 @@ class SearchConfig:
     spread_min_deg: float = 0.0
     spread_max_deg: float = 90.0
     spread_step_deg: float = 15.0
-    retreat_step: float = 0.005  # m between palm positions along an approach ("+10 units")
+    retreat_step: float = 0.005  # m between palm positions along an approach (the paper: "+10 units", 10 mm in GraspIt!)
     max_steps: int = 25  # palm positions along one approach: from 12 cm away to the nearest
     start_clearance: float = 0.0  # m between the palm and the object at the nearest position (0: touching)
     force_min: float = 1.0  # N per finger

@@ -16,7 +16,7 @@ rolls_deg: [0.0, 90.0]     # rolls of the hand about each approach
 spread_min_deg: 0.0
 spread_max_deg: 90.0       # 90: F1 and F2 face each other; beyond they turn back towards F3
 spread_step_deg: 15.0      # 7 spreads (30 deg finds about half the grasps)
-retreat_step: 0.005        # m between palm positions along an approach (the paper's "+10 units")
+retreat_step: 0.005        # m between palm positions along an approach (the paper steps "+10 units", 10 mm in GraspIt!)
 max_steps: 25              # palm positions: from 12 cm out to start_clearance from the object
 start_clearance: 0.0       # m between the palm and the object at the nearest position: 0, touching
                            # (within the close's 0.03 mm stop tolerance, so the palm is a contact)

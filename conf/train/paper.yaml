@@ -40,8 +40,12 @@ objects:
 # Seeding (paper VII.A): each feature's deviation is the sample deviation of 10 values
 # drawn uniformly in mean +- half-width; a number is relative to the training object's value
 # ({absolute: a} is in the feature's unit: m, the size's unit 1, kg). 20 % of every feature
-# gives deviations of about 11.5 % of the mean; the paper's Table II has 7-35 % on the sides,
-# 9-16 % on the size and 6-13 % on the weight.
+# gives deviations of about 11.5 % of the mean; the paper's Table II has 10-40 % on the sides
+# (0.7 or 0.4 inch whatever the side: not proportional to the mean, as its text says they
+# are), 9-16 % on the size and 5.2-12.9 % on the weight. Its sizes (0.5, 0.8, 0.9, 0.6) are
+# not its boxes' volumes over one hand volume either (they would not keep the order of the
+# volumes); gkb computes the size by the definition (README, "The size of an object"):
+# 0.15, 0.42, 0.53 and 0.18 for Table II's four types.
 ranges: {length: 0.2, width: 0.2, height: 0.2, size: 0.2, weight: 0.2}
 # The largest deviation a type may have after taking in a new object (paper VI), relative to
 # the updated mean. Must sit above the seeding level (about range / sqrt(3) = 0.115); see
