@@ -1,4 +1,11 @@
-"""Hydra callbacks of the gkb app."""
+"""Hydra callbacks of the gkb app, and what a job of a sweep does when its input is bad.
+
+A job of a sweep (``gkb -m ...``) whose input is bad (a mesh that does not load, an object
+config that does not exist) must not end the sweep: the other jobs still run and keep their
+results. Such a job prints its one-line error, writes it to ``error.json`` in its directory
+(:func:`record_job_error`) and returns; at the end of the sweep :class:`CrossvalCallback`
+names every job that failed in one line and the sweep exits with the jobs' exit code (2).
+"""
 
 from __future__ import annotations
 
@@ -13,6 +20,55 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 log = logging.getLogger(__name__)
+
+#: A failed job's record in its directory: its number, overrides, error line and exit code.
+JOB_ERROR = "error.json"
+
+
+def _multirun_job() -> dict | None:
+    """This job's number, overrides and directory when it is a job of a sweep, else None."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+        if hc.mode != RunMode.MULTIRUN:
+            return None
+        return {"job": hc.job.get("num"), "overrides": [str(o) for o in hc.overrides.task],
+                "dir": hc.runtime.output_dir, "verbose": bool(hc.verbose)}
+    except Exception:
+        return None
+
+
+def record_job_error(exc: BaseException) -> Path | None:
+    """In a job of a sweep: print the one-line error of ``exc`` (a :class:`gkb.errors.GkbError`),
+    write it to the job's ``error.json`` and return that path, so the job can end without
+    ending the sweep (its exit code is the sweep's, at the end). Outside a sweep, or with
+    ``hydra.verbose`` (the traceback wanted), None: the caller raises as usual."""
+    job = _multirun_job()
+    if job is None or job["verbose"]:
+        return None
+    from gkb.tasks.common import write_json
+
+    code = int(getattr(exc, "exit_code", 2))
+    sys.stderr.write(f"gkb: error: {exc}\n")
+    sys.stderr.flush()
+    log.error("%s", exc)  # and in the job's app.log
+    return write_json(Path(job["dir"]) / JOB_ERROR, {"job": job["job"], "overrides": job["overrides"],
+                                                      "error": str(exc), "exit_code": code})
+
+
+def _this_sweeps(sweep_dir: Path, name: str, started: float | None) -> tuple[list[Path], list[Path]]:
+    """The files ``name`` in the jobs' directories of ``sweep_dir``: those this sweep wrote,
+    and those written before it started (with a margin for coarse file times): an earlier
+    sweep's into the same directory."""
+    fresh, stale = [], []
+    for path in sorted(sweep_dir.glob(f"**/{name}")):
+        if started is not None and path.stat().st_mtime < started - 2.0:
+            stale.append(path)
+        else:
+            fresh.append(path)
+    return fresh, stale
 
 
 class CrossvalCallback(Callback):
@@ -47,10 +103,6 @@ class CrossvalCallback(Callback):
             sys.exit(exc.exit_code)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        if (config.get("task") or {}).get("name") != "validate":
-            return
-        from gkb.validation import compare, format_table, write_report
-
         sweep_dir = Path(config.hydra.sweep.dir)
         # when this sweep started, on the file system's own clock (a file server's may differ
         # from this machine's): Hydra writes multirun.yaml into the sweep dir as it starts
@@ -58,16 +110,40 @@ class CrossvalCallback(Callback):
             started = (sweep_dir / "multirun.yaml").stat().st_mtime
         except OSError:
             started = self._started
-        runs, stale = [], []
-        for path in sweep_dir.glob("**/validate.json"):
-            # written before this sweep started (with a margin for coarse file times): an
-            # earlier sweep's into the same directory
-            if started is not None and path.stat().st_mtime < started - 2.0:
-                stale.append(path)
+        errors = []
+        for path in _this_sweeps(sweep_dir, JOB_ERROR, started)[0]:
+            try:
+                e = json.loads(path.read_text())
+            except (OSError, ValueError):
                 continue
+            e["path"] = str(path.parent.relative_to(sweep_dir))
+            errors.append(e)
+        if (config.get("task") or {}).get("name") == "validate":
+            self._crossval(sweep_dir, started, errors, str(config.get("default_sim")))
+        if errors:
+            errors.sort(key=lambda e: (0, e["job"], e["path"]) if isinstance(e.get("job"), int) else (1, 0, e["path"]))
+            what = "; ".join(f"job {e.get('job', e['path'])} ({' '.join(e.get('overrides') or [])}): {e.get('error')}"
+                             for e in errors)
+            sys.stderr.write(f"gkb: error: {len(errors)} job{'s' if len(errors) > 1 else ''} of the sweep "
+                             f"failed (error.json in its directory): {what}\n")
+            sys.stderr.flush()
+            sys.exit(max(int(e.get("exit_code") or 2) for e in errors))
+
+    def _crossval(self, sweep_dir: Path, started: float | None, errors: list[dict], default_sim: str) -> None:
+        from gkb.validation import compare, format_table, write_report
+
+        runs = []
+        found, stale = _this_sweeps(sweep_dir, "validate.json", started)
+        for path in found:
             run = json.loads(path.read_text())
             run["path"] = str(path.parent.relative_to(sweep_dir))
             runs.append(run)
+        ran = {r["path"] for r in runs}
+        for e in errors:  # a job that failed before it ran the grasp set: not run, and why
+            if e["path"] not in ran:
+                runs.append({"sim": _backend_of(e.get("overrides") or [], default_sim), "job": e.get("job"),
+                             "overrides": e.get("overrides") or [], "path": e["path"], "available": False,
+                             "failed": True, "reason": f"failed: {e.get('error')}", "grasps": []})
         if stale:
             log.warning("crossval: ignoring %d validate.json of an earlier sweep in %s", len(stale), sweep_dir)
         if not runs:
@@ -82,3 +158,13 @@ class CrossvalCallback(Callback):
         report = compare(runs)
         write_report(report, sweep_dir)
         print("\ncross-simulator validation\n" + format_table(report) + f"\nreport: {sweep_dir / 'crossval.md'}")
+
+
+def _backend_of(overrides: list[str], default: str) -> str:
+    """The backend a job's overrides chose (``+sim=NAME``, ``default_sim=NAME``), else
+    ``default`` (the sweep's ``default_sim``)."""
+    for o in overrides:
+        key, _, value = o.partition("=")
+        if key.lstrip("+~") in ("sim", "default_sim") and value:
+            return value
+    return default

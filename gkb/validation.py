@@ -681,6 +681,8 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
                                                            "kind": g.get("kind", "")}
     groups: dict = {}  # fingerprint -> the runs (labels) of that set, in the runs' order
     for l, r in zip(labels, runs):
+        if r.get("failed"):  # a job that failed before its grasp set was built: in no set (unavailable)
+            continue
         groups.setdefault(_fingerprint(r), []).append((l, r))
     several = len(groups) > 1
     differ = _set_differences([_set_of(g[0][1]) for g in groups.values()]) if several else {}
@@ -858,8 +860,11 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
         if len(sets) > 1:
             per_grasp += ["", f"### Grasp set {_short(s['fingerprint'])}"]
         per_grasp += [""] + md_table(["grasp", "kind"] + cols, rows)
-    md.write_text("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n"
-                  + "\n".join(per_grasp) + "\n")
+    from gkb.fileio import atomic_write
+
+    with atomic_write(md) as f:  # a reader (or a run stopped midway) never sees half of it
+        f.write("# Cross-simulator validation\n\n" + format_table(report) + "\n\n## Per grasp\n"
+                + "\n".join(per_grasp) + "\n")
     return js, md
 
 

@@ -296,3 +296,23 @@ def test_the_sweeps_start_is_read_on_the_file_systems_clock(tmp_path):
     cb.on_multirun_end(cfg)
     report = json.loads((tmp_path / "crossval.json").read_text())
     assert report["backends"] == ["pybullet", "mujoco"] and list(report["pairs"]) == ["mujoco-pybullet"]
+
+
+def test_a_job_that_failed_is_named_in_the_report_and_fails_the_sweep(tmp_path):
+    """A job that failed before its grasp set (its error.json, no validate.json) is a run not
+    run, with its error, in no grasp set; the others are compared; the sweep exits 2."""
+    (tmp_path / "2").mkdir()
+    (tmp_path / "2" / "error.json").write_text(json.dumps({
+        "job": 2, "overrides": ["+sim=dart", "task=validate"], "error": "task.objects: no object config 'x'",
+        "exit_code": 2}))
+    with pytest.raises(SystemExit) as exc:
+        sweep(tmp_path, [record("mujoco", [True, True, False, False], job=0, overrides=["+sim=mujoco"]),
+                         record("pybullet", [True, False, False, False], job=1, overrides=["+sim=pybullet"])])
+    assert exc.value.code == 2
+    report = json.loads((tmp_path / "crossval.json").read_text())
+    assert report["backends"] == ["mujoco", "pybullet"] and list(report["pairs"]) == ["mujoco-pybullet"]
+    assert report["unavailable"] == {"dart": "failed: task.objects: no object config 'x'"}
+    assert len(report["grasp_sets"]) == 1 and report["grasp_sets"][0]["compared"]
+    md = (tmp_path / "crossval.md").read_text()
+    assert "not run: dart: failed: task.objects" in md
+    assert_tables_well_formed(md)

@@ -85,20 +85,33 @@ def test_an_engine_error_fails_the_grasp_not_the_run(two, monkeypatch):
     assert not bad[0]["held"] and "solver diverged" in bad[0]["reason"]
 
 
-def test_jobs_learning_like_objects_side_by_side_found_one_type(tmp_path):
+@pytest.fixture(scope="module")
+def one_type_store(tmp_path_factory):
+    """A store of one trained type (type3_metal_cylinder), for the grasp sweeps to copy."""
+    d = tmp_path_factory.mktemp("kb")
+    r = gkb("task=train", "train.only=[type3_metal_cylinder]", "store.path=kb.sqlite", "hydra.run.dir=train", cwd=d)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return d / "kb.sqlite"
+
+
+def mug_as(tmp_path, *names):
+    import shutil
+
+    from gkb.resources import assets_dir
+
+    for name in names:
+        shutil.copy(assets_dir() / "objects" / "novel" / "mug.obj", tmp_path / f"{name}.obj")
+
+
+def test_jobs_learning_like_objects_side_by_side_found_one_type(tmp_path, one_type_store):
     """``gkb -m task=grasp object.mesh=a.obj,b.obj grasp.learn=true`` in two worker processes:
     the same mug twice makes one type of two objects, as one job after the other does (each job
     read the base before the other had written to it, and each founded a type of its own)."""
     import shutil
     import sqlite3
 
-    from gkb.resources import assets_dir
-
-    r = gkb("task=train", "train.only=[type3_metal_cylinder]", "store.path=kb.sqlite", "hydra.run.dir=train",
-            cwd=tmp_path)
-    assert r.returncode == 0, r.stderr[-3000:]
-    for name in ("a", "b"):
-        shutil.copy(assets_dir() / "objects" / "novel" / "mug.obj", tmp_path / f"{name}.obj")
+    shutil.copy(one_type_store, tmp_path / "kb.sqlite")
+    mug_as(tmp_path, "a", "b")
     r = gkb("-m", "task=grasp", "object.mesh=a.obj,b.obj", "grasp.learn=true", "store.path=kb.sqlite",
             "task.picture=false", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "hydra.sweep.dir=sweep",
             cwd=tmp_path)
@@ -111,3 +124,47 @@ def test_jobs_learning_like_objects_side_by_side_found_one_type(tmp_path):
         runs = con.execute("SELECT task, source FROM runs WHERE task = 'grasp'").fetchall()
     assert [n for n, _ in rows] == ["type3_metal_cylinder", learned[0]["type"]] and rows[1][1] == 2, rows
     assert len(runs) == 1 and runs[0][1].endswith(f"{learned[0]['type']}.obj"), runs
+
+
+def failed_sweep_line(r) -> str:
+    """The sweep's last stderr line: the jobs that failed, one line, no traceback."""
+    assert r.returncode == 2, (r.stdout[-2000:], r.stderr[-3000:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    return r.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_a_bad_mesh_fails_its_job_and_not_the_sweep(tmp_path, one_type_store, launcher):
+    """One bad mesh among good ones: the other jobs run and keep their results, the bad job's
+    error is in its directory and named at the end, and the sweep exits 2 (its job used to end
+    the sweep: with the basic launcher the jobs after it never ran, with joblib the job beside
+    it was cut off)."""
+    extra = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
+    mug_as(tmp_path, "good1", "good2")
+    (tmp_path / "bad.stl").write_text("solid bad\nendsolid bad\n")
+    r = gkb("-m", "task=grasp", "object.mesh=good1.obj,bad.stl,good2.obj", f"store.path={one_type_store}",
+            "task.picture=false", *extra, "hydra.sweep.dir=sweep", cwd=tmp_path)
+    line = failed_sweep_line(r)
+    assert line.startswith("gkb: error: 1 job of the sweep failed") and "job 1 (" in line and "bad.stl" in line, line
+    sweep = tmp_path / "sweep"
+    for i in (0, 2):
+        assert json.loads((sweep / str(i) / "result.json").read_text())["good"] is not None
+    err = json.loads((sweep / "1" / "error.json").read_text())
+    assert err["job"] == 1 and "bad.stl" in err["error"] and err["exit_code"] == 2
+    assert not (sweep / "1" / "result.json").exists()
+
+
+def test_a_validate_sweep_with_a_bad_job_reports_the_others_and_exits_2(tmp_path, two):
+    """``task.objects=[box],[nosuch]``: the box jobs are compared, the others are named as
+    failed in crossval.json with their error, and the sweep exits 2 (the bad job used to end
+    the sweep before the report was written)."""
+    r = gkb("-m", f"+sim={','.join(two)}", "task=validate", "task.per_object=2", "task.objects=[box],[nosuch]",
+            "hydra.sweep.dir=sweep", cwd=tmp_path)
+    line = failed_sweep_line(r)
+    assert line.startswith("gkb: error: 2 jobs of the sweep failed") and "nosuch" in line, line
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    ok = [f"{b} (task.objects=[box])" for b in two]
+    assert report["backends"] == ok and list(report["pairs"]) == ["-".join(ok)]
+    bad = {f"{b} (task.objects=[nosuch])" for b in two}
+    assert set(report["unavailable"]) == bad and all("nosuch" in v for v in report["unavailable"].values())
+    assert len(report["grasp_sets"]) == 1 and report["grasp_sets"][0]["compared"]
