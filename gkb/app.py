@@ -144,8 +144,13 @@ def _hydra_main(cfg: DictConfig):
     try:
         result = run_task(cfg)
     except GkbError as exc:
+        from gkb.callbacks import record_job_error
+
         if _verbose():
             raise
+        if record_job_error(exc) is not None:
+            _in_task[0] = False
+            return None  # a job of a sweep fails alone: the sweep names it at its end and exits 2
         sys.stderr.write(f"gkb: error: {exc}\n")
         sys.stderr.flush()
         sys.exit(exc.exit_code)

@@ -154,6 +154,23 @@ def test_a_bad_mesh_fails_its_job_and_not_the_sweep(tmp_path, one_type_store, la
     assert not (sweep / "1" / "result.json").exists()
 
 
+@pytest.mark.parametrize("task,bad,good", [("execute", "object.weight=-1", "object.weight=0.2"),
+                                            ("show", "store.path=nosuch/kb.sqlite", "store.path=kb.sqlite")])
+def test_any_tasks_job_with_bad_input_fails_alone(tmp_path, task, bad, good):
+    """Every task, and the checks before a task runs: a bad job's one-line error is its own,
+    the job after it still runs, and the sweep ends with one line and exit 2."""
+    from gkb.store import GraspStore
+
+    GraspStore(tmp_path / "kb.sqlite").close()  # the good job's store
+    key = bad.split("=")[0]
+    values = f"{bad.split('=', 1)[1]},{good.split('=', 1)[1]}"
+    r = gkb("-m", f"task={task}", f"{key}={values}", "hydra.sweep.dir=sweep", cwd=tmp_path)
+    line = failed_sweep_line(r)
+    assert line.startswith("gkb: error: 1 job of the sweep failed") and "job 0 (" in line, line
+    assert (tmp_path / "sweep" / "0" / "error.json").exists()
+    assert not (tmp_path / "sweep" / "1" / "error.json").exists() and (tmp_path / "sweep" / "1").is_dir()
+
+
 def test_a_validate_sweep_with_a_bad_job_reports_the_others_and_exits_2(tmp_path, two):
     """``task.objects=[box],[nosuch]``: the box jobs are compared, the others are named as
     failed in crossval.json with their error, and the sweep exits 2 (the bad job used to end

@@ -213,21 +213,7 @@ def summary_lines(r: dict) -> list[str]:
     return lines
 
 
-def run_grasp(cfg: DictConfig) -> dict | None:
-    """Grasp the run's object (the module docstring). In a job of a sweep, bad input is this
-    job's failure, not the sweep's (:func:`gkb.callbacks.record_job_error`): the other jobs
-    run and keep their results, the sweep names the failed jobs and exits 2."""
-    try:
-        return _run_grasp(cfg)
-    except GkbError as exc:
-        from gkb.callbacks import record_job_error
-
-        if record_job_error(exc) is None:
-            raise
-        return None
-
-
-def _run_grasp(cfg: DictConfig) -> dict:
+def run_grasp(cfg: DictConfig) -> dict:
     from gkb.catalog import build_object
     from gkb.hands import get_hand
     from gkb.hold import HoldConfig

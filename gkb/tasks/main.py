@@ -37,6 +37,7 @@ import logging
 import math
 import statistics
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +155,7 @@ def run_main(cfg: DictConfig) -> dict:
     from gkb.search import SearchConfig, search
     from gkb.store import GraspStore, copy_store
     from gkb.tasks.common import output_dir, run_config, sim_choice, write_json
+    from gkb.tasks.grasp import learning_lock
     from gkb.tasks.grasp import grasp_settings, honest_result, picture, picture_title
     from gkb.tasks.train import _cwd, make_progress, per_sim_path, store_path
     from gkb.train import build_training_objects, load_training_set, train_set
@@ -233,25 +235,28 @@ def run_main(cfg: DictConfig) -> dict:
         # 3. novel objects, learning on
         novel_rows = []
         for i, (obj, t_dec) in enumerate(novel_objs):
-            types = store.types()
-            table = store.force_table()
-            scene = Scene()
-            with new_sim() as sim:
-                sim.load_object(obj)
-                res = grasp_novel(sim, obj, types, scene, settings=settings, hold=hold_cfg,
-                                  epsilon_threshold=search_cfg.epsilon_threshold, force_table=table)
-                scratch = search(sim, obj, search_cfg, hold_cfg, stop_at_first=True) if task.from_scratch else None
-                png = None
-                if task.pictures and res.good:
-                    png = picture(out_dir / f"{obj.name}.png", sim, res.outcome, obj, scene,
-                                  f"{obj.name} {backend} eps {res.epsilon:.3f} kb")
-            learned = learn(store, res, obj, types, hand=hand, train_sim=new_sim, settings=settings,
-                            search_cfg=search_cfg, hold_cfg=hold_cfg, cluster=train_settings.cluster,
-                            ranges=train_settings.ranges, thresholds=train_settings.thresholds,
-                            rng=np.random.default_rng([int(cfg.seed), 1000 + i]),
-                            run={"task": "main", "backend": backend, "hand": hand.name,
-                                 "config": run_config(cfg, backend, options, "grasp")})
-            res.learned = learned
+            # a store other processes may learn into: types read, grasped with and learned into
+            # by one process at a time (gkb.tasks.grasp.learning_lock)
+            with learning_lock(kb) if task.learn_into == "store" else nullcontext():
+                types = store.types()
+                table = store.force_table()
+                scene = Scene()
+                with new_sim() as sim:
+                    sim.load_object(obj)
+                    res = grasp_novel(sim, obj, types, scene, settings=settings, hold=hold_cfg,
+                                      epsilon_threshold=search_cfg.epsilon_threshold, force_table=table)
+                    scratch = search(sim, obj, search_cfg, hold_cfg, stop_at_first=True) if task.from_scratch else None
+                    png = None
+                    if task.pictures and res.good:
+                        png = picture(out_dir / f"{obj.name}.png", sim, res.outcome, obj, scene,
+                                      f"{obj.name} {backend} eps {res.epsilon:.3f} kb")
+                learned = learn(store, res, obj, types, hand=hand, train_sim=new_sim, settings=settings,
+                                search_cfg=search_cfg, hold_cfg=hold_cfg, cluster=train_settings.cluster,
+                                ranges=train_settings.ranges, thresholds=train_settings.thresholds,
+                                rng=np.random.default_rng([int(cfg.seed), 1000 + i]),
+                                run={"task": "main", "backend": backend, "hand": hand.name,
+                                     "config": run_config(cfg, backend, options, "grasp")})
+                res.learned = learned
             row = honest_result(res.to_dict())
             row.update({"decompose_s": t_dec, "grasp_source": "knowledge base" if res.good else None,
                         "scratch_evaluations": None if scratch is None else scratch.evaluations_to_first_good,

@@ -7,7 +7,7 @@ import logging
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from gkb.catalog import spec_from_mapping
-from gkb.errors import ConfigError, GkbError
+from gkb.errors import ConfigError
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.resources import conf_dir
@@ -104,21 +104,7 @@ def _job() -> dict:
         return {"job": None, "overrides": []}
 
 
-def run_validate(cfg: DictConfig) -> dict | None:
-    """One backend's run of the grasp set into ``validate.json``. In a job of a sweep, bad
-    input is this job's failure, not the sweep's (:func:`gkb.callbacks.record_job_error`):
-    the other jobs run, the report says this one failed and why, the sweep exits 2."""
-    try:
-        return _run_validate(cfg)
-    except GkbError as exc:
-        from gkb.callbacks import record_job_error
-
-        if record_job_error(exc) is None:
-            raise
-        return None
-
-
-def _run_validate(cfg: DictConfig) -> dict:
+def run_validate(cfg: DictConfig) -> dict:
     hand = get_hand(cfg.hand.name)
     name, options = sim_choice(cfg)
     objects, cases, record = grasp_set_from(cfg, hand)
