@@ -288,13 +288,15 @@ def _nums(a) -> list:
     return [round(float(v), 6) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
 
 
-def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None) -> str | None:
+def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None, hand=None) -> str | None:
     """What makes ``t`` a type training could not have made ("FIELD ...: PROBLEM"), or
     None: an empty name, a shape, size or weight (or a sample or object row) <= 0, a shape
     (or an object row) longer than the longest object training takes
     (:data:`gkb.objects.MAX_LENGTH`), counts beyond an SQLite INTEGER, a pregrasp whose X_OH
     is not a rigid transform or whose forces or volume are negative, and, given the hand's
-    ``spread_limits``, a pregrasp spread outside them."""
+    ``spread_limits``, a pregrasp spread outside them; given the ``hand``
+    (:class:`gkb.hand.HandModel`), also its spread limits, and a pregrasp whose forces are not
+    one a finger or exceed the fingers' force limit, or whose joints are not one a joint."""
     from gkb.objects import MAX_LENGTH
 
     if not str(t.name).strip():
@@ -325,8 +327,18 @@ def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None
             return f"pregrasp {k} forces must be >= 0 N, not {_nums(forces)}"
         if not float(g.volume) >= 0:
             return f"pregrasp {k} volume must be >= 0, not {float(g.volume)!r}"
-        if spread_limits is not None:
-            lo, hi = (float(v) for v in spread_limits)
+        if hand is not None:
+            n, f_max = len(hand.fingers), max(float(f.force_limit) for f in hand.fingers)
+            if len(forces) != n:
+                return f"pregrasp {k} has {len(forces)} finger forces; the {hand.name} hand has {n} fingers"
+            if np.any(forces > f_max + 1e-9):
+                return f"pregrasp {k} forces {_nums(forces)} N exceed the {hand.name} hand's {f_max:g} N a finger"
+            if g.joints is not None and len(np.asarray(g.joints).reshape(-1)) != hand.n_joints:
+                return (f"pregrasp {k} has {len(np.asarray(g.joints).reshape(-1))} joint values; the {hand.name} hand "
+                        f"has {hand.n_joints} joints")
+        limits = spread_limits if spread_limits is not None else (None if hand is None else hand.spread_limits)
+        if limits is not None:
+            lo, hi = (float(v) for v in limits)
             if not (lo - 1e-9 <= float(g.spread) <= hi + 1e-9):
                 return (f"pregrasp {k} spread {float(g.spread):.6g} rad is outside the hand's spread limits "
                         f"[{lo:.6g}, {hi:.6g}]")
@@ -1107,7 +1119,8 @@ class GraspStore:
             raise StoreError(f"gkb store export '{target}' cannot be written: {_os_problem(exc, target)}") from None
         return target
 
-    def _parse_export(self, source: str, doc, spread_limits=None) -> tuple[list, dict, ForceTable | None, list, dict]:
+    def _parse_export(self, source: str, doc, spread_limits=None,
+                      hand=None) -> tuple[list, dict, ForceTable | None, list, dict]:
         def bad(problem: str) -> StoreError:
             return StoreError(f"gkb store export '{source}': {problem}")
 
@@ -1130,7 +1143,7 @@ class GraspStore:
                 t = ObjectType.from_dict(d)
             except (ValueError, TypeError) as exc:
                 raise bad(f"type {i}: {_one_line(exc)}") from None
-            problem = type_problem(t, spread_limits)
+            problem = type_problem(t, spread_limits, hand)
             if problem:
                 raise bad(f"type {i} '{t.name}': {problem}")
             if t.id is not None and not (_integer(t.id) and t.id >= 1):
@@ -1183,18 +1196,20 @@ class GraspStore:
         return types, run_of, ft, clean, times
 
     def import_json(self, path: str | os.PathLike, *, replace: bool = False, existing: str = "skip",
-                    spread_limits: tuple[float, float] | None = None) -> list[int]:
+                    spread_limits: tuple[float, float] | None = None, hand=None) -> list[int]:
         """Read a store export into this store, in one transaction; return the ids of the
         types imported (see :meth:`import_json_report`, which says what was skipped too)."""
-        return self.import_json_report(path, replace=replace, existing=existing, spread_limits=spread_limits).ids
+        return self.import_json_report(path, replace=replace, existing=existing, spread_limits=spread_limits,
+                                       hand=hand).ids
 
     def import_json_report(self, path: str | os.PathLike, *, replace: bool = False, existing: str = "skip",
-                           spread_limits: tuple[float, float] | None = None) -> ImportReport:
+                           spread_limits: tuple[float, float] | None = None, hand=None) -> ImportReport:
         """Read a store export into this store, in one transaction.
 
         The whole document is checked before anything is written (each type as training
         would make it, see :func:`type_problem`; a pregrasp's spread against
-        ``spread_limits``, the hand's, when given); a bad document raises
+        ``spread_limits``, and its forces and joints against the ``hand``, when given); a bad
+        document raises
         :class:`StoreError` and leaves the store as it was.
 
         ``replace=True`` makes the store a copy of the export, ids included. Otherwise the
@@ -1224,7 +1239,7 @@ class GraspStore:
             raise StoreError(f"gkb store export '{source}' cannot be read: {_one_line(exc)}") from None
         except (ValueError, UnicodeDecodeError) as exc:
             raise StoreError(f"gkb store export '{source}' is not JSON: {_one_line(exc)}") from None
-        types, run_of, ft, runs, times = self._parse_export(source, doc, spread_limits)
+        types, run_of, ft, runs, times = self._parse_export(source, doc, spread_limits, hand)
         cols = ("started", "finished", "task", "backend", "hand", "source", "gkb_version", "host", "pid", "config")
         ident = ("started", "task", "backend", "hand", "source", "host", "pid")
         skip = not replace and existing == "skip"

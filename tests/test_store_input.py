@@ -369,6 +369,20 @@ def test_an_import_with_a_spread_beyond_the_hand_on_the_command_line(tmp_path):
     assert files(tmp_path) == before
 
 
+@pytest.mark.parametrize("key, value, expected", [
+    ("forces", [5.0, 5.0], "pregrasp 1 has 2 finger forces; the barrett hand has 3 fingers"),
+    ("forces", [500.0, 5.0, 5.0], "pregrasp 1 forces [500.0, 5.0, 5.0] N exceed the barrett hand's 20 N a finger"),
+    ("joints", [0.1, 0.2, 0.3], "pregrasp 1 has 3 joint values; the barrett hand has 8 joints"),
+])
+def test_an_import_of_grasps_another_hand_made_is_refused_on_the_command_line(tmp_path, key, value, expected):
+    bad, _ = _export_with(tmp_path, _pregrasp(key, value))
+    small_store(tmp_path / "gkb.sqlite")
+    before = files(tmp_path)
+    r = gkb("task=import", f"path={bad.name}", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, expected)
+    assert files(tmp_path) == before
+
+
 # ----------------------------------------------------------------------------------------
 # 5. importing one export twice
 

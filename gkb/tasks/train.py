@@ -286,7 +286,8 @@ def run_import(cfg: DictConfig) -> dict:
     existing = task.get("existing", "skip")
     if existing not in EXISTING:
         raise ConfigError(f"task.existing must be one of {', '.join(EXISTING)}, got '{existing}'")
-    spread_limits = tuple(float(v) for v in get_hand(cfg.hand.name).spread_limits)
+    hand = get_hand(cfg.hand.name)
+    spread_limits = tuple(float(v) for v in hand.spread_limits)
     path = store_path(cfg)
     timeout = float(cfg.store.timeout)
     report = total = None
@@ -299,7 +300,7 @@ def run_import(cfg: DictConfig) -> dict:
         try:
             with GraspStore(tmp, timeout=timeout) as store:
                 report = store.import_json_report(source, replace=replace, existing=existing,
-                                                  spread_limits=spread_limits)
+                                                  spread_limits=spread_limits, hand=hand)
                 total = store.count_types()
                 store.con.execute("PRAGMA journal_mode = DELETE")  # one file to link
             if not _link_new(tmp, path):
@@ -314,7 +315,8 @@ def run_import(cfg: DictConfig) -> dict:
     if report is None:
         with open_store(path, timeout) as store:
             store.check_writable()
-            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits)
+            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits,
+                                              hand=hand)
             total = store.count_types()
     for name in report.skipped:
         log.warning("task=import: the store has a type named '%s' already: not imported (task.existing=add "
