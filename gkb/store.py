@@ -725,16 +725,20 @@ class GraspStore:
     ) -> int:
         """Record a run (what trains the store: task, backend, hand, the objects' source and
         the config as JSON) and return its id; types added with ``run_id`` point to it."""
-        try:
-            cfg = _json(dict(config or {}))
-        except (TypeError, ValueError) as exc:
-            raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
+        cfg = self._run_config(config)
 
         def go():
             with self._write() as con:
                 return self._insert_run(con, task, backend, hand, source, cfg)
 
         return self._sql(go)
+
+    def _run_config(self, config: Mapping | None) -> str:
+        """A run's config as the JSON the ``runs`` table keeps; a one-line error if it is none."""
+        try:
+            return _json(dict(config or {}))
+        except (TypeError, ValueError) as exc:
+            raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
 
     def _insert_run(self, con, task: str, backend: str, hand: str, source: str, cfg: str,
                     finished: bool = False) -> int:
@@ -856,12 +860,7 @@ class GraspStore:
         new type (``run_id`` None), finished with it. ``t`` is not modified.
         """
         v = self._valid(t)
-        run_cfg = None
-        if new_run is not None:
-            try:
-                run_cfg = _json(dict(new_run.get("config") or {}))
-            except (TypeError, ValueError) as exc:
-                raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
+        run_cfg = None if new_run is None else self._run_config(new_run.get("config"))
 
         def go():
             with self._write() as con:
