@@ -741,13 +741,15 @@ class GraspStore:
             raise self._error(f"run config is not JSON: {_one_line(exc)}") from None
 
     def _insert_run(self, con, task: str, backend: str, hand: str, source: str, cfg: str,
-                    finished: bool = False) -> int:
+                    finished: bool = False, started: str | None = None) -> int:
+        """Add a run record in the open transaction ``con`` (``cfg`` is its config's JSON);
+        ``started`` defaults to now, ``finished`` stamps it finished now too."""
         now = _now()
         cur = con.execute(
             "INSERT INTO runs (started, finished, task, backend, hand, source, gkb_version, host, pid, config) "
             "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (now, now if finished else None, task, backend, hand, source, __version__, socket.gethostname(),
-             os.getpid(), cfg),
+            (started or now, now if finished else None, task, backend, hand, source, __version__,
+             socket.gethostname(), os.getpid(), cfg),
         )
         return int(cur.lastrowid)
 

@@ -47,7 +47,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import socket
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -611,7 +610,6 @@ def _commit(store, t: ObjectType, result: TrainResult, run: _Run, edges, existin
     type of that name meanwhile (nothing is written then)."""
     import json
 
-    from gkb import __version__
     from gkb.store import _json
 
     v = store._valid(t)
@@ -623,13 +621,9 @@ def _commit(store, t: ObjectType, result: TrainResult, run: _Run, edges, existin
             run_id = run.id
             if run_id is None:
                 f = run.fields
-                cur = con.execute(
-                    "INSERT INTO runs (started, task, backend, hand, source, gkb_version, host, pid, config) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (f["started"], "train", f["backend"], f["hand"], f["source"], __version__, socket.gethostname(),
-                     os.getpid(), _json(json.loads(json.dumps(f["config"], default=str)))),
-                )
-                run_id = int(cur.lastrowid)
+                run_id = store._insert_run(con, "train", f["backend"], f["hand"], f["source"],
+                                           _json(json.loads(json.dumps(f["config"], default=str))),
+                                           started=f["started"])
             tid = store._insert_type(con, v, run_id)
             ft = store._load_force_table(con)
             if not len(ft) and ft.edges != edges:
