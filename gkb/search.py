@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,7 +60,7 @@ class SearchConfig:
     force_step: float = 1.0
     epsilon_threshold: float = 0.03  # calibrated on the training set: see benchmarks/README.md, Training
     hold_check: bool = True  # find each good grasp's least holding force
-    hold_warm_start: bool = True  # start each least-force search at the previous grasp's answer
+    hold_warm_start: bool = True  # start each least-force search at the answer of the approach's previous good grasp
 
     def validate(self) -> None:
         if self.face_positions not in (1, 5, 9):
@@ -218,69 +218,163 @@ def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig,
     return float(forces[lo]), tests
 
 
-def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = None,
-           progress: Callable[[int, int], None] | None = None, stop_at_first: bool = False,
-           volumes: bool = True) -> SearchResult:
-    """Run Algorithm 1 on ``obj`` (already loaded in ``sim`` at ``sim.X_WO``).
+@dataclass
+class Unit:
+    """One unit of Algorithm 1: an approach line and a roll of the hand about it."""
 
-    ``volumes=False`` leaves each good grasp's GWS volume 0 (a 6-D hull costs about 10 ms:
-    training computes it only for the grasps it keeps)."""
-    cfg = cfg or SearchConfig()
-    hold = hold or HoldConfig()
-    cfg.validate()
+    index: int  # in Algorithm 1's order: lines (faces, then edges) outer, rolls inner
+    direction: np.ndarray  # approach direction, object frame
+    through: np.ndarray  # point the line passes through, object frame
+    roll: float  # rad
+
+
+def search_units(obj, cfg: SearchConfig) -> list[Unit]:
+    """The search's units in Algorithm 1's order."""
+    rolls = np.deg2rad(cfg.rolls_deg)
+    out = []
+    for direction, through, _label in approach_lines(obj, cfg):
+        for roll in rolls:
+            out.append(Unit(len(out), direction, through, float(roll)))
+    return out
+
+
+@dataclass
+class UnitResult:
+    """What one unit of the search found. Units are independent of each other (each starts
+    its least-force searches afresh), so they may run in any order or process and combine
+    into the same :class:`SearchResult`."""
+
+    grasps: list[Grasp]
+    executed: int
+    hold_tests: int
+    time_s: float
+    epsilons: list[float]
+    first_good: tuple[int, float] | None = None  # (executions up to it, seconds) within the unit
+
+    def to_dict(self) -> dict:
+        return {"grasps": [g.to_dict() for g in self.grasps], "executed": self.executed,
+                "hold_tests": self.hold_tests, "time_s": self.time_s, "epsilons": list(self.epsilons),
+                "first_good": None if self.first_good is None else list(self.first_good)}
+
+    @classmethod
+    def from_dict(cls, d) -> "UnitResult":
+        from gkb.gkbtypes import grasp_from_dict
+
+        first = d.get("first_good")
+        return cls([grasp_from_dict(g) for g in d["grasps"]], int(d["executed"]), int(d["hold_tests"]),
+                   float(d["time_s"]), [float(e) for e in d["epsilons"]],
+                   None if first is None else (int(first[0]), float(first[1])))
+
+
+def run_unit(sim, obj, cfg: SearchConfig, hold: HoldConfig, unit: Unit, *, volumes: bool = True,
+             stop_at_first: bool = False) -> UnitResult:
+    """Algorithm 1 along one approach and roll (``obj`` loaded in ``sim`` at ``sim.X_WO``).
+
+    With ``cfg.hold_warm_start`` each least-force search starts at the previous good grasp's
+    answer on this approach, the first at the grid's lowest force: the unit depends on
+    nothing outside it."""
     hand = sim.hand
     spreads, forces = cfg.spreads(), cfg.forces()
     X_WO, X_OW = sim.X_WO, inv(sim.X_WO)
-    lines = approach_lines(obj, cfg)
-    rolls = np.deg2rad(cfg.rolls_deg)
     t0 = time.perf_counter()
-    first_t = first_n = None
     executed = tests = 0
+    first = None
     good: list[Grasp] = []
     eps_all: list[float] = []
-    hint: int | None = None  # the previous good grasp's least force (index): where the next search starts
-    n_jobs = len(lines) * len(rolls)
+    hint: int | None = 0 if cfg.hold_warm_start else None
+    X_OH = standoff_pose(obj.mesh.vertices, unit.direction, 0.0, unit.roll, through_O=unit.through)
+    X_near = X_WO @ X_OH
+    a = X_near[:3, 2].copy()
+    X_touch = palm_contact_pose(sim, X_near)
+    if X_touch is not None:  # else the vertices' estimate (the palm meets nothing near it)
+        X_near = X_touch
+    X_near[:3, 3] -= a * cfg.start_clearance
+    # from the farthest start (the fingers' reach away) towards the object until the palm
+    # meets it; a pose where the open hand touches anything is skipped (the open Barrett's
+    # fingertips curl inwards: an object passes into the hand's cage only between the right
+    # distances)
+    for k in range(cfg.max_steps - 1, -1, -1):
+        X_WH = X_near.copy()
+        X_WH[:3, 3] -= a * (k * cfg.retreat_step)
+        for s in spreads:
+            if sim.hand_in_collision(X_WH, hand.open_configuration(float(s))):
+                continue
+            out = sim.execute(X_WH, float(s), np.full(len(hand.fingers), forces[-1]))
+            executed += 1
+            eps_all.append(out.epsilon)
+            if out.failed or out.epsilon < cfg.epsilon_threshold:
+                continue
+            force = float(forces[-1])
+            if cfg.hold_check:
+                f, n = least_holding_force(sim, out, forces, hold, hint)
+                tests += n
+                if f is None:
+                    continue
+                force = f
+                if cfg.hold_warm_start:
+                    hint = int(np.searchsorted(forces, f - 1e-9))
+            if first is None:
+                first = (executed, time.perf_counter() - t0)
+            good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),
+                              out.joints.copy(), out.epsilon, grasp_volume(sim, out) if volumes else 0.0))
+            if stop_at_first:
+                return UnitResult(good, executed, tests, time.perf_counter() - t0, eps_all, first)
+    return UnitResult(good, executed, tests, time.perf_counter() - t0, eps_all, first)
+
+
+def combine(parts: Sequence[UnitResult], n_units: int) -> SearchResult:
+    """The search result of its units' results, in Algorithm 1's order. The time to the first
+    good grasp is that of running the units one after the other: the units before it and its
+    own time up to it."""
+    grasps, eps = [], []
+    executed = tests = 0
+    elapsed = 0.0
+    first_t = first_n = None
+    for r in parts:
+        if first_t is None and r.first_good is not None:
+            first_n, first_t = executed + r.first_good[0], elapsed + r.first_good[1]
+        grasps += r.grasps
+        eps += r.epsilons
+        executed += r.executed
+        tests += r.hold_tests
+        elapsed += r.time_s
+    return SearchResult(grasps, executed, tests, n_units, elapsed, first_t, first_n, eps)
+
+
+def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = None,
+           progress: Callable[[int, int], None] | None = None, stop_at_first: bool = False,
+           volumes: bool = True, runner: Callable | None = None) -> SearchResult:
+    """Run Algorithm 1 on ``obj`` (already loaded in ``sim`` at ``sim.X_WO``), unit by unit.
+
+    ``volumes=False`` leaves each good grasp's GWS volume 0 (a 6-D hull costs about 10 ms:
+    training computes it only for the grasps it keeps). ``runner``, when given, runs the
+    units instead: ``runner(units, run)`` returns one :class:`UnitResult` per unit, in order,
+    where ``run(unit)`` runs one here (:mod:`gkb.share` hands units to other processes too)
+    and reports progress. ``time_s`` is the search's wall time."""
+    cfg = cfg or SearchConfig()
+    hold = hold or HoldConfig()
+    cfg.validate()
+    units = search_units(obj, cfg)
+    n = len(units)
+    t0 = time.perf_counter()
     done = 0
-    for direction, through, _label in lines:
-        for roll in rolls:
-            done += 1
-            X_OH = standoff_pose(obj.mesh.vertices, direction, 0.0, float(roll), through_O=through)
-            X_near = X_WO @ X_OH
-            a = X_near[:3, 2].copy()
-            X_touch = palm_contact_pose(sim, X_near)
-            if X_touch is not None:  # else the vertices' estimate (the palm meets nothing near it)
-                X_near = X_touch
-            X_near[:3, 3] -= a * cfg.start_clearance
-            # from the farthest start (the fingers' reach away) towards the object until the
-            # palm meets it; a pose where the open hand touches anything is skipped (the open
-            # Barrett's fingertips curl inwards: an object passes into the hand's cage only
-            # between the right distances)
-            for k in range(cfg.max_steps - 1, -1, -1):
-                X_WH = X_near.copy()
-                X_WH[:3, 3] -= a * (k * cfg.retreat_step)
-                for s in spreads:
-                    if sim.hand_in_collision(X_WH, hand.open_configuration(float(s))):
-                        continue
-                    out = sim.execute(X_WH, float(s), np.full(len(hand.fingers), forces[-1]))
-                    executed += 1
-                    eps_all.append(out.epsilon)
-                    if out.failed or out.epsilon < cfg.epsilon_threshold:
-                        continue
-                    force = float(forces[-1])
-                    if cfg.hold_check:
-                        f, n = least_holding_force(sim, out, forces, hold, hint if cfg.hold_warm_start else None)
-                        tests += n
-                        if f is None:
-                            continue
-                        force = f
-                        hint = int(np.searchsorted(forces, f - 1e-9))
-                    if first_t is None:
-                        first_t, first_n = time.perf_counter() - t0, executed
-                    good.append(Grasp(X_OW @ out.X_WH, float(s), np.full(len(hand.fingers), force),
-                                      out.joints.copy(), out.epsilon, grasp_volume(sim, out) if volumes else 0.0))
-                    if stop_at_first:
-                        return SearchResult(good, executed, tests, done, time.perf_counter() - t0, first_t,
-                                            first_n, eps_all)
-            if progress is not None:
-                progress(done, n_jobs)
-    return SearchResult(good, executed, tests, n_jobs, time.perf_counter() - t0, first_t, first_n, eps_all)
+
+    def run(unit: Unit) -> UnitResult:
+        nonlocal done
+        r = run_unit(sim, obj, cfg, hold, unit, volumes=volumes, stop_at_first=stop_at_first)
+        done += 1
+        if progress is not None:
+            progress(done, n)
+        return r
+
+    if runner is not None and not stop_at_first:
+        parts = list(runner(units, run))
+    else:
+        parts = []
+        for unit in units:
+            parts.append(run(unit))
+            if stop_at_first and parts[-1].grasps:
+                break
+    res = combine(parts, len(parts) if stop_at_first else n)
+    res.time_s = time.perf_counter() - t0
+    return res

@@ -27,4 +27,5 @@ epsilon_threshold: 0.03    # Ferrari-Canny L1 (gkb/quality.py); calibrated on th
                            # that >= 95 % of the grasps past it hold: benchmarks/README.md, Training
                            # (the paper's 0.4 belongs to GraspIt!'s metric and friction)
 hold_check: true           # keep a grasp only if it holds, with its least holding force
-hold_warm_start: true      # start each least-force search at the previous grasp's answer
+hold_warm_start: true      # start each least-force search at the answer of the previous good grasp on the same
+                           # approach; each approach starts at the lowest force (approaches are independent)
