@@ -47,6 +47,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sqlite3
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -139,6 +140,7 @@ class TrainConfig:
     seed: int = 0
     progress: str = "auto"  # auto (a bar on a terminal, else log lines) | bar | log | none
     log_every_s: float = 10.0
+    share: Any = "auto"  # share grasp searches with the other jobs of a sweep (gkb.share): auto (in a multirun) | true | false
 
     def validate(self) -> None:
         self.cluster.validate() if isinstance(self.cluster, ClusterConfig) else ClusterConfig(**dict(self.cluster)).validate()
@@ -146,6 +148,8 @@ class TrainConfig:
             raise ConfigError(f"train.existing must be one of {', '.join(EXISTING)}, got '{self.existing}'")
         if self.progress not in PROGRESS:
             raise ConfigError(f"train.progress must be one of {', '.join(PROGRESS)}, got '{self.progress}'")
+        if self.share not in (True, False, "auto"):
+            raise ConfigError(f"train.share must be auto, true or false, got '{self.share}'")
         if not (isinstance(self.log_every_s, (int, float)) and self.log_every_s > 0):
             raise ConfigError(f"train.log_every_s must be a number > 0, got {self.log_every_s}")
         check_seeding(self.ranges, self.thresholds)
@@ -516,13 +520,14 @@ def _with_volume(sim, g):
 
 
 def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfig | None = None, rng=None, *,
-                 ranges: Mapping | None = None, progress: Progress | None = None) -> TrainResult:
+                 ranges: Mapping | None = None, progress: Progress | None = None, runner=None) -> TrainResult:
     """Train one object: search, condense, seed its type (no store involved).
 
     ``obj`` is loaded into ``sim`` unless it is already its object. ``rng`` (a
     ``numpy.random.Generator`` or a seed) draws the seeding samples; ``ranges`` are their
-    half-widths (default :data:`gkb.gkbtypes.DEFAULT_RANGES`). When no grasp is good the
-    result has ``type`` None and a ``warning``.
+    half-widths (default :data:`gkb.gkbtypes.DEFAULT_RANGES`). ``runner`` runs the search's
+    units (:func:`gkb.search.search`; :func:`gkb.share.shared_runner`). When no grasp is good
+    the result has ``type`` None and a ``warning``.
     """
     from gkb.search import SearchConfig, search
 
@@ -536,7 +541,7 @@ def train_object(sim, obj, search_cfg=None, hold_cfg=None, cluster: ClusterConfi
     def on_search(done: int, total: int) -> None:
         progress.search(done, total, time.perf_counter() - t0)
 
-    r = search(sim, obj, search_cfg, hold_cfg, progress=on_search, volumes=False)
+    r = search(sim, obj, search_cfg, hold_cfg, progress=on_search, volumes=False, runner=runner)
     feats = features_of(obj)
     common = dict(
         name=obj.name, features=feats, n_good=len(r.grasps), executed=r.executed, hold_tests=r.hold_tests,
@@ -638,10 +643,37 @@ def _commit(store, t: ObjectType, result: TrainResult, run: _Run, edges, existin
     return tid
 
 
+def _open_board(store_path, backend: str, sim_options, hand):
+    """(the store's search board, this job's share key), or None when the board cannot be
+    opened (sharing is then off, with a warning: training goes on alone)."""
+    from gkb.share import Board, board_path, share_key
+
+    try:
+        return Board(board_path(store_path)), share_key(backend, sim_options, hand)
+    except (sqlite3.Error, OSError) as exc:
+        log.warning("training alone: the search board %s cannot be used (%s)", board_path(store_path), exc)
+        return None
+
+
+def _help(board, sim) -> None:
+    """Run units of the other jobs' searches (this job's own types are stored and its run
+    finished). A failure here ends the helping, not the job: the owners run what is left."""
+    from gkb.share import help_searches
+
+    t = time.perf_counter()
+    try:
+        helped = help_searches(board[0], board[1], sim)
+    except (GkbError, sqlite3.Error, OSError) as exc:
+        log.warning("stopped helping the other jobs: %s", exc)
+        return
+    for name, k in helped.items():
+        log.info("helped another job train %s: %d search units (%.1f s)", name, k, time.perf_counter() - t)
+
+
 def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=None, hold_cfg=None,
               settings: TrainConfig | None = None, sim_options: dict | None = None, cache_dir=None,
               progress: Progress | None = None, run_config: Mapping | None = None, store_timeout: float = 60.0,
-              cwd=None, sim=None) -> TrainSetResult:
+              cwd=None, sim=None, share: bool = False) -> TrainSetResult:
     """Train a training set into the store at ``store_path``, one transaction per type.
 
     ``specs_or_settings`` is a :class:`TrainConfig` (its objects or file, ``only``, ranges,
@@ -654,6 +686,10 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
     the first type. An object without a good grasp is logged as a warning and stores
     nothing; with ``settings.existing == 'skip'`` an object whose name the store already has
     is not trained again.
+
+    With ``share``, each search's units are published on the store's board
+    (:mod:`gkb.share`) for other processes training into the same store, and once its own
+    objects are done this process runs units of their searches until none is left.
     """
     from gkb.plugins import create_simulator
     from gkb.store import _now
@@ -691,6 +727,7 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                     "config": dict(run_config or {})})
         own_sim = sim is None
         sim = create_simulator(backend, hand, sim_options) if own_sim else sim
+        board = _open_board(store.path, backend, sim_options, hand) if share else None
         try:
             for n, (i, obj) in enumerate(zip(chosen, built)):
                 progress.object_start(n, len(built), obj)
@@ -704,8 +741,20 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                     progress.object_end(res)
                     continue
                 rng = np.random.default_rng([int(settings.seed), int(i)])
+                runner = None
+                if board is not None:
+                    from gkb.hold import HoldConfig
+                    from gkb.search import SearchConfig
+                    from gkb.share import search_spec, shared_runner
+
+                    spec = search_spec(specs[i], cache_dir, obj, search_cfg or SearchConfig(), hold_cfg or HoldConfig(),
+                                       volumes=False)
+                    runner = shared_runner(board[0], board[1], spec, name=obj.name)
                 res = train_object(sim, obj, search_cfg, hold_cfg, settings.cluster, rng, ranges=settings.ranges,
-                                   progress=progress)
+                                   progress=progress, runner=runner)
+                if runner is not None and runner.remote:
+                    log.info("training object %s: %d of its %d search units run by other jobs", obj.name,
+                             runner.remote, res.approaches)
                 if res.type is None:
                     log.warning("training object %s: %s", obj.name, res.warning)
                     warnings.append(res.warning)
@@ -720,9 +769,14 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                         res.type.id = tid
                 results.append(res)
                 progress.object_end(res)
+            if run.id is not None:
+                store.finish_run(run.id)
+            time_s = time.perf_counter() - t_start
+            if board is not None:
+                _help(board, sim)
         finally:
+            if board is not None:
+                board[0].close()
             if own_sim:
                 sim.close()
-        if run.id is not None:
-            store.finish_run(run.id)
-        return TrainSetResult(results, str(store.path), run.id, time.perf_counter() - t_start, warnings)
+        return TrainSetResult(results, str(store.path), run.id, time_s, warnings)

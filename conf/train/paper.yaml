@@ -71,3 +71,8 @@ seed: 0             # the seeding draws of an object are seeded by (seed, its in
 # else log lines) | bar | log | none; log lines come every log_every_s seconds of a search
 progress: auto
 log_every_s: 10.0
+# Jobs of a sweep training into one store share their grasp searches (gkb/share.py): a job
+# whose own objects are done runs units (approach x roll) of the searches still running, so
+# no worker idles while another trains a long type. The types are the same as trained alone.
+# auto: in a multirun (-m) | true | false
+share: auto

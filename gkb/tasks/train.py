@@ -141,7 +141,8 @@ def run_train(cfg: DictConfig) -> dict:
     result = train_set(settings, backend=backend, hand=hand, store_path=path, search_cfg=search_cfg,
                        hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
                        progress=make_progress(settings.progress, settings.log_every_s), run_config=run_config,
-                       store_timeout=float(cfg.store.timeout), cwd=_cwd())
+                       store_timeout=float(cfg.store.timeout), cwd=_cwd(),
+                       share=settings.share is True or (settings.share == "auto" and _multirun()))
     doc = {
         "task": "train",
         "sim": backend,

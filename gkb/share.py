@@ -1,0 +1,288 @@
+"""Training jobs of a sweep share their grasp searches.
+
+A sweep that trains several types on fewer workers than types ends with idle workers while
+the last, longest searches run (joblib hands the jobs out in the sweep's order). Here a
+training job publishes its search's units (:func:`gkb.search.search_units`: an approach
+and a roll each) on a *board*, an SQLite file beside the store (``STORE.search-board``),
+and runs them in Algorithm 1's order; a job that has finished its own objects takes units
+of the searches still running, from the other end, and posts their results. The owner
+combines all the units' results in order, so the search gives the same result however its
+units were shared (units are independent: :func:`gkb.search.run_unit`; every backend
+shipped gives bit-identical units whatever ran before them, ``tests/test_share.py``).
+
+A job helps only searches of its own backend, backend options and hand (it runs them on
+its own simulator), and only after building the object itself and checking that it is the
+owner's (a fingerprint of the mesh, the convex pieces, the weight, the centre of mass and
+the material). A unit taken by a process that died (same host) or that has not finished
+within ``stale_s`` is run by the owner itself; the board forgets a search when its owner
+ends, or when a later process finds its owner dead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import socket
+import sqlite3
+import time
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+TODO, TAKEN, DONE = 0, 1, 2
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS searches (
+    id INTEGER PRIMARY KEY, key TEXT NOT NULL, spec TEXT NOT NULL, n_units INTEGER NOT NULL,
+    owner_pid INTEGER NOT NULL, owner_host TEXT NOT NULL, created REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS units (
+    search INTEGER NOT NULL, idx INTEGER NOT NULL, state INTEGER NOT NULL,
+    pid INTEGER, host TEXT, taken REAL, result TEXT, PRIMARY KEY (search, idx));
+"""
+
+
+def board_path(store: Path | str) -> Path:
+    """The board of the store at ``store``: a file beside it, as its ``-wal`` file is."""
+    store = Path(store)
+    return store.with_name(store.name + ".search-board")
+
+
+def _alive(pid: int, host: str) -> bool:
+    """False only for a process of this host that is gone."""
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def fingerprint(obj) -> str:
+    """What a helper checks before it searches the owner's object: its mesh, convex pieces,
+    weight, centre of mass and material."""
+    h = hashlib.sha256()
+    for a in (obj.mesh.vertices, obj.mesh.faces, *[p.vertices for p in (obj.pieces or [])]):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(np.asarray([float(obj.weight), *np.asarray(obj.com, dtype=float).ravel()]).tobytes())
+    h.update(str(obj.material).encode())
+    return h.hexdigest()
+
+
+def share_key(backend: str, sim_options: dict | None, hand) -> str:
+    """Jobs help each other only when they would simulate alike: one backend, its options, one hand."""
+    return json.dumps([backend, sim_options or {}, hand.name, hand.n_joints], sort_keys=True, default=str)
+
+
+class Board:
+    """The board's file: published searches and their units' states and results."""
+
+    def __init__(self, path: Path | str, timeout: float = 30.0):
+        self.path = Path(path)
+        self.pid, self.host = os.getpid(), socket.gethostname()
+        self.con = sqlite3.connect(str(self.path), timeout=timeout, isolation_level=None)
+        self.con.execute("PRAGMA journal_mode=WAL")
+        self.con.execute("PRAGMA synchronous=OFF")  # scratch: a lost board only costs sharing
+        with self._tx() as con:
+            for stmt in _SCHEMA.strip().split(";"):
+                if stmt.strip():
+                    con.execute(stmt)
+
+    def close(self) -> None:
+        self.con.close()
+
+    def __enter__(self) -> "Board":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @contextmanager
+    def _tx(self):
+        self.con.execute("BEGIN IMMEDIATE")
+        try:
+            yield self.con
+        except BaseException:
+            self.con.execute("ROLLBACK")
+            raise
+        self.con.execute("COMMIT")
+
+    # -- the owner ---------------------------------------------------------------------------
+    def publish(self, key: str, spec: dict, n_units: int) -> int:
+        with self._tx() as con:
+            self._forget_dead(con)
+            cur = con.execute("INSERT INTO searches (key, spec, n_units, owner_pid, owner_host, created) "
+                              "VALUES (?, ?, ?, ?, ?, ?)",
+                              (key, json.dumps(spec), int(n_units), self.pid, self.host, time.time()))
+            sid = int(cur.lastrowid)
+            con.executemany("INSERT INTO units (search, idx, state) VALUES (?, ?, ?)",
+                            [(sid, i, TODO) for i in range(int(n_units))])
+        return sid
+
+    def claim(self, sid: int, last: bool = False) -> int | None:
+        """Take the first (``last``: the last) unit of ``sid`` nobody has taken; None when none is left."""
+        order = "DESC" if last else "ASC"
+        with self._tx() as con:
+            row = con.execute(f"SELECT idx FROM units WHERE search = ? AND state = ? ORDER BY idx {order} LIMIT 1",
+                              (sid, TODO)).fetchone()
+            if row is None:
+                return None
+            con.execute("UPDATE units SET state = ?, pid = ?, host = ?, taken = ? WHERE search = ? AND idx = ?",
+                        (TAKEN, self.pid, self.host, time.time(), sid, row[0]))
+        return int(row[0])
+
+    def take_over(self, sid: int, stale_s: float) -> list[int]:
+        """The units of ``sid`` taken by others that died or have had them longer than
+        ``stale_s``: now taken by this process."""
+        now = time.time()
+        with self._tx() as con:
+            rows = con.execute("SELECT idx, pid, host, taken FROM units WHERE search = ? AND state = ? AND pid != ?",
+                               (sid, TAKEN, self.pid)).fetchall()
+            out = [int(i) for i, pid, host, taken in rows if now - taken > stale_s or not _alive(pid, host)]
+            con.executemany("UPDATE units SET pid = ?, host = ?, taken = ? WHERE search = ? AND idx = ?",
+                            [(self.pid, self.host, now, sid, i) for i in out])
+        return out
+
+    def results(self, sid: int, skip: set[int] | frozenset = frozenset()) -> dict[int, dict]:
+        """The results others posted for ``sid``, by unit, except those in ``skip``."""
+        rows = self.con.execute("SELECT idx, result FROM units WHERE search = ? AND state = ? AND result IS NOT NULL",
+                                (sid, DONE)).fetchall()
+        return {int(i): json.loads(r) for i, r in rows if int(i) not in skip}
+
+    def retract(self, sid: int) -> None:
+        with self._tx() as con:
+            con.execute("DELETE FROM units WHERE search = ?", (sid,))
+            con.execute("DELETE FROM searches WHERE id = ?", (sid,))
+
+    # -- helpers -----------------------------------------------------------------------------
+    def open_searches(self, key: str) -> list[tuple[int, dict]]:
+        """Searches of ``key`` by other processes that still have units nobody took, oldest first."""
+        with self._tx() as con:
+            self._forget_dead(con)
+            rows = con.execute(
+                "SELECT s.id, s.spec FROM searches s WHERE s.key = ? AND NOT (s.owner_pid = ? AND s.owner_host = ?) "
+                "AND EXISTS (SELECT 1 FROM units u WHERE u.search = s.id AND u.state = ?) ORDER BY s.id",
+                (key, self.pid, self.host, TODO)).fetchall()
+        return [(int(i), json.loads(spec)) for i, spec in rows]
+
+    def post(self, sid: int, idx: int, result: dict) -> None:
+        """A unit's result; nothing when the owner has retracted the search meanwhile."""
+        with self._tx() as con:
+            con.execute("UPDATE units SET state = ?, result = ? WHERE search = ? AND idx = ?",
+                        (DONE, json.dumps(result), sid, idx))
+
+    def release(self, sid: int, idx: int) -> None:
+        """Give a taken unit back (a helper that cannot run it)."""
+        with self._tx() as con:
+            con.execute("UPDATE units SET state = ?, pid = NULL, host = NULL, taken = NULL "
+                        "WHERE search = ? AND idx = ? AND state = ?", (TODO, sid, idx, TAKEN))
+
+    def _forget_dead(self, con) -> None:
+        for sid, pid, host in con.execute("SELECT id, owner_pid, owner_host FROM searches").fetchall():
+            if not _alive(pid, host):
+                con.execute("DELETE FROM units WHERE search = ?", (sid,))
+                con.execute("DELETE FROM searches WHERE id = ?", (sid,))
+
+
+def shared_runner(board: Board, key: str, spec: dict, *, stale_s: float = 30.0, poll_s: float = 0.005,
+                  name: str = "") -> Callable:
+    """A ``runner`` for :func:`gkb.search.search` that publishes the units on ``board``.
+
+    The owner runs its units in order until none is left untaken, then collects the others'
+    results, running any unit whose taker died or overran ``stale_s`` itself."""
+    from gkb.search import UnitResult
+
+    def runner(units: Sequence, run: Callable, tick: Callable[[], None]) -> list:
+        n = len(units)
+        sid = board.publish(key, spec, n)
+        got: dict[int, Any] = {}
+        remote = 0
+        try:
+            while (i := board.claim(sid)) is not None:
+                got[i] = run(units[i])
+            poll = poll_s
+            while len(got) < n:
+                for i, d in board.results(sid, skip=set(got)).items():
+                    got[i] = UnitResult.from_dict(d)
+                    remote += 1
+                    tick()
+                for i in board.take_over(sid, stale_s):
+                    if i not in got:
+                        log.info("%s: search unit %d taken over from a helper that died or stalled", name, i)
+                        got[i] = run(units[i])
+                if len(got) < n:
+                    time.sleep(poll)
+                    poll = min(2 * poll, 0.05)
+        finally:
+            board.retract(sid)
+        runner.remote = remote  # units run by other processes, for the log
+        return [got[i] for i in range(n)]
+
+    runner.remote = 0
+    return runner
+
+
+def search_spec(obj_spec, cache_dir, obj, search_cfg, hold_cfg, volumes: bool) -> dict:
+    """What a helper needs to search the owner's object: the object's spec (mesh paths made
+    absolute), the decomposition cache, the object's fingerprint, the search and hold settings."""
+    d = asdict(obj_spec)
+    mesh = d.get("mesh")
+    if mesh and not str(mesh).startswith("assets://"):
+        d["mesh"] = str(Path(mesh).resolve())
+    return {"object": d, "cache_dir": None if cache_dir is None else str(Path(cache_dir).resolve()),
+            "fingerprint": fingerprint(obj), "search": asdict(search_cfg), "hold": asdict(hold_cfg),
+            "volumes": bool(volumes), "name": obj.name}
+
+
+def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | None = None) -> dict[str, int]:
+    """Run units of the other jobs' open searches of ``key`` on ``sim`` until none is left;
+    returns the units run per object name. A search whose object this process cannot build,
+    or builds differently, is left to its owner."""
+    from gkb.catalog import ObjectSpec
+    from gkb.errors import GkbError
+    from gkb.hold import HoldConfig
+    from gkb.search import SearchConfig, run_unit, search_units
+    from gkb.train import build_training_objects
+
+    built: dict[int, tuple | None] = {}
+    done: dict[str, int] = {}
+    while until is None or not until():
+        todo = [(sid, spec) for sid, spec in board.open_searches(key) if built.get(sid, ()) is not None]
+        if not todo:
+            break
+        sid, spec = todo[0]
+        if sid not in built:
+            try:
+                obj = build_training_objects([ObjectSpec(**spec["object"])], sim.hand, cache_dir=spec["cache_dir"],
+                                             source="a shared search")[0]
+                ok = fingerprint(obj) == spec["fingerprint"]
+            except (GkbError, OSError, TypeError, ValueError) as exc:
+                log.info("not helping with %s: %s", spec.get("name"), exc)
+                ok = False
+            if not ok:
+                built[sid] = None
+                continue
+            cfg, hold = SearchConfig(**spec["search"]), HoldConfig(**spec["hold"])
+            built[sid] = (obj, cfg, hold, search_units(obj, cfg))
+        obj, cfg, hold, units = built[sid]
+        if getattr(sim, "obj", None) is not obj:
+            sim.load_object(obj)
+        while (i := board.claim(sid, last=True)) is not None:
+            try:
+                r = run_unit(sim, obj, cfg, hold, units[i], volumes=spec["volumes"])
+            except BaseException:
+                board.release(sid, i)
+                raise
+            board.post(sid, i, r.to_dict())
+            done[obj.name] = done.get(obj.name, 0) + 1
+    return done

@@ -1,0 +1,158 @@
+"""Sharing grasp searches between training processes (gkb.share): the board's bookkeeping,
+and a real MuJoCo search shared with a helper process giving the very result of the search
+run alone."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import subprocess
+import sys
+import time
+import types
+
+import pytest
+
+from gkb.catalog import ObjectSpec
+from gkb.hold import HoldConfig
+from gkb.search import SearchConfig, search, search_units
+from gkb.share import TAKEN, TODO, Board, board_path, fingerprint, help_searches, search_spec, share_key, \
+    shared_runner
+from gkb.train import build_training_objects
+
+CUBE = ObjectSpec(name="cube", shape="box", extents=[0.05, 0.05, 0.05], material="wood", weight=0.3)
+
+
+def quick() -> SearchConfig:
+    return SearchConfig(retreat_step=0.01, max_steps=13, spread_step_deg=30.0)
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def _states(board: Board, sid: int) -> dict[int, int]:
+    return dict(board.con.execute("SELECT idx, state FROM units WHERE search = ?", (sid,)).fetchall())
+
+
+def test_the_owner_takes_units_in_order_and_helpers_from_the_end(tmp_path):
+    with Board(board_path(tmp_path / "kb.sqlite")) as owner, Board(board_path(tmp_path / "kb.sqlite")) as helper:
+        assert owner.path.name == "kb.sqlite.search-board"
+        sid = owner.publish("k", {"name": "x"}, 4)
+        assert owner.claim(sid) == 0
+        helper.pid = 999999  # another process
+        assert helper.claim(sid, last=True) == 3
+        assert owner.claim(sid) == 1
+        assert _states(owner, sid) == {0: TAKEN, 1: TAKEN, 2: TODO, 3: TAKEN}
+        helper.post(sid, 3, {"r": 3})
+        assert owner.results(sid) == {3: {"r": 3}}
+        assert owner.results(sid, skip={3}) == {}
+        helper.release(sid, 2)  # not taken: nothing changes
+        assert _states(owner, sid)[2] == TODO
+        owner.retract(sid)
+        assert owner.con.execute("SELECT COUNT(*) FROM units").fetchone()[0] == 0
+        helper.post(sid, 2, {"late": True})  # after the owner retracted: nothing is written
+        assert owner.con.execute("SELECT COUNT(*) FROM units").fetchone()[0] == 0
+
+
+def test_a_unit_of_a_dead_or_stalled_helper_is_taken_over(tmp_path):
+    with Board(tmp_path / "b") as owner:
+        sid = owner.publish("k", {}, 3)
+        dead, here = _dead_pid(), owner.host
+        now = time.time()
+        owner.con.execute("UPDATE units SET state = ?, pid = ?, host = ?, taken = ? WHERE search = ? AND idx = 0",
+                          (TAKEN, dead, here, now, sid))
+        owner.con.execute("UPDATE units SET state = ?, pid = ?, host = ?, taken = ? WHERE search = ? AND idx = 1",
+                          (TAKEN, 1, here, now, sid))  # pid 1 lives: a live helper, not stale yet
+        owner.con.execute("UPDATE units SET state = ?, pid = ?, host = ?, taken = ? WHERE search = ? AND idx = 2",
+                          (TAKEN, 1, "another-host", now - 100, sid))  # elsewhere, too long ago
+        assert owner.take_over(sid, stale_s=30.0) == [0, 2]
+        assert owner.take_over(sid, stale_s=30.0) == []  # now the owner's own
+        assert owner.take_over(sid, stale_s=0.0) == [1]
+
+
+def test_helpers_see_only_other_live_owners_searches_of_their_key(tmp_path):
+    with Board(tmp_path / "b") as a, Board(tmp_path / "b") as b:
+        mine = a.publish("k", {"name": "mine"}, 2)
+        assert a.open_searches("k") == []  # not its own
+        assert b.open_searches("other key") == []
+        b.pid = 999999  # another process
+        assert [s for s, _ in b.open_searches("k")] == [mine]
+        a.con.execute("UPDATE searches SET owner_pid = ? WHERE id = ?", (_dead_pid(), mine))
+        assert b.open_searches("k") == []  # its owner died: forgotten
+        assert a.con.execute("SELECT COUNT(*) FROM units").fetchone()[0] == 0
+
+
+def test_a_helper_leaves_a_search_whose_object_it_builds_differently(tmp_path, hand):
+    obj = build_training_objects([CUBE], hand)[0]
+    spec = search_spec(CUBE, None, obj, quick(), HoldConfig(), volumes=False)
+    spec["fingerprint"] = "0" * 64
+    key = share_key("mujoco", None, hand)
+    with Board(tmp_path / "b") as owner, Board(tmp_path / "b") as helper:
+        sid = owner.publish(key, spec, len(search_units(obj, quick())))
+        helper.pid = 999999
+        assert help_searches(helper, key, types.SimpleNamespace(hand=hand)) == {}
+        assert set(_states(owner, sid).values()) == {TODO}
+    assert fingerprint(obj) == fingerprint(build_training_objects([CUBE], hand)[0])
+
+
+def _helper(path: str, ready, q, deadline_s: float) -> None:
+    """A second training process: waits for a published search and helps until it is done."""
+    from gkb.hands import get_hand
+    from gkb.plugins import create_simulator
+
+    hand = get_hand("barrett")
+    total = 0
+    with Board(path) as board, create_simulator("mujoco", hand) as sim:
+        key = share_key("mujoco", None, hand)
+        ready.set()
+        t = time.time()
+        while time.time() - t < deadline_s:
+            total += sum(help_searches(board, key, sim).values())
+            if total:
+                break
+            time.sleep(0.002)
+    q.put(total)
+
+
+def test_a_search_shared_with_a_helper_process_gives_the_result_of_the_search_alone(tmp_path, hand):
+    from gkb.plugins import create_simulator
+
+    ctx = mp.get_context("fork")
+    ready, q = ctx.Event(), ctx.Queue()
+    path = str(board_path(tmp_path / "kb.sqlite"))
+    p = ctx.Process(target=_helper, args=(path, ready, q, 120.0))
+    p.start()
+    try:
+        assert ready.wait(120)
+        obj = build_training_objects([CUBE], hand)[0]
+        cfg, hold = quick(), HoldConfig()
+        with create_simulator("mujoco", hand) as sim, Board(path) as board:
+            sim.load_object(obj)
+            runner = shared_runner(board, share_key("mujoco", None, hand),
+                                   search_spec(CUBE, None, obj, cfg, hold, volumes=False), name="cube")
+            ticks = []
+            shared = search(sim, obj, cfg, hold, volumes=False, runner=runner, progress=lambda d, n: ticks.append(d))
+            alone = search(sim, obj, cfg, hold, volumes=False)
+            assert board.con.execute("SELECT COUNT(*) FROM searches").fetchone()[0] == 0  # retracted
+        helped = q.get(timeout=60)
+    finally:
+        p.join(60)
+    assert helped >= 1 and runner.remote == helped
+    assert ticks == list(range(1, len(search_units(obj, cfg)) + 1))
+    assert len(alone.grasps) > 10
+    assert json.dumps([g.to_dict() for g in shared.grasps]) == json.dumps([g.to_dict() for g in alone.grasps])
+    assert (shared.executed, shared.hold_tests, shared.epsilons, shared.evaluations_to_first_good) == \
+        (alone.executed, alone.hold_tests, alone.epsilons, alone.evaluations_to_first_good)
+
+
+@pytest.mark.parametrize("value", ["sometimes", 2])
+def test_a_bad_train_share_is_an_error(value):
+    from gkb.errors import ConfigError
+    from gkb.train import TrainConfig
+
+    with pytest.raises(ConfigError, match="train.share must be auto, true or false"):
+        TrainConfig(share=value).validate()
+
