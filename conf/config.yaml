@@ -42,3 +42,5 @@ hydra:
   callbacks:
     crossval:
       _target_: gkb.callbacks.CrossvalCallback
+    launcher:  # a joblib sweep's workers start while Hydra prepares the jobs
+      _target_: gkb.callbacks.LauncherCallback

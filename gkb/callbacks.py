@@ -160,6 +160,101 @@ class CrossvalCallback(Callback):
         print("\ncross-simulator validation\n" + format_table(report) + f"\nreport: {sweep_dir / 'crossval.md'}")
 
 
+def warm_worker(backend: str | None) -> int:
+    """In a launcher's worker process, before its first job: import what a job imports
+    (Hydra, gkb's tasks, the backend's engine) and load the compiled epsilon search, so that
+    the first job starts at once. Returns the worker's pid."""
+    import os
+
+    import gkb.app  # noqa: F401  (Hydra, OmegaConf and the tasks' config)
+    import gkb.tasks.train  # noqa: F401
+    import gkb.train  # noqa: F401
+    from gkb import quality
+
+    quality._numba_expand()
+    if backend:
+        from gkb.errors import GkbError
+        from gkb.plugins import get_backend
+
+        try:
+            get_backend(backend).cls
+        except GkbError:
+            pass  # the job says why, in its own words
+    return os.getpid()
+
+
+_warming = None  # LauncherCallback's thread
+
+
+class LauncherCallback(Callback):
+    """Start a joblib sweep's worker processes while Hydra prepares the jobs.
+
+    Hydra's joblib launcher starts its loky workers only when it hands out the first jobs;
+    each then spends 1-2 s importing Hydra, gkb and the engine before it works. At the start
+    of the sweep this starts the same reusable executor (joblib reuses it for the launcher's
+    call, the arguments being the same) from a background thread and has every worker do
+    those imports (:func:`warm_worker`), in parallel with Hydra composing the jobs' configs.
+    At the end it stops the workers at once instead of at the interpreter's exit. (The
+    thread is kept in a module global: the callbacks are pickled into every job.)"""
+
+    @staticmethod
+    def _joblib_args(config: DictConfig) -> dict | None:
+        launcher = config.hydra.get("launcher") or {}
+        if "joblib" not in str(launcher.get("_target_", "")):
+            return None
+        from omegaconf import OmegaConf
+
+        args = {k: v for k, v in OmegaConf.to_container(launcher, resolve=True).items() if k != "_target_"}
+        from hydra_plugins.hydra_joblib_launcher._core import process_joblib_cfg
+
+        args["backend"] = "loky"  # as the launcher sets it
+        process_joblib_cfg(args)
+        return args
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:
+            args = self._joblib_args(config)
+        except Exception:  # no joblib launcher installed, or a config it refuses: it will say so
+            return
+        if not args:
+            return
+        import os
+        import threading
+
+        n = int(args.get("n_jobs") or 1)
+        n = (os.cpu_count() or 1) if n < 0 else n
+        if n <= 1:
+            return
+        sim = config.get("sim") or {}
+        backend = sim.get("name") if hasattr(sim, "get") else None
+        backend = backend or config.get("default_sim")
+
+        def warm() -> None:
+            from joblib import Parallel, delayed
+
+            try:
+                Parallel(**args)(delayed(warm_worker)(backend) for _ in range(n))
+            except Exception as exc:  # the launcher's own call reports real trouble
+                log.debug("warming the sweep's workers: %s", exc)
+
+        global _warming
+        _warming = threading.Thread(target=warm, name="gkb-warm-workers", daemon=True)
+        _warming.start()
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        if _warming is None:
+            return
+        _warming.join(timeout=60)
+        try:
+            from joblib.externals.loky import reusable_executor
+
+            executor = reusable_executor._executor  # the one the launcher used; None if gone
+            if executor is not None:
+                executor.shutdown(wait=False, kill_workers=True)
+        except Exception as exc:
+            log.debug("stopping the sweep's workers: %s", exc)
+
+
 def _backend_of(overrides: list[str], default: str) -> str:
     """The backend a job's overrides chose (``+sim=NAME``, ``default_sim=NAME``), else
     ``default`` (the sweep's ``default_sim``)."""

@@ -2,6 +2,7 @@
 cross-simulator report the sweep callback writes."""
 
 import json
+import time
 
 import pytest
 
@@ -185,3 +186,30 @@ def test_a_validate_sweep_with_a_bad_job_reports_the_others_and_exits_2(tmp_path
     bad = {f"{b} (task.objects=[nosuch])" for b in two}
     assert set(report["unavailable"]) == bad and all("nosuch" in v for v in report["unavailable"].values())
     assert len(report["grasp_sets"]) == 1 and report["grasp_sets"][0]["compared"]
+
+
+def test_the_workers_started_at_the_sweeps_start_are_the_ones_its_jobs_run_in():
+    """LauncherCallback starts joblib's workers while Hydra prepares the jobs; the launcher's
+    own call (the same arguments) must reuse them, not start others."""
+    import os
+
+    from hydra_plugins.hydra_joblib_launcher.config import JobLibLauncherConf
+    from joblib import Parallel, delayed
+    from joblib.externals.loky import reusable_executor
+    from omegaconf import OmegaConf
+
+    import gkb.callbacks as cb
+
+    conf = OmegaConf.create({"hydra": {"launcher": OmegaConf.structured(JobLibLauncherConf(n_jobs=2))},
+                             "default_sim": "mujoco"})
+    callback = cb.LauncherCallback()
+    callback.on_multirun_start(conf)
+    cb._warming.join(120)
+    procs = dict(reusable_executor._executor._processes)
+    pids = Parallel(**cb.LauncherCallback._joblib_args(conf))(delayed(os.getpid)() for _ in range(4))
+    assert len(procs) == 2 and set(pids) <= set(procs)
+    callback.on_multirun_end(conf)  # and the workers stop
+    t = time.time()
+    while any(p.is_alive() for p in procs.values()) and time.time() - t < 30:
+        time.sleep(0.05)
+    assert not any(p.is_alive() for p in procs.values())
