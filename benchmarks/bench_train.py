@@ -12,7 +12,8 @@ Parts (all by default; pick with the flags):
   the hold pass rate of the grasps at or above epsilon percentiles and fixed thresholds;
 - ``--sweep``: ``gkb -m task=train hydra/launcher=joblib`` over the four Table II types with
   1 and with 2 workers into a fresh store each; wall time, speed-up, and the store checked
-  for exactly the four types (none lost, none duplicated).
+  for exactly the four types (none lost, none duplicated) and, with 2 workers, for the very
+  types of the 1-worker store before it (the jobs share their searches: gkb/share.py).
 
     PYTHONPATH=. /work/venv/bin/python benchmarks/bench_train.py [--types] [--warm] [--calibrate] [--sweep]
         [--backends mujoco,pybullet,dart] [--json out.json]
@@ -185,9 +186,15 @@ def _sweep(workers: int, folder: Path) -> dict:
     with GraspStore(folder / "kb.sqlite", readonly=True) as s:
         names = [t.name for t in s.types()]
         runs = len(s.runs())
+        contents = {}  # each type without its id, run, times and statistics: equal whatever the worker count
+        for t in s.types():
+            d = t.to_dict()
+            for k in ("id", "created", "updated", "run_id", "stats"):
+                d.pop(k, None)
+            contents[t.name] = json.dumps(d, sort_keys=True, default=str)
     jobs = [json.loads(p.read_text())["objects"][0]["time_s"]["train"] for p in sorted(folder.glob("sweep/*/train.json"))]
     return {"workers": workers, "wall_s": wall, "types": names, "runs": runs, "job_train_s": jobs,
-            "ok": sorted(names) == sorted(TABLE2) and len(names) == len(set(names))}
+            "ok": sorted(names) == sorted(TABLE2) and len(names) == len(set(names)), "contents": contents}
 
 
 def bench_sweep(repeat: int = 1):
@@ -203,7 +210,10 @@ def bench_sweep(repeat: int = 1):
                 print(f"  sweep {w} worker(s): {out[-1]['wall_s']:.1f} s, types {out[-1]['types']}, "
                       f"others busy: {others}, 2-process capacity {cap:.2f}x", file=sys.stderr, flush=True)
     best = {w: min(r["wall_s"] for r in out if r["workers"] == w) for w in (1, 2)}
-    return {"runs": out, "speedup": best[1] / best[2]}
+    pairs = [a["wall_s"] / b["wall_s"] for a, b in zip(out[0::2], out[1::2])]
+    for a, b in zip(out[0::2], out[1::2]):
+        b["same_as_1"] = a["contents"] == b["contents"]
+    return {"runs": out, "speedup": best[1] / best[2], "pairs": pairs}
 
 
 def report(res: dict) -> str:
@@ -255,13 +265,16 @@ def report(res: dict) -> str:
         lines.append("")
     if "sweep" in res:
         s = res["sweep"]
-        lines += ["| workers | wall s | each job's training s | types in the store | runs | exactly the 4 types, once | 2-process capacity before | other busy processes |",
-                  "|---:|---:|---|---|---:|---|---:|---|"]
+        lines += ["| workers | wall s | each job's training s | types in the store | runs | exactly the 4 types, once "
+                  "| the types of the 1-worker store | 2-process capacity before | other busy processes |",
+                  "|---:|---:|---|---|---:|---|---|---:|---|"]
         for r in s["runs"]:
             jobs = ", ".join(f"{t:.1f}" for t in r["job_train_s"])
+            same = "-" if "same_as_1" not in r else ("identical" if r["same_as_1"] else "DIFFERENT")
             lines.append(f"| {r['workers']} | {r['wall_s']:.1f} | {jobs} | {', '.join(sorted(r['types']))} | {r['runs']} | "
-                         f"{'yes' if r['ok'] else 'NO'} | {r['capacity']:.2f}x | {'; '.join(r['busy_others']) or 'none'} |")
-        lines += ["", f"Speed-up of 2 workers over 1 (best wall times): {s['speedup']:.2f}x", ""]
+                         f"{'yes' if r['ok'] else 'NO'} | {same} | {r['capacity']:.2f}x | {'; '.join(r['busy_others']) or 'none'} |")
+        lines += ["", f"Speed-up of 2 workers over 1 (best wall times): {s['speedup']:.2f}x; pair by pair: "
+                  + ", ".join(f"{p:.2f}x" for p in s["pairs"]) + f" (median {statistics.median(s['pairs']):.2f}x)", ""]
     return "\n".join(lines)
 
 

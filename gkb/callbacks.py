@@ -167,6 +167,10 @@ def warm_worker(backend: str | None) -> int:
     import os
 
     import gkb.app  # noqa: F401  (Hydra, OmegaConf and the tasks' config)
+    import gkb.catalog  # noqa: F401
+    import gkb.decompose  # noqa: F401  (trimesh: half a second)
+    import gkb.search  # noqa: F401
+    import gkb.store  # noqa: F401
     import gkb.tasks.train  # noqa: F401
     import gkb.train  # noqa: F401
     from gkb import quality
