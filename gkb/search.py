@@ -348,9 +348,9 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
 
     ``volumes=False`` leaves each good grasp's GWS volume 0 (a 6-D hull costs about 10 ms:
     training computes it only for the grasps it keeps). ``runner``, when given, runs the
-    units instead: ``runner(units, run)`` returns one :class:`UnitResult` per unit, in order,
-    where ``run(unit)`` runs one here (:mod:`gkb.share` hands units to other processes too)
-    and reports progress. ``time_s`` is the search's wall time."""
+    units instead: ``runner(units, run, tick)`` returns one :class:`UnitResult` per unit, in
+    order, where ``run(unit)`` runs one here and ``tick()`` reports one run elsewhere
+    (:mod:`gkb.share` hands units to other processes). ``time_s`` is the search's wall time."""
     cfg = cfg or SearchConfig()
     hold = hold or HoldConfig()
     cfg.validate()
@@ -359,16 +359,19 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
     t0 = time.perf_counter()
     done = 0
 
-    def run(unit: Unit) -> UnitResult:
+    def tick() -> None:
         nonlocal done
-        r = run_unit(sim, obj, cfg, hold, unit, volumes=volumes, stop_at_first=stop_at_first)
         done += 1
         if progress is not None:
             progress(done, n)
+
+    def run(unit: Unit) -> UnitResult:
+        r = run_unit(sim, obj, cfg, hold, unit, volumes=volumes, stop_at_first=stop_at_first)
+        tick()
         return r
 
     if runner is not None and not stop_at_first:
-        parts = list(runner(units, run))
+        parts = list(runner(units, run, tick))
     else:
         parts = []
         for unit in units:
