@@ -468,6 +468,41 @@ class BackendContract:
             assert figures(outs[0]) == seen[0], "held again after other grasps"
             assert any(held for held, *_ in seen)
 
+    def test_a_search_unit_is_the_same_after_other_work(self, hand, box, cylinder):
+        """A unit of the grasp search (an approach and a roll: its closes, epsilons and hold
+        tests) gives the very same result in a fresh simulator and in one that searched another
+        object before: the jobs of a sweep run each other's units (gkb.share) and the owner
+        combines them as if it had run them itself."""
+        import json
+
+        from gkb.plugins import create_simulator
+        from gkb.search import SearchConfig, run_unit, search_units
+
+        cfg, hold = SearchConfig(retreat_step=0.01, max_steps=13, spread_step_deg=30.0), HoldConfig()
+
+        def figures(r):
+            return json.dumps({**r.to_dict(), "time_s": 0.0, "first_good": r.first_good and r.first_good[0]})
+
+        units = search_units(box, cfg)
+        with create_simulator(self.backend, hand, self.options) as fresh:
+            fresh.load_object(box)
+            found = []
+            for u in units:  # the first two units that keep a grasp
+                r = run_unit(fresh, box, cfg, hold, u, volumes=False)
+                if r.grasps:
+                    found.append((u, figures(r)))
+                    if len(found) == 2:
+                        break
+        assert found, "no unit of the box's search found a good grasp"
+        with create_simulator(self.backend, hand, self.options) as used:
+            used.load_object(cylinder)
+            for u in search_units(cylinder, cfg)[:4]:
+                run_unit(used, cylinder, cfg, hold, u, volumes=False)
+            used.load_object(box)
+            for u, want in reversed(found):
+                assert figures(run_unit(used, box, cfg, hold, u, volumes=False)) == want, (
+                    f"unit {u.index} of the box's search gave another result after other work")
+
     def test_no_grasp_does_not_hold(self, sim, hand):
         # the hand far from the object: nothing holds it and gravity takes it
         out = sim.execute(make_pose(p=(0.0, 0.0, -0.4)), 0.0, np.full(3, 10.0))
