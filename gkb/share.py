@@ -11,9 +11,10 @@ units were shared (units are independent: :func:`gkb.search.run_unit`; every bac
 shipped gives bit-identical units whatever ran before them, ``tests/test_share.py``).
 
 A job helps only searches of its own backend, backend options and hand (it runs them on
-its own simulator), and only after building the object itself and checking that it is the
-owner's (a fingerprint of the mesh, the convex pieces, the weight, the centre of mass and
-the material). A unit taken by a process that died (same host) or that has not finished
+its own simulator). The owner puts its object on the board as it built it (mesh, convex
+pieces, weight, centre of mass, material, bounding box: :func:`object_to_dict`), so a
+helper never decomposes a mesh again; it checks the copy against the owner's fingerprint
+before it searches. A unit taken by a process that died (same host) or that has not finished
 within ``stale_s`` is run by the owner itself; the board forgets a search when its owner
 ends, or when a later process finds its owner dead.
 """
@@ -232,27 +233,49 @@ def shared_runner(board: Board, key: str, spec: dict, *, stale_s: float = 30.0, 
     return runner
 
 
-def search_spec(obj_spec, cache_dir, obj, search_cfg, hold_cfg, volumes: bool) -> dict:
-    """What a helper needs to search the owner's object: the object's spec (mesh paths made
-    absolute), the decomposition cache, the object's fingerprint, the search and hold settings."""
-    d = asdict(obj_spec)
-    mesh = d.get("mesh")
-    if mesh and not str(mesh).startswith("assets://"):
-        d["mesh"] = str(Path(mesh).resolve())
-    return {"object": d, "cache_dir": None if cache_dir is None else str(Path(cache_dir).resolve()),
-            "fingerprint": fingerprint(obj), "search": asdict(search_cfg), "hold": asdict(hold_cfg),
-            "volumes": bool(volumes), "name": obj.name}
+def object_to_dict(obj) -> dict:
+    """The object exactly as built (floats survive JSON exactly), for a helper to search."""
+    def mesh(m):
+        return {"vertices": np.asarray(m.vertices, dtype=float).tolist(), "faces": np.asarray(m.faces).tolist()}
+
+    return {"name": obj.name, "mesh": mesh(obj.mesh), "pieces": [mesh(p) for p in obj.pieces or []],
+            "weight": float(obj.weight), "material": asdict(obj.material),
+            "com": np.asarray(obj.com, dtype=float).tolist(),
+            "obb": {"X_OB": np.asarray(obj.obb.X_OB).tolist(), "extents": np.asarray(obj.obb.extents).tolist()},
+            "size": float(obj.size), "max_radius": float(obj.max_radius), "source": obj.source}
+
+
+def object_from_dict(d: dict):
+    """The object :func:`object_to_dict` wrote."""
+    import trimesh
+
+    from gkb.materials import Material
+    from gkb.objects import OBB, GraspObject
+
+    def mesh(m):
+        return trimesh.Trimesh(np.asarray(m["vertices"], dtype=float), np.asarray(m["faces"], dtype=np.int64),
+                               process=False)
+
+    return GraspObject(name=d["name"], mesh=mesh(d["mesh"]), weight=float(d["weight"]),
+                       material=Material(**d["material"]), com=np.asarray(d["com"], dtype=float),
+                       obb=OBB(np.asarray(d["obb"]["X_OB"], dtype=float), np.asarray(d["obb"]["extents"], dtype=float)),
+                       size=float(d["size"]), max_radius=float(d["max_radius"]),
+                       pieces=[mesh(p) for p in d["pieces"]], source=d.get("source"))
+
+
+def search_spec(obj, search_cfg, hold_cfg, volumes: bool) -> dict:
+    """What a helper needs to search the owner's object: the object, its fingerprint, the
+    search and hold settings."""
+    return {"object": object_to_dict(obj), "fingerprint": fingerprint(obj), "search": asdict(search_cfg),
+            "hold": asdict(hold_cfg), "volumes": bool(volumes), "name": obj.name}
 
 
 def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | None = None) -> dict[str, int]:
     """Run units of the other jobs' open searches of ``key`` on ``sim`` until none is left;
-    returns the units run per object name. A search whose object this process cannot build,
-    or builds differently, is left to its owner."""
-    from gkb.catalog import ObjectSpec
-    from gkb.errors import GkbError
+    returns the units run per object name. A search whose object does not match its
+    fingerprint is left to its owner."""
     from gkb.hold import HoldConfig
     from gkb.search import SearchConfig, run_unit, search_units
-    from gkb.train import build_training_objects
 
     built: dict[int, tuple | None] = {}
     done: dict[str, int] = {}
@@ -263,10 +286,9 @@ def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | No
         sid, spec = todo[0]
         if sid not in built:
             try:
-                obj = build_training_objects([ObjectSpec(**spec["object"])], sim.hand, cache_dir=spec["cache_dir"],
-                                             source="a shared search")[0]
+                obj = object_from_dict(spec["object"])
                 ok = fingerprint(obj) == spec["fingerprint"]
-            except (GkbError, OSError, TypeError, ValueError) as exc:
+            except (KeyError, TypeError, ValueError) as exc:
                 log.info("not helping with %s: %s", spec.get("name"), exc)
                 ok = False
             if not ok:

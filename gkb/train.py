@@ -747,8 +747,7 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                     from gkb.search import SearchConfig
                     from gkb.share import search_spec, shared_runner
 
-                    spec = search_spec(specs[i], cache_dir, obj, search_cfg or SearchConfig(), hold_cfg or HoldConfig(),
-                                       volumes=False)
+                    spec = search_spec(obj, search_cfg or SearchConfig(), hold_cfg or HoldConfig(), volumes=False)
                     runner = shared_runner(board[0], board[1], spec, name=obj.name)
                 res = train_object(sim, obj, search_cfg, hold_cfg, settings.cluster, rng, ranges=settings.ranges,
                                    progress=progress, runner=runner)

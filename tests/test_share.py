@@ -85,9 +85,9 @@ def test_helpers_see_only_other_live_owners_searches_of_their_key(tmp_path):
         assert a.con.execute("SELECT COUNT(*) FROM units").fetchone()[0] == 0
 
 
-def test_a_helper_leaves_a_search_whose_object_it_builds_differently(tmp_path, hand):
+def test_a_helper_leaves_a_search_whose_object_does_not_match_its_fingerprint(tmp_path, hand):
     obj = build_training_objects([CUBE], hand)[0]
-    spec = search_spec(CUBE, None, obj, quick(), HoldConfig(), volumes=False)
+    spec = search_spec(obj, quick(), HoldConfig(), volumes=False)
     spec["fingerprint"] = "0" * 64
     key = share_key("mujoco", None, hand)
     with Board(tmp_path / "b") as owner, Board(tmp_path / "b") as helper:
@@ -96,6 +96,26 @@ def test_a_helper_leaves_a_search_whose_object_it_builds_differently(tmp_path, h
         assert help_searches(helper, key, types.SimpleNamespace(hand=hand)) == {}
         assert set(_states(owner, sid).values()) == {TODO}
     assert fingerprint(obj) == fingerprint(build_training_objects([CUBE], hand)[0])
+
+
+def test_the_object_on_the_board_is_the_owners_exactly(hand):
+    """A mesh object with CoACD pieces (pybullet_data's mug): a helper searches the copy,
+    never decomposing the mesh again."""
+    from gkb.catalog import build_object
+    from gkb.share import object_from_dict, object_to_dict
+
+    mug = build_object(ObjectSpec(name="mug", shape="mug", material="glass", weight=0.25), hand)
+    copy = object_from_dict(json.loads(json.dumps(object_to_dict(mug))))
+    assert len(copy.pieces) == len(mug.pieces) > 1 and fingerprint(copy) == fingerprint(mug)
+    for a, b in [(mug.mesh, copy.mesh)] + list(zip(mug.pieces, copy.pieces)):
+        assert (a.vertices == b.vertices).all() and (a.faces == b.faces).all()
+    assert (copy.obb.X_OB == mug.obb.X_OB).all() and (copy.com == mug.com).all() and copy.material == mug.material
+    assert (copy.size, copy.max_radius, copy.weight, copy.name) == (mug.size, mug.max_radius, mug.weight, mug.name)
+    from dataclasses import fields
+
+    from gkb.objects import GraspObject
+
+    assert set(object_to_dict(mug)) == {f.name for f in fields(GraspObject)}  # nothing of the object left out
 
 
 def _helper(path: str, ready, q, deadline_s: float) -> None:
@@ -132,7 +152,7 @@ def test_a_search_shared_with_a_helper_process_gives_the_result_of_the_search_al
         with create_simulator("mujoco", hand) as sim, Board(path) as board:
             sim.load_object(obj)
             runner = shared_runner(board, share_key("mujoco", None, hand),
-                                   search_spec(CUBE, None, obj, cfg, hold, volumes=False), name="cube")
+                                   search_spec(obj, cfg, hold, volumes=False), name="cube")
             ticks = []
             shared = search(sim, obj, cfg, hold, volumes=False, runner=runner, progress=lambda d, n: ticks.append(d))
             alone = search(sim, obj, cfg, hold, volumes=False)
