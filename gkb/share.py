@@ -8,7 +8,8 @@ and runs them in Algorithm 1's order; a job that has finished its own objects ta
 of the searches still running, from the other end, and posts their results. The owner
 combines all the units' results in order, so the search gives the same result however its
 units were shared (units are independent: :func:`gkb.search.run_unit`; every backend
-shipped gives bit-identical units whatever ran before them, ``tests/test_share.py``).
+shipped gives bit-identical units whatever ran before them: the contract kit checks it,
+``gkb.testing.BackendContract.test_a_search_unit_is_the_same_after_other_work``).
 
 A job helps only searches of its own backend, backend options and hand (it runs them on
 its own simulator). The owner puts its object on the board as it built it (mesh, convex
