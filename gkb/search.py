@@ -153,10 +153,14 @@ class SearchResult:
     time_to_first_good_s: float | None  # in Algorithm 1's order: the first grasp past the threshold
     evaluations_to_first_good: int | None
     epsilons: list[float] = field(default_factory=list)  # of every executed grasp, for calibration
+    work_s: float | None = None  # the units' own times summed (a shared search's units ran elsewhere too)
 
     @property
     def throughput(self) -> float:
-        return self.executed / self.time_s if self.time_s > 0 else 0.0
+        """Grasps executed per second of search work: of the units' own times when known (a
+        search shared with other processes took less wall time than work)."""
+        t = self.time_s if self.work_s is None else self.work_s
+        return self.executed / t if t > 0 else 0.0
 
 
 def least_holding_force(sim, outcome, forces: np.ndarray, hold: HoldConfig,
@@ -338,7 +342,7 @@ def combine(parts: Sequence[UnitResult], n_units: int) -> SearchResult:
         executed += r.executed
         tests += r.hold_tests
         elapsed += r.time_s
-    return SearchResult(grasps, executed, tests, n_units, elapsed, first_t, first_n, eps)
+    return SearchResult(grasps, executed, tests, n_units, elapsed, first_t, first_n, eps, work_s=elapsed)
 
 
 def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = None,

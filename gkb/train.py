@@ -458,7 +458,7 @@ class TrainResult:
     condense_s: float
     train_s: float  # search + clustering + condensing + seeding (Table IV's training time)
     first_good_s: float | None  # time to the first good grasp from scratch (Table IV)
-    throughput: float  # grasps executed per second of search
+    throughput: float  # grasps executed per second of search work
     force: float | None = None  # the force-table value: median least holding force, N
     condense: dict | None = None  # k, m, the K table, cluster sizes (gkb.cluster.condense_grasps)
     epsilons: list[float] = field(default_factory=list, repr=False)  # of every executed grasp
@@ -466,6 +466,7 @@ class TrainResult:
     warning: str = ""
     skipped: bool = False
     type_id: int | None = None
+    units_by_others: int = 0  # search units other jobs of a sweep ran (gkb.share)
 
     def describe(self) -> str:
         if self.skipped:
@@ -493,6 +494,7 @@ class TrainResult:
             "time_s": {"search": self.search_s, "condense": self.condense_s, "train": self.train_s,
                        "first_good": self.first_good_s},
             "throughput": self.throughput,
+            "units_by_others": self.units_by_others,
             "force": self.force,
             "cluster": {k: c.get(k) for k in ("k", "m", "table", "cluster_sizes")} if c else None,
         }
@@ -752,6 +754,7 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                 res = train_object(sim, obj, search_cfg, hold_cfg, settings.cluster, rng, ranges=settings.ranges,
                                    progress=progress, runner=runner)
                 if runner is not None and runner.remote:
+                    res.units_by_others = runner.remote
                     log.info("training object %s: %d of its %d search units run by other jobs", obj.name,
                              runner.remote, res.approaches)
                 if res.type is None:
