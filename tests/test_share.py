@@ -153,8 +153,18 @@ def test_a_search_shared_with_a_helper_process_gives_the_result_of_the_search_al
             sim.load_object(obj)
             runner = shared_runner(board, share_key("mujoco", None, hand),
                                    search_spec(obj, cfg, hold, volumes=False), name="cube")
+
+            def waiting(units, run, tick):  # the owner's first unit waits for the helper's first claim
+                def run_after_helper(unit):
+                    t = time.time()
+                    while time.time() - t < 60 and not board.con.execute(
+                            "SELECT COUNT(*) FROM units WHERE pid != ?", (board.pid,)).fetchone()[0]:
+                        time.sleep(0.002)
+                    return run(unit)
+                return runner(units, run_after_helper, tick)
+
             ticks = []
-            shared = search(sim, obj, cfg, hold, volumes=False, runner=runner, progress=lambda d, n: ticks.append(d))
+            shared = search(sim, obj, cfg, hold, volumes=False, runner=waiting, progress=lambda d, n: ticks.append(d))
             alone = search(sim, obj, cfg, hold, volumes=False)
             assert board.con.execute("SELECT COUNT(*) FROM searches").fetchone()[0] == 0  # retracted
         helped = q.get(timeout=60)
