@@ -40,14 +40,15 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 TODO, TAKEN, DONE = 0, 1, 2
+BOARD_VERSION = 1  # the board file's PRAGMA user_version
 
 _SCHEMA = """
-CREATE TABLE IF NOT EXISTS searches (
-    id INTEGER PRIMARY KEY, key TEXT NOT NULL, spec TEXT NOT NULL, n_units INTEGER NOT NULL,
-    owner_pid INTEGER NOT NULL, owner_host TEXT NOT NULL, created REAL NOT NULL);
-CREATE TABLE IF NOT EXISTS units (
+CREATE TABLE searches (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, token TEXT NOT NULL, key TEXT NOT NULL, spec TEXT NOT NULL,
+    n_units INTEGER NOT NULL, owner_pid INTEGER NOT NULL, owner_host TEXT NOT NULL, created REAL NOT NULL);
+CREATE TABLE units (
     search INTEGER NOT NULL, idx INTEGER NOT NULL, state INTEGER NOT NULL,
-    pid INTEGER, host TEXT, taken REAL, result TEXT, PRIMARY KEY (search, idx));
+    pid INTEGER, host TEXT, taken REAL, result TEXT, PRIMARY KEY (search, idx))
 """
 
 
@@ -81,24 +82,64 @@ def fingerprint(obj) -> str:
     return h.hexdigest()
 
 
-def share_key(backend: str, sim_options: dict | None, hand) -> str:
-    """Jobs help each other only when they would simulate alike: one backend, its options, one hand."""
-    return json.dumps([backend, sim_options or {}, hand.name, hand.n_joints], sort_keys=True, default=str)
+def _code_digest(sim) -> str:
+    """A digest of the code that computes a unit (gkb's search, close, hold and quality, and
+    the backend's module), so that two installs of different code never share units."""
+    import inspect
+
+    import gkb
+    from gkb import closing, hold, quality, search
+
+    h = hashlib.sha256(str(gkb.__version__).encode())
+    mods = [search, closing, hold, quality] + ([inspect.getmodule(type(sim))] if sim is not None else [])
+    for m in mods:
+        try:
+            h.update(Path(inspect.getsourcefile(m)).read_bytes())
+        except (OSError, TypeError):
+            h.update(str(getattr(m, "__name__", m)).encode())
+    return h.hexdigest()[:16]
+
+
+def share_key(backend: str, sim_options: dict | None, hand, sim=None) -> str:
+    """Jobs help each other only when they would simulate alike: one backend, its options, one
+    hand, the same code (``sim``'s backend module among it)."""
+    return json.dumps([backend, sim_options or {}, hand.name, hand.n_joints, _code_digest(sim)],
+                      sort_keys=True, default=str)
 
 
 class Board:
-    """The board's file: published searches and their units' states and results."""
+    """The board's file: published searches and their units' states and results.
+
+    A search is known by its id (never reused) and a random token; a helper's claims and
+    results name both, so a helper that stalled past its search's end cannot write into a
+    later one."""
 
     def __init__(self, path: Path | str, timeout: float = 30.0):
         self.path = Path(path)
         self.pid, self.host = os.getpid(), socket.gethostname()
         self.con = sqlite3.connect(str(self.path), timeout=timeout, isolation_level=None)
-        self.con.execute("PRAGMA journal_mode=WAL")
-        self.con.execute("PRAGMA synchronous=OFF")  # scratch: a lost board only costs sharing
-        with self._tx() as con:
-            for stmt in _SCHEMA.strip().split(";"):
-                if stmt.strip():
-                    con.execute(stmt)
+        try:
+            def refuse(version):
+                return sqlite3.DatabaseError(f"it is not a search board of this gkb (version {version}, this gkb "
+                                             f"writes {BOARD_VERSION}); delete it when no gkb runs")
+
+            version = self.con.execute("PRAGMA user_version").fetchone()[0]  # before anything is written
+            if version not in (0, BOARD_VERSION):
+                raise refuse(version)
+            self.con.execute("PRAGMA synchronous=OFF")  # scratch: a lost board only costs sharing
+            with self._tx() as con:
+                version = con.execute("PRAGMA user_version").fetchone()[0]
+                tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+                if version == 0 and not tables & {"searches", "units"}:
+                    for stmt in _SCHEMA.strip().split(";"):
+                        con.execute(stmt)
+                    con.execute(f"PRAGMA user_version = {BOARD_VERSION}")
+                elif version != BOARD_VERSION:
+                    raise refuse(version)
+            self.con.execute("PRAGMA journal_mode=WAL")
+        except BaseException:
+            self.con.close()
+            raise
 
     def close(self) -> None:
         self.con.close()
@@ -121,20 +162,29 @@ class Board:
 
     # -- the owner ---------------------------------------------------------------------------
     def publish(self, key: str, spec: dict, n_units: int) -> int:
+        import uuid
+
         with self._tx() as con:
             self._forget_dead(con)
-            cur = con.execute("INSERT INTO searches (key, spec, n_units, owner_pid, owner_host, created) "
-                              "VALUES (?, ?, ?, ?, ?, ?)",
-                              (key, json.dumps(spec), int(n_units), self.pid, self.host, time.time()))
+            cur = con.execute("INSERT INTO searches (token, key, spec, n_units, owner_pid, owner_host, created) "
+                              "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                              (uuid.uuid4().hex, key, json.dumps(spec), int(n_units), self.pid, self.host, time.time()))
             sid = int(cur.lastrowid)
             con.executemany("INSERT INTO units (search, idx, state) VALUES (?, ?, ?)",
                             [(sid, i, TODO) for i in range(int(n_units))])
         return sid
 
-    def claim(self, sid: int, last: bool = False) -> int | None:
-        """Take the first (``last``: the last) unit of ``sid`` nobody has taken; None when none is left."""
+    def claim(self, sid: int, last: bool = False, token: str | None = None) -> int | None:
+        """Take the first (``last``: the last) unit of ``sid`` nobody has taken; None when none
+        is left. A helper gives the search's ``token``: None too when that search is gone or
+        its owner died."""
         order = "DESC" if last else "ASC"
         with self._tx() as con:
+            if token is not None:
+                row = con.execute("SELECT owner_pid, owner_host FROM searches WHERE id = ? AND token = ?",
+                                  (sid, token)).fetchone()
+                if row is None or not _alive(*row):
+                    return None
             row = con.execute(f"SELECT idx FROM units WHERE search = ? AND state = ? ORDER BY idx {order} LIMIT 1",
                               (sid, TODO)).fetchone()
             if row is None:
@@ -167,27 +217,33 @@ class Board:
             con.execute("DELETE FROM searches WHERE id = ?", (sid,))
 
     # -- helpers -----------------------------------------------------------------------------
-    def open_searches(self, key: str) -> list[tuple[int, dict]]:
-        """Searches of ``key`` by other processes that still have units nobody took, oldest first."""
+    def open_searches(self, key: str) -> list[tuple[int, str, dict]]:
+        """(id, token, spec) of the searches of ``key`` by other live processes that still have
+        units nobody took, oldest first."""
         with self._tx() as con:
             self._forget_dead(con)
             rows = con.execute(
-                "SELECT s.id, s.spec FROM searches s WHERE s.key = ? AND NOT (s.owner_pid = ? AND s.owner_host = ?) "
+                "SELECT s.id, s.token, s.spec FROM searches s WHERE s.key = ? "
+                "AND NOT (s.owner_pid = ? AND s.owner_host = ?) "
                 "AND EXISTS (SELECT 1 FROM units u WHERE u.search = s.id AND u.state = ?) ORDER BY s.id",
                 (key, self.pid, self.host, TODO)).fetchall()
-        return [(int(i), json.loads(spec)) for i, spec in rows]
+        return [(int(i), str(token), json.loads(spec)) for i, token, spec in rows]
 
-    def post(self, sid: int, idx: int, result: dict) -> None:
-        """A unit's result; nothing when the owner has retracted the search meanwhile."""
+    def post(self, sid: int, idx: int, result: dict, token: str | None = None) -> bool:
+        """A unit's result, written only while this process still holds the unit of that search
+        (not when the owner has taken it over or ended the search). Whether it was written."""
         with self._tx() as con:
-            con.execute("UPDATE units SET state = ?, result = ? WHERE search = ? AND idx = ?",
-                        (DONE, json.dumps(result), sid, idx))
+            cur = con.execute(
+                "UPDATE units SET state = ?, result = ? WHERE search = ? AND idx = ? AND state = ? AND pid = ? "
+                "AND host = ? AND EXISTS (SELECT 1 FROM searches WHERE id = ? AND (? IS NULL OR token = ?))",
+                (DONE, json.dumps(result), sid, idx, TAKEN, self.pid, self.host, sid, token, token))
+            return cur.rowcount > 0
 
     def release(self, sid: int, idx: int) -> None:
         """Give a taken unit back (a helper that cannot run it)."""
         with self._tx() as con:
             con.execute("UPDATE units SET state = ?, pid = NULL, host = NULL, taken = NULL "
-                        "WHERE search = ? AND idx = ? AND state = ?", (TODO, sid, idx, TAKEN))
+                        "WHERE search = ? AND idx = ? AND state = ? AND pid = ?", (TODO, sid, idx, TAKEN, self.pid))
 
     def _forget_dead(self, con) -> None:
         for sid, pid, host in con.execute("SELECT id, owner_pid, owner_host FROM searches").fetchall():
@@ -206,10 +262,11 @@ def shared_runner(board: Board, key: str, spec: dict, *, stale_s: float = 30.0, 
 
     def runner(units: Sequence, run: Callable, tick: Callable[[], None]) -> list:
         n = len(units)
-        sid = board.publish(key, spec, n)
         got: dict[int, Any] = {}
         remote = 0
+        sid = None
         try:
+            sid = board.publish(key, spec, n)
             while (i := board.claim(sid)) is not None:
                 got[i] = run(units[i])
             poll = poll_s
@@ -220,13 +277,23 @@ def shared_runner(board: Board, key: str, spec: dict, *, stale_s: float = 30.0, 
                     tick()
                 for i in board.take_over(sid, stale_s):
                     if i not in got:
-                        log.info("%s: search unit %d taken over from a helper that died or stalled", name, i)
+                        log.warning("%s: search unit %d run here: the job helping with it died or held it over "
+                                    "%g s", name, i, stale_s)
                         got[i] = run(units[i])
                 if len(got) < n:
                     time.sleep(poll)
                     poll = min(2 * poll, 0.05)
+        except sqlite3.Error as exc:  # the board is scratch: its failure only ends the sharing
+            log.warning("%s: the search board %s failed (%s): searching on alone", name, board.path, exc)
         finally:
-            board.retract(sid)
+            if sid is not None:
+                try:
+                    board.retract(sid)
+                except sqlite3.Error:
+                    pass
+        for i in range(n):  # what the board did not bring, when it failed
+            if i not in got:
+                got[i] = run(units[i])
         runner.remote = remote  # units run by other processes, for the log
         return [got[i] for i in range(n)]
 
@@ -271,41 +338,44 @@ def search_spec(obj, search_cfg, hold_cfg, volumes: bool) -> dict:
             "hold": asdict(hold_cfg), "volumes": bool(volumes), "name": obj.name}
 
 
-def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | None = None) -> dict[str, int]:
+def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | None = None) -> dict[str, tuple[int, float]]:
     """Run units of the other jobs' open searches of ``key`` on ``sim`` until none is left;
-    returns the units run per object name. A search whose object does not match its
-    fingerprint is left to its owner."""
+    returns, per object name, the units run and the seconds spent. A search whose spec this
+    gkb cannot read, or whose object does not match its fingerprint, is left to its owner; a
+    search whose owner died or ended is left at once."""
     from gkb.hold import HoldConfig
     from gkb.search import SearchConfig, run_unit, search_units
 
-    built: dict[int, tuple | None] = {}
-    done: dict[str, int] = {}
+    built: dict[tuple[int, str], tuple | None] = {}
+    done: dict[str, tuple[int, float]] = {}
     while until is None or not until():
-        todo = [(sid, spec) for sid, spec in board.open_searches(key) if built.get(sid, ()) is not None]
+        todo = [(sid, token, spec) for sid, token, spec in board.open_searches(key) if built.get((sid, token), ()) is not None]
         if not todo:
             break
-        sid, spec = todo[0]
-        if sid not in built:
+        sid, token, spec = todo[0]
+        if (sid, token) not in built:
             try:
                 obj = object_from_dict(spec["object"])
-                ok = fingerprint(obj) == spec["fingerprint"]
+                cfg, hold = SearchConfig(**spec["search"]), HoldConfig(**spec["hold"])
+                built[(sid, token)] = (obj, cfg, hold, search_units(obj, cfg), bool(spec["volumes"])) \
+                    if fingerprint(obj) == spec["fingerprint"] else None
             except (KeyError, TypeError, ValueError) as exc:
-                log.info("not helping with %s: %s", spec.get("name"), exc)
-                ok = False
-            if not ok:
-                built[sid] = None
-                continue
-            cfg, hold = SearchConfig(**spec["search"]), HoldConfig(**spec["hold"])
-            built[sid] = (obj, cfg, hold, search_units(obj, cfg))
-        obj, cfg, hold, units = built[sid]
+                log.info("not helping with %s: its search cannot be read here (%s)", spec.get("name"), exc)
+                built[(sid, token)] = None
+            continue
+        obj, cfg, hold, units, volumes = built[(sid, token)]
         if getattr(sim, "obj", None) is not obj:
             sim.load_object(obj)
-        while (i := board.claim(sid, last=True)) is not None:
+        t = time.perf_counter()
+        k = 0
+        while (i := board.claim(sid, last=True, token=token)) is not None:
             try:
-                r = run_unit(sim, obj, cfg, hold, units[i], volumes=spec["volumes"])
+                r = run_unit(sim, obj, cfg, hold, units[i], volumes=volumes)
             except BaseException:
                 board.release(sid, i)
                 raise
-            board.post(sid, i, r.to_dict())
-            done[obj.name] = done.get(obj.name, 0) + 1
+            k += board.post(sid, i, r.to_dict(), token=token)
+        if k:
+            n, s = done.get(obj.name, (0, 0.0))
+            done[obj.name] = (n + k, s + time.perf_counter() - t)
     return done

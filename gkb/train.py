@@ -140,7 +140,7 @@ class TrainConfig:
     seed: int = 0
     progress: str = "auto"  # auto (a bar on a terminal, else log lines) | bar | log | none
     log_every_s: float = 10.0
-    share: Any = "auto"  # share grasp searches with the other jobs of a sweep (gkb.share): auto (in a multirun) | true | false
+    share: Any = "auto"  # share grasp searches with the other jobs of a sweep (gkb.share): auto (jobs side by side) | true | false
 
     def validate(self) -> None:
         self.cluster.validate() if isinstance(self.cluster, ClusterConfig) else ClusterConfig(**dict(self.cluster)).validate()
@@ -148,7 +148,7 @@ class TrainConfig:
             raise ConfigError(f"train.existing must be one of {', '.join(EXISTING)}, got '{self.existing}'")
         if self.progress not in PROGRESS:
             raise ConfigError(f"train.progress must be one of {', '.join(PROGRESS)}, got '{self.progress}'")
-        if self.share not in (True, False, "auto"):
+        if not (isinstance(self.share, bool) or self.share == "auto"):
             raise ConfigError(f"train.share must be auto, true or false, got '{self.share}'")
         if not (isinstance(self.log_every_s, (int, float)) and self.log_every_s > 0):
             raise ConfigError(f"train.log_every_s must be a number > 0, got {self.log_every_s}")
@@ -645,13 +645,13 @@ def _commit(store, t: ObjectType, result: TrainResult, run: _Run, edges, existin
     return tid
 
 
-def _open_board(store_path, backend: str, sim_options, hand):
+def _open_board(store_path, backend: str, sim_options, hand, sim):
     """(the store's search board, this job's share key), or None when the board cannot be
     opened (sharing is then off, with a warning: training goes on alone)."""
     from gkb.share import Board, board_path, share_key
 
     try:
-        return Board(board_path(store_path)), share_key(backend, sim_options, hand)
+        return Board(board_path(store_path)), share_key(backend, sim_options, hand, sim)
     except (sqlite3.Error, OSError) as exc:
         log.warning("training alone: the search board %s cannot be used (%s)", board_path(store_path), exc)
         return None
@@ -662,14 +662,13 @@ def _help(board, sim) -> None:
     finished). A failure here ends the helping, not the job: the owners run what is left."""
     from gkb.share import help_searches
 
-    t = time.perf_counter()
     try:
         helped = help_searches(board[0], board[1], sim)
-    except (GkbError, sqlite3.Error, OSError) as exc:
+    except (GkbError, sqlite3.Error, OSError) as exc:  # the job's own work is stored: it ends well
         log.warning("stopped helping the other jobs: %s", exc)
         return
-    for name, k in helped.items():
-        log.info("helped another job train %s: %d search units (%.1f s)", name, k, time.perf_counter() - t)
+    for name, (k, seconds) in helped.items():
+        log.info("helped another job train %s: %d search unit%s (%.1f s)", name, k, "" if k == 1 else "s", seconds)
 
 
 def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=None, hold_cfg=None,
@@ -729,7 +728,7 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                     "config": dict(run_config or {})})
         own_sim = sim is None
         sim = create_simulator(backend, hand, sim_options) if own_sim else sim
-        board = _open_board(store.path, backend, sim_options, hand) if share else None
+        board = _open_board(store.path, backend, sim_options, hand, sim) if share else None
         try:
             for n, (i, obj) in enumerate(zip(chosen, built)):
                 progress.object_start(n, len(built), obj)

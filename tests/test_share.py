@@ -79,10 +79,52 @@ def test_helpers_see_only_other_live_owners_searches_of_their_key(tmp_path):
         assert a.open_searches("k") == []  # not its own
         assert b.open_searches("other key") == []
         b.pid = 999999  # another process
-        assert [s for s, _ in b.open_searches("k")] == [mine]
+        assert [s for s, _, _ in b.open_searches("k")] == [mine]
         a.con.execute("UPDATE searches SET owner_pid = ? WHERE id = ?", (_dead_pid(), mine))
         assert b.open_searches("k") == []  # its owner died: forgotten
         assert a.con.execute("SELECT COUNT(*) FROM units").fetchone()[0] == 0
+
+
+def test_a_helper_that_stalled_past_its_search_cannot_write_into_a_later_one(tmp_path):
+    with Board(tmp_path / "b") as owner, Board(tmp_path / "b") as helper:
+        helper.pid = 999999
+        first = owner.publish("k", {"name": "a"}, 2)
+        (sid, token, _), = helper.open_searches("k")
+        assert helper.claim(sid, last=True, token=token) == 1
+        assert owner.take_over(first, stale_s=0.0) == [1]  # the helper overran: the owner runs it
+        assert not helper.post(sid, 1, {"late": True}, token=token)
+        owner.retract(first)
+        second = owner.publish("k", {"name": "b"}, 2)
+        assert second != first  # ids are never reused
+        assert helper.claim(sid, last=True, token=token) is None
+        assert not helper.post(second, 1, {"late": True}, token=token)
+        assert set(_states(owner, second).values()) == {TODO} and owner.results(second) == {}
+
+
+def test_a_board_of_another_version_is_refused_and_the_file_left_alone(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "kb.sqlite.search-board"
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE searches (id INTEGER PRIMARY KEY, key TEXT)")
+    con.commit()
+    con.close()
+    before = path.read_bytes()
+    with pytest.raises(sqlite3.DatabaseError, match="not a search board of this gkb.*delete it when no gkb runs"):
+        Board(path)
+    assert path.read_bytes() == before
+
+
+def test_a_helper_leaves_a_search_it_cannot_read(tmp_path, hand):
+    obj = build_training_objects([CUBE], hand)[0]
+    spec = search_spec(obj, quick(), HoldConfig(), volumes=False)
+    spec["search"]["an_option_of_a_newer_gkb"] = 1
+    key = share_key("mujoco", None, hand)
+    with Board(tmp_path / "b") as owner, Board(tmp_path / "b") as helper:
+        sid = owner.publish(key, spec, 3)
+        helper.pid = 999999
+        assert help_searches(helper, key, types.SimpleNamespace(hand=hand)) == {}
+        assert set(_states(owner, sid).values()) == {TODO}
 
 
 def test_a_helper_leaves_a_search_whose_object_does_not_match_its_fingerprint(tmp_path, hand):
@@ -130,7 +172,7 @@ def _helper(path: str, ready, q, deadline_s: float) -> None:
         ready.set()
         t = time.time()
         while time.time() - t < deadline_s:
-            total += sum(help_searches(board, key, sim).values())
+            total += sum(k for k, _ in help_searches(board, key, sim).values())
             if total:
                 break
             time.sleep(0.002)
@@ -178,7 +220,33 @@ def test_a_search_shared_with_a_helper_process_gives_the_result_of_the_search_al
         (alone.executed, alone.hold_tests, alone.epsilons, alone.evaluations_to_first_good)
 
 
-@pytest.mark.parametrize("value", ["sometimes", 2])
+def test_a_search_whose_board_fails_goes_on_alone_to_the_same_result(tmp_path, hand):
+    """The board is scratch: locked by another process past its timeout, the owner's search
+    runs alone and gives what it gives without the board."""
+    import sqlite3
+
+    from gkb.plugins import create_simulator
+
+    obj = build_training_objects([CUBE], hand)[0]
+    cfg, hold = SearchConfig(face_positions=1, edges=False, retreat_step=0.01, max_steps=13,
+                             spread_step_deg=30.0), HoldConfig()
+    path = tmp_path / "b"
+    with create_simulator("mujoco", hand) as sim, Board(path, timeout=0.2) as board:
+        sim.load_object(obj)
+        alone = search(sim, obj, cfg, hold, volumes=False)
+        locker = sqlite3.connect(path, timeout=5, isolation_level=None)
+        locker.execute("BEGIN IMMEDIATE")  # someone holds the board's write lock
+        try:
+            runner = shared_runner(board, share_key("mujoco", None, hand), search_spec(obj, cfg, hold, False))
+            shared = search(sim, obj, cfg, hold, volumes=False, runner=runner)
+        finally:
+            locker.execute("ROLLBACK")
+            locker.close()
+    assert json.dumps([g.to_dict() for g in shared.grasps]) == json.dumps([g.to_dict() for g in alone.grasps])
+    assert shared.executed == alone.executed > 0
+
+
+@pytest.mark.parametrize("value", ["sometimes", 2, 1, 0])
 def test_a_bad_train_share_is_an_error(value):
     from gkb.errors import ConfigError
     from gkb.train import TrainConfig

@@ -74,5 +74,6 @@ log_every_s: 10.0
 # Jobs of a sweep training into one store share their grasp searches (gkb/share.py): a job
 # whose own objects are done runs units (approach x roll) of the searches still running, so
 # no worker idles while another trains a long type. The types are the same as trained alone.
-# auto: in a multirun (-m) | true | false
+# auto: in a sweep (-m) whose launcher runs jobs side by side (joblib with 2 or more workers,
+# submitit, ...; not the basic launcher) | true | false
 share: auto

@@ -61,6 +61,24 @@ def per_sim_path(path: Path, backend: str) -> Path:
     return path.with_name(f"{path.stem}.{backend}{path.suffix or '.sqlite'}")
 
 
+def _jobs_side_by_side() -> bool:
+    """In a sweep whose launcher runs several jobs at once (not Hydra's basic launcher, which
+    runs them one after the other, nor joblib with one worker): ``train.share=auto`` is on."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+        if hc.mode != RunMode.MULTIRUN:
+            return False
+        launcher = hc.launcher or {}
+        if str(launcher.get("_target_", "")).endswith("BasicLauncher"):
+            return False
+        return str(launcher.get("n_jobs", "")) != "1"
+    except Exception:
+        return False
+
+
 def _multirun() -> bool:
     try:
         from hydra.core.hydra_config import HydraConfig
@@ -142,7 +160,7 @@ def run_train(cfg: DictConfig) -> dict:
                        hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
                        progress=make_progress(settings.progress, settings.log_every_s), run_config=run_config,
                        store_timeout=float(cfg.store.timeout), cwd=_cwd(),
-                       share=settings.share is True or (settings.share == "auto" and _multirun()))
+                       share=settings.share is True or (settings.share == "auto" and _jobs_side_by_side()))
     doc = {
         "task": "train",
         "sim": backend,
