@@ -16,7 +16,7 @@ import hydra
 from omegaconf import DictConfig
 
 from gkb.config import register_schema
-from gkb.errors import ConfigError, GkbError
+from gkb.errors import SIGINT_SEEN, ConfigError, GkbError, is_interrupt
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
@@ -113,27 +113,15 @@ def _config_errors() -> tuple[type[BaseException], ...]:
 
 
 _in_task: list[bool] = [False]  # a task is running: a Hydra or OmegaConf error now is gkb's own bug
-_interrupted: list[bool] = [False]  # SIGINT arrived during this run
-
-
 def _on_sigint(signum, frame):
-    _interrupted[0] = True
+    SIGINT_SEEN[0] = True
     signal.default_int_handler(signum, frame)
 
 
 def _is_interrupt(exc: BaseException) -> bool:
     """Ctrl-C, also when it arrived inside compiled code that reports it as another error
-    (numba's dispatcher turns it into a ``SystemError`` whose cause is the interrupt)."""
-    if _interrupted[0]:
-        return True
-    seen: set[int] = set()
-    e: BaseException | None = exc
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
-            return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
-    return False
+    (:func:`gkb.errors.is_interrupt`)."""
+    return is_interrupt(exc)
 
 
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
@@ -170,7 +158,7 @@ def main() -> None:
     verbose = user_full or _verbose_argv(sys.argv[1:])
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing and exiting 1
     _in_task[0] = False
-    _interrupted[0] = False
+    SIGINT_SEEN[0] = False
     previous = signal.getsignal(signal.SIGINT)
     if previous is signal.default_int_handler:
         signal.signal(signal.SIGINT, _on_sigint)

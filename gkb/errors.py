@@ -6,6 +6,26 @@ line prints it without a traceback (``hydra.verbose=true`` shows one) and exits 
 
 from __future__ import annotations
 
+#: Set when Ctrl-C (SIGINT) arrived during this run (gkb.app's handler sets it).
+SIGINT_SEEN: list[bool] = [False]
+
+
+def is_interrupt(exc: BaseException | None) -> bool:
+    """Ctrl-C: SIGINT arrived during this run, or ``exc``'s chain of causes holds a
+    KeyboardInterrupt. Compiled code reports an interrupt as another error (numba's
+    dispatcher as a ``SystemError`` whose cause is the interrupt; its compiler as whatever
+    the interrupted step raised), which a handler of that error must not take for its own."""
+    if SIGINT_SEEN[0]:
+        return True
+    seen: set[int] = set()
+    e = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
 
 class GkbError(Exception):
     """Base of every error gkb reports to its user as one line."""

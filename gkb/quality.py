@@ -736,6 +736,11 @@ def _numba_expand():
             probe = np.vstack([np.eye(_DIM), -np.ones((1, _DIM))])  # a simplex around 0
             kernel(probe, 1e-12, 1e-10, 1.0, False)  # compile now, inside the try
         except Exception as exc:  # a numba that cannot compile this: stay with numpy
+            from gkb.errors import is_interrupt
+
+            if is_interrupt(exc):  # Ctrl-C during the compile: not numba's failure
+                _ACCEL["tried"] = False
+                raise KeyboardInterrupt from exc
             warnings.warn(f"gkb.quality: numba search unavailable ({exc!r}); using numpy",
                           RuntimeWarning, stacklevel=3)
             return None

@@ -146,9 +146,12 @@ def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
     import signal
     import time
 
+    # Ctrl-C as a terminal sends it, whatever this test runs under (a shell's background job
+    # ignores SIGINT, and a child inherits that)
     p = subprocess.Popen([sys.executable, "-m", "gkb", "task=train", "train.only=[type4_glass_box]",
                           "store.path=kb.sqlite", "train.progress=none"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(4.0)  # in the search by now (or still starting: either way the same end)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)

@@ -379,3 +379,29 @@ def test_wrench_space_gap_is_zero_in_force_closure_and_grows_away_from_it():
     assert wrench_space_gap(one_side @ R.T + t, n @ R.T, 0.5, t, 1.0) == pytest.approx(
         wrench_space_gap(one_side, n, 0.5, np.zeros(3), 1.0), abs=1e-6)
     assert wrench_space_gap(np.zeros((0, 3)), np.zeros((0, 3)), 0.5, np.zeros(3), 1.0) == float("inf")
+
+
+def test_ctrl_c_while_numba_compiles_is_an_interrupt_not_numbas_failure(monkeypatch):
+    """numba reports an interrupt inside compiled code as a SystemError whose cause is the
+    KeyboardInterrupt; during the first compile that must end the run, not switch epsilon
+    to numpy with a warning."""
+    import warnings
+
+    import numba
+
+    from gkb import quality
+
+    def interrupted(*a, **kw):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("<function> returned a result with an exception set") from exc
+
+    monkeypatch.setitem(quality._ACCEL, "tried", False)
+    monkeypatch.setitem(quality._ACCEL, "expand", None)
+    monkeypatch.setattr(numba, "njit", interrupted)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(KeyboardInterrupt):
+            quality._numba_expand()
+    assert quality._ACCEL["tried"] is False  # the next call compiles again
