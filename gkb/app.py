@@ -113,15 +113,11 @@ def _config_errors() -> tuple[type[BaseException], ...]:
 
 
 _in_task: list[bool] = [False]  # a task is running: a Hydra or OmegaConf error now is gkb's own bug
+
+
 def _on_sigint(signum, frame):
     SIGINT_SEEN[0] = True
     signal.default_int_handler(signum, frame)
-
-
-def _is_interrupt(exc: BaseException) -> bool:
-    """Ctrl-C, also when it arrived inside compiled code that reports it as another error
-    (:func:`gkb.errors.is_interrupt`)."""
-    return is_interrupt(exc)
 
 
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
@@ -165,7 +161,7 @@ def main() -> None:
     try:
         _hydra_main()
     except BaseException as exc:
-        if isinstance(exc, SystemExit) or not _is_interrupt(exc):
+        if isinstance(exc, SystemExit) or not is_interrupt(exc):
             _report(exc, verbose)
             raise
         sys.stderr.write("gkb: interrupted\n")

@@ -338,7 +338,7 @@ def search_spec(obj, search_cfg, hold_cfg, volumes: bool) -> dict:
             "hold": asdict(hold_cfg), "volumes": bool(volumes), "name": obj.name}
 
 
-def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | None = None) -> dict[str, tuple[int, float]]:
+def help_searches(board: Board, key: str, sim) -> dict[str, tuple[int, float]]:
     """Run units of the other jobs' open searches of ``key`` on ``sim`` until none is left;
     returns, per object name, the units run and the seconds spent. A search whose spec this
     gkb cannot read, or whose object does not match its fingerprint, is left to its owner; a
@@ -348,7 +348,7 @@ def help_searches(board: Board, key: str, sim, *, until: Callable[[], bool] | No
 
     built: dict[tuple[int, str], tuple | None] = {}
     done: dict[str, tuple[int, float]] = {}
-    while until is None or not until():
+    while True:
         todo = [(sid, token, spec) for sid, token, spec in board.open_searches(key) if built.get((sid, token), ()) is not None]
         if not todo:
             break

@@ -160,7 +160,7 @@ def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
 
 
 def test_ctrl_c_inside_compiled_code_is_still_an_interrupt():
-    from gkb.app import _is_interrupt
+    from gkb.errors import is_interrupt as _is_interrupt
 
     try:
         try:
