@@ -22,6 +22,7 @@ import numpy as np
 
 from gkb.grasp import GraspOutcome
 from gkb.sim import CloseSettings, Simulator
+from gkb.transforms import check_pose
 
 _COUPLED, _DISTAL, _STOPPED = 0, 1, 2
 _DISTMAX = 0.05  # distances beyond 5 cm are not needed exactly
@@ -71,8 +72,10 @@ def close_hand(sim: Simulator, X_WH: np.ndarray, spread: float, forces, settings
     """Close the open hand at ``X_WH`` and ``spread`` until every finger stalls."""
     s = settings or CloseSettings()
     hand = sim.hand
+    X_WH = check_pose(X_WH, "X_WH (the hand pose)")
+    spread = hand.check_spread(spread)
+    forces = hand.finger_forces(forces)
     q = hand.open_configuration(spread)
-    forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(hand.fingers),)).copy()
     sim.set_hand(X_WH, q)
     d_all = sim.link_distances(hand.link_names, distmax=s.start_penetration)
     if np.min(d_all) < -s.start_penetration:

@@ -173,6 +173,36 @@ class HandModel:
             q[self.joint_index(name)] = sign * spread
         return q
 
+    def finger_forces(self, forces, what: str = "forces") -> np.ndarray:
+        """``forces`` as one finite force >= 0 N per finger (a single number is every
+        finger's); else a ConfigError naming ``what``."""
+        from gkb.errors import ConfigError
+
+        n = len(self.fingers)
+        try:
+            f = np.asarray(forces, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{what} must be numbers (N), one a finger of hand '{self.name}', "
+                              f"not {forces!r}") from None
+        if f.ndim > 1 or (f.ndim == 1 and len(f) not in (1, n)):
+            raise ConfigError(f"{what}: hand '{self.name}' has {n} fingers, got {f.size} forces")
+        if not (np.all(np.isfinite(f)) and np.all(f >= 0.0)):
+            raise ConfigError(f"{what} must be finite numbers >= 0 N, not {f.tolist()}")
+        return np.broadcast_to(f.reshape(-1) if f.ndim else f, (n,)).copy()
+
+    def check_spread(self, spread, what: str = "spread") -> float:
+        """``spread`` (rad) as a float within the hand's spread limits; else a ConfigError."""
+        from gkb.errors import ConfigError
+
+        lo, hi = self.spread_limits
+        try:
+            s = float(spread)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{what} must be a number (rad), not {spread!r}") from None
+        if not (lo - 1e-9 <= s <= hi + 1e-9):
+            raise ConfigError(f"{what} {s!r} rad is outside hand '{self.name}''s spread limits [{lo:.6g}, {hi:.6g}]")
+        return s
+
     def spread_of(self, q: np.ndarray) -> float:
         name, sign = next(iter(self.spread_joints.items()))
         return float(sign * q[self.joint_index(name)])

@@ -16,6 +16,7 @@ non-finite poses or throws the object far is reported as unstable, never as held
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -23,6 +24,8 @@ import numpy as np
 
 from gkb.grasp import GraspOutcome, HoldResult
 from gkb.transforms import quat_wxyz
+
+log = logging.getLogger(__name__)
 
 G = 9.81
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -45,15 +48,28 @@ class HoldConfig:
     unstable_distance: float = 0.5  # m: farther than this in one phase is a blown-up simulation
 
     def validate(self) -> None:
+        """A ConfigError naming the first bad setting (every hold test checks its settings)."""
         from gkb.errors import ConfigError
 
-        if not (self.timestep > 0 and np.isfinite(self.timestep)):
-            raise ConfigError(f"hold.timestep must be > 0, got {self.timestep}")
+        def number(k, lo, strict):
+            v = getattr(self, k)
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+            if not ok or v < lo or (strict and v <= lo):
+                raise ConfigError(f"hold.{k} must be a finite number {'>' if strict else '>='} {lo:g}, got {v!r}")
+
         for k in ("settle_steps", "gravity_steps", "disturbance_steps", "sample_every"):
-            if getattr(self, k) < 0 or (k == "sample_every" and getattr(self, k) < 1):
-                raise ConfigError(f"hold.{k} must be a positive number of steps, got {getattr(self, k)}")
-        if self.disturbance < 0 or self.max_displacement <= 0 or self.max_rotation_deg <= 0:
-            raise ConfigError("hold.disturbance must be >= 0 and hold.max_displacement, hold.max_rotation_deg > 0")
+            v = getattr(self, k)
+            least = 1 if k == "sample_every" else 0
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+                raise ConfigError(f"hold.{k} must be a whole number of steps >= {least}, got {v!r}")
+        number("timestep", 0.0, True)
+        number("disturbance", 0.0, False)
+        number("max_displacement", 0.0, True)
+        number("max_rotation_deg", 0.0, True)
+        number("squeeze", 0.0, False)
+        number("unstable_distance", 0.0, True)
+        if isinstance(self.directions, str) or not all(isinstance(d, str) for d in self.directions):
+            raise ConfigError(f"hold.directions must be a list of {', '.join(DIRECTIONS)}, got {self.directions!r}")
         bad = [d for d in self.directions if d not in DIRECTIONS]
         if bad:
             raise ConfigError(f"hold.directions: unknown {bad}; known: {', '.join(DIRECTIONS)}")
@@ -83,6 +99,18 @@ def _drive_plan(hand) -> list[list[tuple]]:
     return plan
 
 
+_CAPPED: set[tuple[str, str]] = set()  # (hand, joint) already warned about in this process
+
+
+def _warn_capped(hand, joint: str, force: float, effort: float) -> None:
+    """Say once a process that a joint cannot push as hard as a finger force asks."""
+    if (hand.name, joint) in _CAPPED:
+        return
+    _CAPPED.add((hand.name, joint))
+    log.warning("hold test: a finger force of %.4g N needs more torque than joint %s of hand '%s' has "
+                "(%.4g N m); it pushes with that (said once)", force, joint, hand.name, effort)
+
+
 def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
     """Joint targets and torque limits that make each finger push at its grasp force.
 
@@ -92,7 +120,7 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
     """
     hand = sim.hand
     q = np.asarray(outcome.joints, dtype=float)
-    forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(hand.fingers),))
+    forces = hand.finger_forces(forces)
     target = q.copy()
     limits = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
     by_link: dict[str, list[int]] = {}
@@ -100,7 +128,7 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
         by_link.setdefault(c.link, []).append(n)
     poses = pts_H = None
     for k, rows in enumerate(_drive_plan(hand)):
-        force = max(float(forces[k]), 0.0)
+        force = float(forces[k])
         for jname, i, effort, upper, moved, fallback in rows:
             mine = sorted(n for l in moved.intersection(by_link) for n in by_link[l])
             if mine:
@@ -113,7 +141,10 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
                 lever = float(np.mean(np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - (v @ a) ** 2, 0.0))))
             else:
                 lever = fallback
-            limits[i] = min(effort, force * max(lever, 0.01))
+            want = force * max(lever, 0.01)
+            if want > effort:
+                _warn_capped(hand, jname, force, effort)
+            limits[i] = min(effort, want)
             target[i] = min(q[i] + squeeze, upper)
     return target, limits
 
@@ -208,6 +239,7 @@ def com_pose(X_WO: np.ndarray, com_O: np.ndarray):
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
     """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
     cfg = config or HoldConfig()
+    cfg.validate()
     if outcome.failed:
         return HoldResult(False, float("nan"), float("nan"), failed_phase="execute", reason=outcome.reason)
     obj = sim.obj

@@ -49,6 +49,20 @@ class Obstacle:
     pieces: list | None = None  # trimesh.Trimesh convex pieces in the obstacle frame
 
 
+def check_load(obj, X_WO) -> np.ndarray:
+    """What every :meth:`Simulator.load_object` checks before it touches its engine: ``obj`` is
+    a :class:`gkb.objects.GraspObject` and ``X_WO`` (None: the identity) a rigid transform;
+    returns X_WO as a float 4x4 array, or raises a ConfigError naming the bad input."""
+    from gkb.errors import ConfigError
+    from gkb.objects import GraspObject
+    from gkb.transforms import check_pose
+
+    if not isinstance(obj, GraspObject):
+        raise ConfigError(f"load_object: the object must be a gkb.objects.GraspObject (gkb.catalog.build_object "
+                          f"makes one), got {type(obj).__name__}")
+    return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
+
+
 class Simulator(abc.ABC):
     """A physics engine running gkb's hand and one object, headless.
 
@@ -84,7 +98,8 @@ class Simulator(abc.ABC):
     def load_object(self, obj: GraspObject, X_WO: np.ndarray | None = None) -> None:
         """Load ``obj`` (replacing any previous object) from its convex pieces, static at X_WO.
 
-        Raises :class:`gkb.errors.BackendError` when the engine cannot load it.
+        Checks its input with :func:`check_load` first (a ConfigError for what is no object or
+        no rigid pose); raises :class:`gkb.errors.BackendError` when the engine cannot load it.
         """
 
     @abc.abstractmethod

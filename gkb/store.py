@@ -78,6 +78,7 @@ from gkb import __version__
 from gkb.errors import GkbError
 from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
+from gkb.transforms import is_rigid
 
 __all__ = ["EXISTING", "EXPORT_FORMAT", "SCHEMA_VERSION", "GraspStore", "ImportReport", "StoreError", "copy_store",
            "type_problem"]
@@ -276,14 +277,6 @@ def _pregrasp_row(type_id: int, rank: int, g) -> tuple:
     )
 
 
-def _rigid(X) -> bool:
-    """A rigid transform: last row (0, 0, 0, 1), a rotation (orthonormal, determinant +1)."""
-    X = np.asarray(X, dtype=np.float64)
-    R = X[:3, :3]
-    return (X.shape == (4, 4) and np.allclose(X[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9)
-            and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=1e-6) and float(np.linalg.det(R)) > 0.0)
-
-
 def _nums(a) -> list:
     return [round(float(v), 6) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
 
@@ -320,7 +313,7 @@ def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None
         if not np.all(row[:3] <= MAX_LENGTH):
             return f"objects row {i} must be at most {MAX_LENGTH:g} m long, not {_nums(row)}"
     for k, g in enumerate(t.pregrasps):
-        if not _rigid(g.X_OH):
+        if not is_rigid(g.X_OH):
             return f"pregrasp {k} X_OH is not a rigid transform (a rotation and a translation; no scale, shear or mirror)"
         forces = np.asarray(g.forces, dtype=np.float64).reshape(-1)
         if np.any(forces < 0):

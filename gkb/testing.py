@@ -381,6 +381,43 @@ class BackendContract:
         assert out.failed and "penetration" in out.reason
         assert not sim.hold(out, np.full(3, 10.0)).held
 
+    def test_bad_input_is_a_config_error_and_changes_nothing(self, sim, hand, box):
+        """A hand pose, spread, finger forces, object or object pose that is no such thing is
+        refused with a ConfigError naming it, before the engine sees it; so are hold
+        settings that cannot run; the simulator then grasps exactly as before."""
+        from gkb.errors import ConfigError
+
+        good = self._grasp_box(sim)
+        X, F = good.X_WH, np.full(3, 10.0)
+        scaled = X.copy()
+        scaled[:3, :3] *= 2.0
+        bad_execute = [
+            ((np.full((4, 4), np.nan), 0.0, F), "X_WH"), ((scaled, 0.0, F), "X_WH"), ((X[:3], 0.0, F), "X_WH"),
+            ((X, float("nan"), F), "spread"), ((X, 10.0, F), "spread"),
+            ((X, 0.0, np.full(3, np.nan)), "forces"), ((X, 0.0, np.full(3, -1.0)), "forces"),
+            ((X, 0.0, np.full(2, 10.0)), "forces"),
+        ]
+        for args, named in bad_execute:
+            with pytest.raises(ConfigError, match=named):
+                sim.execute(*args)
+        for forces in (np.full(3, np.nan), np.full(3, np.inf), -F, np.full(4, 10.0)):
+            with pytest.raises(ConfigError, match="forces"):
+                sim.hold(good, forces)
+        for setting in ({"sample_every": 0}, {"max_displacement": float("nan")}, {"gravity_steps": -5},
+                        {"directions": ["up"]}, {"timestep": 0.0}, {"settle_steps": 2.5}):
+            with pytest.raises(ConfigError, match=f"hold.{next(iter(setting))}"):
+                sim.hold(good, F, HoldConfig(**setting))
+        nan_pose = np.eye(4)
+        nan_pose[0, 3] = np.nan
+        for obj, X_WO, named in ((box, nan_pose, "X_WO"), (box, 2.0 * np.eye(4), "X_WO"), ("box", None, "GraspObject")):
+            with pytest.raises(ConfigError, match=named):
+                sim.load_object(obj, X_WO)
+        again = self._grasp_box(sim)
+        assert not again.failed, again.reason
+        np.testing.assert_allclose(again.joints, good.joints, atol=1e-9)
+        assert again.epsilon == pytest.approx(good.epsilon, rel=1e-9, abs=1e-12)
+        assert sim.hold(again, F).held == sim.hold(good, F).held
+
     def test_cylinder_grasp(self, hand, cylinder):
         from gkb.plugins import create_simulator
 

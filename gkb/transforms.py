@@ -48,6 +48,38 @@ def make_pose(R=None, p=None) -> np.ndarray:
     return X
 
 
+def is_rigid(X, tol: float = 1e-6) -> bool:
+    """Whether ``X`` is a finite rigid transform: a 4x4 matrix whose last row is (0, 0, 0, 1)
+    and whose rotation is orthonormal (within ``tol``) with determinant +1: no scale, shear
+    or mirror."""
+    try:
+        X = np.asarray(X, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+        return False
+    R = X[:3, :3]
+    return (np.allclose(X[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9)
+            and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=tol) and float(np.linalg.det(R)) > 0.0)
+
+
+def check_pose(X, what: str) -> np.ndarray:
+    """``X`` as a float 4x4 array when it is a rigid transform (:func:`is_rigid`, within 1e-5,
+    so poses read from text with a few digits pass); else a ConfigError naming ``what``."""
+    if not is_rigid(X, tol=1e-5):
+        from gkb.errors import ConfigError
+
+        try:
+            a = np.asarray(X, dtype=np.float64)
+            got = f"shape {a.shape}" if a.shape != (4, 4) else ("non-finite values" if not np.all(np.isfinite(a))
+                                                               else "a scale, shear or mirror")
+        except (TypeError, ValueError):
+            got = f"{type(X).__name__}"
+        raise ConfigError(f"{what} must be a finite rigid 4x4 transform (a rotation and a translation), "
+                          f"got {got}")
+    return np.array(X, dtype=np.float64)
+
+
 def inv(X: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform."""
     R, p = X[:3, :3], X[:3, 3]

@@ -78,6 +78,31 @@ def test_drive_targets_push_at_the_grasp_force(sim, hand):
     i = hand.joint_index("f3_proximal")
     assert limits2[i] == pytest.approx(2 * limits[i])
 
+def test_a_force_past_a_joints_effort_pushes_with_the_effort_and_says_so_once(sim, hand, caplog):
+    import gkb.hold
+
+    gkb.hold._CAPPED.clear()
+    out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
+    efforts = np.array([hand.joint(n).effort for n in hand.joint_names])
+    with caplog.at_level("WARNING", logger="gkb.hold"):
+        _, limits = drive_targets(sim, out, np.full(3, 1e6), squeeze=0.3)
+        drive_targets(sim, out, np.full(3, 1e6), squeeze=0.3)
+    moved = [hand.joint_index(n) for f in hand.fingers for n in (f.proximal_joint, f.distal_joint)]
+    np.testing.assert_array_equal(limits[moved], efforts[moved])
+    said = [r.getMessage() for r in caplog.records if "needs more torque" in r.getMessage()]
+    assert len(said) == len(moved), said  # once a joint, not once a hold test
+
+
+def test_hold_settings_are_checked_before_a_step(sim):
+    from gkb.errors import ConfigError
+
+    out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))
+    with pytest.raises(ConfigError, match="hold.sample_every must be a whole number of steps >= 1, got 0"):
+        hold_test(sim, out, np.full(3, 10.0), HoldConfig(sample_every=0))
+    with pytest.raises(ConfigError, match="hold.max_rotation_deg must be a finite number > 0, got nan"):
+        hold_test(sim, out, np.full(3, 10.0), HoldConfig(max_rotation_deg=float("nan")))
+
+
 def _scripted(sim, fn):
     sim.script = lambda t: fn(t)
 

@@ -44,7 +44,7 @@ from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator
+from gkb.sim import Obstacle, Simulator, check_load
 
 from gkb_sim_dart import convex
 
@@ -321,6 +321,7 @@ class DartSimulator(Simulator):
 
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._check_open()
+        X_WO = check_load(obj, X_WO)
         if not obj.pieces:
             raise BackendError(f"object '{obj.name}' has no convex pieces: build it with gkb.catalog.build_object")
         if self.object_skel is not None:
@@ -349,7 +350,7 @@ class DartSimulator(Simulator):
         self._object_meets_obstacles(self._obstacle_skels, True)
         self.obj = obj
         self._com_key = tuple(float(v) for v in obj.com)  # the centre of mass the URDF's inertial frame has
-        X = np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=np.float64)
+        X = X_WO
         for i, piece in enumerate(obj.pieces):
             v = np.asarray(piece.vertices, dtype=np.float64)
             if self.opt["kinematic_pieces"] == "simplified" and box_pose(piece) is None:

@@ -48,7 +48,7 @@ from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
 from gkb.hold import G, HoldConfig, HoldJudge, drive_targets, hold_test
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator
+from gkb.sim import Obstacle, Simulator, check_load
 
 
 
@@ -560,13 +560,14 @@ class MujocoSimulator(Simulator):
     # -- scene -----------------------------------------------------------------------------
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._model()
+        X_WO = check_load(obj, X_WO)
         prev = (self.obj, self.X_WO)
         self.obj = obj
-        self.X_WO = np.eye(4) if X_WO is None else np.array(X_WO, dtype=float)
+        self.X_WO = X_WO
         try:
             self._build()
-        except BackendError:
-            self.obj, self.X_WO = prev
+        except BaseException:
+            self.obj, self.X_WO = prev  # the simulator goes on with the object it had
             self._build()
             raise
         self._in_dynamics = False
@@ -869,6 +870,7 @@ class MujocoSimulator(Simulator):
         free joint's coordinates in plain floats instead of 4x4 matrices: the same phases, steps,
         sampling and thresholds, the same verdicts (``tests/test_contract.py`` compares them)."""
         cfg = config or HoldConfig()
+        cfg.validate()
         if outcome.failed or self.obj is None or self._m is None:
             return hold_test(self, outcome, forces, cfg)
         m, d = self._m, self._d
@@ -941,6 +943,7 @@ class MujocoSimulator(Simulator):
         :meth:`hold` instead, so their verdicts are the sequential ones by construction.
         """
         cfg = config or HoldConfig()
+        cfg.validate()
         outcomes = list(outcomes)
         forces_list = list(forces_list)
         if len(forces_list) != len(outcomes):

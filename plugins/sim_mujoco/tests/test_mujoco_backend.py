@@ -345,6 +345,10 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
                         assert g.rotation == pytest.approx(r.rotation, rel=1e-3, abs=1e-4, nan_ok=True)
                         assert [p["phase"] for p in g.phases] == [p["phase"] for p in r.phases]
                 np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)  # nothing moved
+            with pytest.raises(ConfigError, match="hold.sample_every"):  # it would never end
+                sim.hold_many(outs, forces, HoldConfig(sample_every=0))
+            with pytest.raises(ConfigError, match="forces"):
+                sim.hold_many(outs, [np.full(3, np.nan)] * len(outs))
             n += len(cases)
             assert any(held) and not all(held), (kind, held)
     assert n >= 12

@@ -96,7 +96,7 @@ from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator
+from gkb.sim import Obstacle, Simulator, check_load
 from gkb.transforms import quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
@@ -635,6 +635,7 @@ class PybulletSimulator(Simulator):
     # -- scene -----------------------------------------------------------------------------
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         w = self._world()
+        X_WO = check_load(obj, X_WO)
         if self._in_dynamics:
             self.dynamics_end()
         what = f"object '{obj.name}'"
@@ -660,7 +661,7 @@ class PybulletSimulator(Simulator):
             raise
         self._body = body
         self.obj = obj
-        self.set_object_pose(np.eye(4) if X_WO is None else np.asarray(X_WO, dtype=float))
+        self.set_object_pose(X_WO)
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
         w = self._world()
