@@ -234,6 +234,49 @@ def test_the_default_task_configs_pass_and_crossval_sims_are_checked():
             check_task(task_cfg("crossval", sims=sims))
 
 
+def test_task_objects_take_a_mesh_path_a_mapping_or_a_config_on_the_search_path(tmp_path):
+    import trimesh
+
+    from gkb.tasks.validate import _object_entries, _object_spec
+
+    mesh = tmp_path / "pebble.stl"
+    trimesh.creation.icosphere(subdivisions=2, radius=30.0).export(mesh)  # millimetres
+    (tmp_path / "object").mkdir()
+    (tmp_path / "object" / "stone.yaml").write_text(f"name: stone\nshape: mesh\nmesh: {mesh}\nscale: 0.001\n"
+                                                    "material: stone\nweight: null\n")
+    cfg = task_cfg("crossval", objects=["box", str(mesh), {"mesh": str(mesh), "scale": 0.001, "name": "p2"}])
+    from gkb.tasks.validate import check_task
+
+    with pytest.raises(ConfigError, match="task.objects: two objects are named pebble"):  # both after the file
+        check_task(task_cfg("crossval", objects=[str(mesh), {"mesh": str(mesh)}]))
+    check_task(cfg)
+    specs = [_object_spec(cfg, o) for o in _object_entries(cfg)]
+    assert specs[0].name == "box" and specs[1].mesh == str(mesh) and specs[1].material == "plastic"
+    assert (specs[2].name, specs[2].scale) == ("p2", 0.001)
+    with pytest.raises(ConfigError, match="'stone' is no object config"):
+        check_task(task_cfg("crossval", objects=["stone"]))
+
+
+def test_validation_runs_the_command_lines_mesh_and_configs_on_the_search_path(tmp_path):
+    import trimesh
+
+    mesh = tmp_path / "pebble.stl"
+    trimesh.creation.icosphere(subdivisions=2, radius=0.03).export(mesh)
+    (tmp_path / "mine" / "object").mkdir(parents=True)
+    (tmp_path / "mine" / "object" / "stone.yaml").write_text(f"name: stone\nshape: mesh\nmesh: {mesh}\n"
+                                                             "material: wood\nweight: 0.1\n")
+    r = gkb("task=crossval", "task.sims=[mujoco]", f"object.mesh={mesh}", "task.per_object=2",
+            "hydra.run.dir=run1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads((tmp_path / "run1" / "crossval.json").read_text())
+    assert {g.rsplit("-", 1)[0] for g in report["grasps"]} == {"pebble"}, "the command line's mesh alone"
+    r = gkb("task=crossval", "task.sims=[mujoco]", "task.objects=[stone,box]", "task.per_object=2",
+            f"hydra.searchpath=[file://{tmp_path / 'mine'}]", "hydra.run.dir=run2", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads((tmp_path / "run2" / "crossval.json").read_text())
+    assert {g.rsplit("-", 1)[0] for g in report["grasps"]} == {"stone", "box"}
+
+
 @pytest.mark.parametrize("args", [["-m", "+sim=pybullet,mujoco", "task=validate", "hydra.sweep.dir=sweep"],
                                   ["-m", "task=validate", "task.seed=0,1", "hydra.sweep.dir=sweep"],
                                   ["task=crossval", "task.sims=[mujoco]", "hydra.run.dir=sweep"]])

@@ -16,7 +16,9 @@
 # half of the second (fingertip grasps); the finger force is drawn from [2 x the object's
 # weight, 20 N]. The other settings are gkb.validation.GraspSetConfig's.
 name: validate
-objects: [box, cylinder, mug]   # names of conf/object/*.yaml
+objects: [box, cylinder, mug]   # object configs (conf/object/ or hydra.searchpath), mesh paths, mappings
+                                # of object settings, or `object` (the command line's; given alone, it
+                                # replaces this list)
 per_object: 24                  # grasps per object (>= 1)
 seed: 0                         # the same seed gives the same set (an integer >= 0)
 clearance: 0.001                # m the open hand's links (but the palm) keep from the object at the start

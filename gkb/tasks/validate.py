@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -43,20 +44,91 @@ def set_settings(cfg: DictConfig) -> GraspSetConfig:
     return GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
 
 
+_MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".dae", ".3mf")
+
+
+def _config_dirs() -> list:
+    """Where object configs are looked for: gkb's ``conf/``, then every directory of the run's
+    config search path (``hydra.searchpath`` included)."""
+    import importlib.resources
+
+    dirs = [conf_dir()]
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        sources = list(HydraConfig.get().runtime.config_sources)
+    except Exception:  # outside a Hydra run
+        sources = []
+    for src in sources:
+        try:
+            if src.schema == "file":
+                dirs.append(Path(src.path))
+            elif src.schema == "pkg":
+                dirs.append(Path(str(importlib.resources.files(src.path))))
+        except Exception:  # a source that is not a folder on disk (a zip, a structured config)
+            continue
+    out = []
+    for d in dirs:
+        if d not in out:
+            out.append(d)
+    return out
+
+
+def _object_entries(cfg: DictConfig) -> list:
+    """``task.objects``, or the command line's object alone when the command line selects one
+    (``object=NAME`` or ``object.*=...``, e.g. ``object.mesh=PATH``) and no ``task.objects``."""
+    from gkb.tasks.common import _task_overrides
+
+    objects = _plain(cfg.task.get("objects"))
+    keys = [o.split("=", 1)[0].lstrip("+~") for o in (_task_overrides() or [])]
+    if "task.objects" not in keys and any(k == "object" or k.startswith("object.") for k in keys):
+        return ["object"]
+    return objects
+
+
+def _object_spec(cfg: DictConfig, entry):
+    """The ObjectSpec of one entry of ``task.objects``: ``object`` (the object the config
+    selects, as ``task=execute`` takes it), the name of an object config on the config search
+    path, the path of a mesh file, or a mapping of object settings (``{mesh: PATH, scale:
+    0.001, material: wood}``; ``conf/object/mesh.yaml``'s defaults for the rest)."""
+    from gkb.tasks.common import object_spec
+
+    if isinstance(entry, dict):
+        base = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False) \
+            if entry.get("mesh") else {}
+        return spec_from_mapping({**base, **entry})
+    if entry == "object":
+        return object_spec(cfg)
+    for d in _config_dirs():
+        path = d / "object" / f"{entry}.yaml"
+        if path.is_file():
+            return spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
+    if Path(entry).suffix.lower() in _MESH_SUFFIXES or Path(entry).is_file():
+        base = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
+        return spec_from_mapping({**base, "mesh": entry})
+    where = ", ".join(str(d / "object") for d in _config_dirs() if (d / "object").is_dir())
+    raise ConfigError(f"task.objects: '{entry}' is no object config (looked in {where}) and no mesh file")
+
+
 def check_task(cfg: DictConfig) -> None:
     """A one-line :class:`ConfigError` for the first value of ``task`` (validate or crossval)
     no grasp set can be built or run with, before any object is built or backend started."""
     task = cfg.task
-    objects = _plain(task.get("objects"))
-    if not isinstance(objects, list) or not objects or not all(isinstance(o, str) and o.strip() for o in objects):
-        raise ConfigError(f"task.objects must be a non-empty list of object config names, got {objects!r}")
-    twice = sorted({o for o in objects if objects.count(o) > 1})
+    objects = _object_entries(cfg)
+    ok = (lambda o: (isinstance(o, str) and o.strip()) or (isinstance(o, dict) and o))
+    if not isinstance(objects, list) or not objects or not all(ok(o) for o in objects):
+        raise ConfigError(f"task.objects must be a non-empty list of object config names, mesh paths or "
+                          f"mappings of object settings, got {objects!r}")
+    names = [o for o in objects if isinstance(o, str)]
+    twice = sorted({o for o in names if names.count(o) > 1})
     if twice:
         raise ConfigError(f"task.objects lists {', '.join(twice)} more than once")
-    for name in objects:
-        path = conf_dir() / "object" / f"{name}.yaml"
-        if not path.is_file():
-            raise ConfigError(f"task.objects: no object config '{name}' in {path.parent}")
+    specs = [_object_spec(cfg, o) for o in objects]
+    named = [s.name or (Path(s.mesh).stem if s.mesh else s.shape) for s in specs]
+    twice = sorted({n for n in named if named.count(n) > 1})
+    if twice:
+        raise ConfigError(f"task.objects: two objects are named {', '.join(twice)}: give one a name "
+                          "(e.g. {mesh: PATH, name: other})")
     try:
         check_set_size(task.get("per_object"), task.get("seed"), task.get("clearance"))
     except ConfigError as exc:  # name the config key
@@ -79,16 +151,13 @@ def grasp_set_from(cfg: DictConfig, hand):
     """The task's objects and grasp set, and the set's record for ``validate.json``: its
     settings and :func:`gkb.validation.grasp_set_fingerprint`."""
     check_task(cfg)
-    specs = []
-    for name in cfg.task.objects:
-        path = conf_dir() / "object" / f"{name}.yaml"
-        specs.append(spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True)))
+    specs = [_object_spec(cfg, o) for o in _object_entries(cfg)]
     objects = build_objects(specs, hand, cfg.cache_dir)
     settings = set_settings(cfg)
     cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),
                               hand=hand, config=settings)
     record = {"fingerprint": grasp_set_fingerprint(objects, cases, hand), "hand": hand.name,
-              "objects": list(cfg.task.objects), "per_object": int(cfg.task.per_object), "seed": int(cfg.task.seed),
+              "objects": [o.name for o in objects], "per_object": int(cfg.task.per_object), "seed": int(cfg.task.seed),
               "clearance": float(cfg.task.clearance), "set": _plain(cfg.task.get("set")) or {}, "grasps": len(cases)}
     return objects, cases, record
 
