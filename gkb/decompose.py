@@ -66,6 +66,7 @@ __all__ = [
     "repair_mesh",
     "shipped_cache_dir",
     "simplify_hull",
+    "fewer_vertices",
     "surface_error",
     "winding_number",
 ]
@@ -546,6 +547,35 @@ def _mesh_label(mesh: trimesh.Trimesh, name: str | None) -> str:
     return f"mesh with {len(mesh.vertices)} vertices and {len(mesh.faces)} faces"
 
 
+#: A convex piece CoACD returns with more vertices than this is cut down to this many
+#: (:func:`fewer_vertices`). CoACD's manifold preprocessing of an open, smooth surface can
+#: return the whole remeshed surface as one "convex" piece of 12,000 vertices and more, which
+#: costs every engine and every geometric test dearly; CoACD's own pieces have up to ~1,000.
+MAX_PIECE_VERTICES = 2048
+
+
+def fewer_vertices(piece: trimesh.Trimesh, max_vertices: int) -> trimesh.Trimesh:
+    """The hull of at most ``max_vertices`` of a convex piece's vertices: its farthest vertex
+    (support point) along each of ``max_vertices`` directions spread evenly over the sphere
+    (a Fibonacci lattice). Fast (one matrix product) where :func:`simplify_hull` is exact
+    about what it keeps but slow on thousands of vertices; the result lies inside the piece.
+    The piece itself when it has no more vertices than that."""
+    V = np.asarray(piece.vertices, dtype=np.float64)
+    if len(V) <= max_vertices:
+        return piece
+    k = np.arange(max_vertices) + 0.5
+    z = 1.0 - 2.0 * k / max_vertices
+    phi = np.pi * (1.0 + 5.0 ** 0.5) * k
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    keep = np.unique(np.argmax((V - V.mean(axis=0)) @ dirs.T, axis=0))
+    try:
+        hull = trimesh.convex.convex_hull(V[keep])
+    except Exception:  # too few distinct support points for a solid: keep the piece
+        return piece
+    return hull if hull.volume > 0.0 else piece
+
+
 def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[trimesh.Trimesh]:
     """Call CoACD on a repaired mesh and return its pieces as convex trimesh meshes."""
     try:
@@ -601,6 +631,10 @@ def _run_coacd(mesh: trimesh.Trimesh, params: CoacdParams, label: str) -> list[t
         except Exception:  # a flat sliver: qhull cannot make a solid of it
             continue
         if hull.volume > 0.0:
+            if len(hull.vertices) > MAX_PIECE_VERTICES:
+                n = len(hull.vertices)
+                hull = fewer_vertices(hull, MAX_PIECE_VERTICES)
+                log.info("%s: a convex piece of %d vertices cut down to %d", label, n, len(hull.vertices))
             pieces.append(hull)
     if not pieces:
         raise DecompositionError(f"CoACD returned no convex piece for {label}")

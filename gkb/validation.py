@@ -294,11 +294,27 @@ def palm_support_margin(geom: ObjectGeometry, hand: HandModel, X_OH: np.ndarray,
     return _inside_distance(_hull_2d(pts[:, :2]), c_H[:2])
 
 
+#: At most this many of a piece's face normals, and of its edge directions, are tried as
+#: separating axes against one box (a piece of thousands of vertices would otherwise cost
+#: seconds a test and gigabytes); any subset still gives a lower bound on the distance.
+MAX_AXES = 64
+
+
+def _most(A: np.ndarray, score: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` rows of ``A`` with the largest ``score`` (all of them when there are few)."""
+    if len(A) <= k:
+        return A
+    return A[np.argpartition(-score, k - 1)[:k]]
+
+
 def _box_piece_gap(c, R, h, piece, enough: float = np.inf) -> float:
     """A lower bound on the distance between a box (centre c, axes the columns of R, half
     extents h) and a convex piece: the largest gap along the separating-axis candidates (the
     box's and the piece's face normals, then the edge-edge cross products unless the face
-    normals already give ``enough``); negative when they overlap (minus the penetration)."""
+    normals already give ``enough``); negative when they overlap (minus the penetration).
+    On a piece with more than :data:`MAX_AXES` face normals or edge directions, those most
+    likely to separate are tried: the normals nearest the line between the two centres and
+    the edges most across it, with that line itself."""
 
     def gap(A):
         pv = piece["V"] @ A.T
@@ -306,10 +322,21 @@ def _box_piece_gap(c, R, h, piece, enough: float = np.inf) -> float:
         pr = np.abs(A @ R) @ h
         return float(np.max(np.maximum(pv.min(axis=0) - (pc + pr), (pc - pr) - pv.max(axis=0))))
 
-    best = gap(np.concatenate([R.T, piece["N"]]))
+    N, D = piece["N"], piece["D"]
+    extra = []
+    if len(N) > MAX_AXES or len(D) > MAX_AXES:
+        u = np.asarray(c, dtype=float) - piece["c"]
+        nu = float(np.linalg.norm(u))
+        if nu > 1e-12:
+            u = u / nu
+            extra = [u[None]]
+            N = _most(N, np.abs(N @ u), MAX_AXES)
+            D = _most(D, -np.abs(D @ u), MAX_AXES)
+        else:
+            N, D = N[:MAX_AXES], D[:MAX_AXES]
+    best = gap(np.concatenate([R.T, N, *extra]))
     if best >= enough:
         return best
-    D = piece["D"]
     cr = np.concatenate([np.stack([r[1] * D[:, 2] - r[2] * D[:, 1], r[2] * D[:, 0] - r[0] * D[:, 2],
                                    r[0] * D[:, 1] - r[1] * D[:, 0]], axis=1) for r in R.T])
     nr = np.linalg.norm(cr, axis=1)

@@ -622,3 +622,16 @@ def test_cli_decompose_limits(tmp_path):
                    "CoACD did not finish duck within 0.01 s: allow it longer (decompose.timeout_s")
     one_line_error(gkb(*common, "decompose.memory_gib=0", cwd=tmp_path), "decompose.memory_gib must be a number > 0")
     assert not list((tmp_path / "cache").glob("*.npz"))  # nothing half-decomposed was cached
+
+
+def test_fewer_vertices_keeps_a_round_piece_inside_itself_and_nearly_whole():
+    from gkb.decompose import fewer_vertices
+
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 10,242 vertices
+    small = fewer_vertices(ball, 512)
+    assert 4 <= len(small.vertices) <= 512
+    assert small.is_convex and small.volume > 0.97 * ball.volume
+    assert small.volume <= ball.volume * (1 + 1e-9)
+    own = {tuple(v) for v in np.round(ball.vertices, 12)}
+    assert all(tuple(v) in own for v in np.round(small.vertices, 12)), "its vertices are the ball's own"
+    assert fewer_vertices(small, 512) is small  # few enough already

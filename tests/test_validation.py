@@ -119,3 +119,51 @@ def test_compare_reports_agreement_held_fractions_and_time(hand):
     assert p["disagreements"] == ["g2"]
     assert report["held"]["b"]["fraction"] == 0.75 and report["held"]["b"]["by_kind"]["retreat"] == [1, 2]
     assert report["time_s"] == {"a": 1.0, "b": 2.0}
+
+
+def test_the_clearance_test_stays_a_lower_bound_on_a_piece_of_thousands_of_vertices():
+    """On a round piece of 10,242 vertices only some separating axes are tried: the gap it
+    gives never exceeds the true distance, and it comes near it."""
+    import trimesh
+
+    from gkb.validation import MAX_AXES, _box_piece_gap
+
+    R_s = 0.05
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=R_s)
+    piece = {"V": np.asarray(ball.vertices), "N": np.asarray(ball.face_normals),
+             "D": np.asarray(ball.vertices[ball.edges_unique[:, 1]] - ball.vertices[ball.edges_unique[:, 0]]),
+             "c": np.zeros(3)}
+    assert len(piece["N"]) > 100 * MAX_AXES
+    depth = R_s - float(np.min(np.einsum("ij,ij->i", ball.face_normals, ball.triangles[:, 0])))  # facets inside
+    rng = np.random.default_rng(0)
+    h = np.array([0.01, 0.02, 0.005])
+    for _ in range(40):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        c = rng.normal(size=3)
+        c *= rng.uniform(0.05, 0.09) / np.linalg.norm(c)
+        # the box's distance to the sphere; to the polyhedron it is at most ``depth`` more
+        q = R @ np.clip(R.T @ (-c), -h, h) + c  # the box's point nearest the centre
+        true = np.linalg.norm(q) - R_s
+        got = _box_piece_gap(c, R, h, piece)
+        assert got <= true + depth + 1e-12
+        if true > 0.002:
+            assert got > true - 0.003, (got, true)
+
+
+def test_an_open_round_mesh_gets_a_grasp_set(hand, tmp_path):
+    """CoACD's manifold preprocessing makes one 'convex' piece of 12,000 vertices of an
+    icosphere with a hole; the piece is cut down and the grasp set is built from it."""
+    import trimesh
+
+    from gkb.catalog import ObjectSpec, build_object
+    from gkb.decompose import MAX_PIECE_VERTICES
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    ball.update_faces(np.arange(len(ball.faces)) >= 20)  # a hole: not watertight
+    path = tmp_path / "open_ball.stl"
+    ball.export(path)
+    obj = build_object(ObjectSpec(name="open_ball", shape="mesh", mesh=str(path), material="plastic"), hand,
+                       cache_dir=tmp_path / "cache")
+    assert obj.pieces and all(len(p.vertices) <= MAX_PIECE_VERTICES for p in obj.pieces)
+    cases = default_grasp_set([obj], per_object=4, hand=hand)
+    assert 1 <= len(cases) <= 4
