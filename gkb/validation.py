@@ -19,6 +19,7 @@ import logging
 import math
 import time
 import zlib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -702,10 +703,16 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
                         for k in dict.fromkeys(g.get("kind") or "" for g in gs)},
             "sim": r["sim"], "grasp_set": _fingerprint(r),
         }
+        errors = [g for g in gs if _not_simulated(g)]
+        report["held"][l]["not_simulated"] = len(errors)
+        report["held"][l]["not_simulated_reasons"] = dict(Counter(_reason_head(g) for g in errors))
         for g in gs:
             report["grasps"].setdefault(g["id"], {})[l] = {"held": g["held"], "epsilon": g["epsilon"],
                                                            "displacement": g["displacement"],
-                                                           "kind": g.get("kind", "")}
+                                                           "kind": g.get("kind", ""),
+                                                           "failed": bool(g.get("failed")),
+                                                           "failed_phase": g.get("failed_phase") or "",
+                                                           "reason": g.get("reason") or ""}
     groups: dict = {}  # fingerprint -> the runs (labels) of that set, in the runs' order
     for l, r in zip(labels, runs):
         if r.get("failed"):  # a job that failed before its grasp set was built: in no set (unavailable)
@@ -731,6 +738,20 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
     return report
 
 
+#: The phases of a grasp record that mean the backend could not simulate the grasp at all
+#: (the object did not load, no free start, the engine raised): not a verdict on the grasp.
+NOT_SIMULATED = ("load", "start", "simulate")
+
+
+def _not_simulated(g: dict) -> bool:
+    return bool(g.get("failed")) and (g.get("failed_phase") or "") in NOT_SIMULATED
+
+
+def _reason_head(g: dict, width: int = 100) -> str:
+    r = " ".join(str(g.get("reason") or g.get("failed_phase") or "unknown").split())
+    return r if len(r) <= width else r[:width - 3] + "..."
+
+
 def _finger_idx(hand, run, get_hand) -> list[int]:
     """The finger joints (not the spread) of the run's hand: ``hand`` unless the run names another."""
     if hand is None or (run.get("hand") and run["hand"] != hand.name):
@@ -742,6 +763,8 @@ def _compare_pair(a: dict, b: dict, finger_idx: list[int]) -> dict:
     ga = {g["id"]: g for g in a["grasps"]}
     gb = {g["id"]: g for g in b["grasps"]}
     both = [i for i in ga if i in gb and ga[i]["start"] is not None and gb[i]["start"] is not None]
+    not_simulated = sum(1 for i in set(ga) | set(gb)
+                        if (i in ga and _not_simulated(ga[i])) or (i in gb and _not_simulated(gb[i])))
     # engines measure distances slightly differently: a grasp whose free start differs
     # between the two is not the same grasp, and is counted apart
     ids = [i for i in both if np.allclose(ga[i]["start"], gb[i]["start"], atol=1e-9)]
@@ -762,6 +785,8 @@ def _compare_pair(a: dict, b: dict, finger_idx: list[int]) -> dict:
         "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
         "grasps": len(rows),
         "different_start": len(both) - len(ids),
+        "not_simulated": not_simulated,
+        "touching_nothing": sum(1 for i in ids if not ga[i]["centroids"] and not gb[i]["centroids"]),
         "agreement_by_kind": {k: float(np.mean([r["agree"] for r in rows if r["kind"] == k]))
                               for k in dict.fromkeys(r["kind"] for r in rows)},
         "disagreements": [r["id"] for r in rows if not r["agree"]],
@@ -794,6 +819,25 @@ def md_table(header: list, rows: list[list]) -> list[str]:
 
 def _short(fp) -> str:
     return f"`{fp[:8]}`" if fp else "(not recorded)"
+
+
+def _warnings(report: dict) -> list[str]:
+    """What makes the figures below mean less than they seem: grasps a backend could not
+    simulate, grasp sets without grasps, grasps on which the hand touched nothing."""
+    out = []
+    for name, h in (report.get("held") or {}).items():
+        if h.get("not_simulated"):
+            why = "; ".join(f"{r} ({n})" if n > 1 else r for r, n in h["not_simulated_reasons"].items())
+            out.append(f"WARNING: {name} could not simulate {h['not_simulated']} of its {h['grasps']} grasps "
+                       f"(left out of every comparison): {why}")
+        if h.get("grasps") == 0:
+            out.append(f"WARNING: {name} ran a grasp set of no grasps: nothing was tested (are the objects "
+                       "within the hand's reach, task.clearance small enough?)")
+    for key, p in (report.get("pairs") or {}).items():
+        if p.get("touching_nothing"):
+            out.append(f"note: {key}: in {p['touching_nothing']} of the {p['grasps']} grasps compared the hand "
+                       "touched nothing in both backends (they agree trivially: the object falls)")
+    return out
 
 
 def _summary(report: dict) -> list[str]:
@@ -832,7 +876,8 @@ def format_table(report: dict) -> str:
         return "n/a" if x is None else fmt.format(x * scale)
 
     several = len(report.get("grasp_sets") or []) > 1
-    lines = _summary(report)
+    lines = _warnings(report)
+    lines += ([""] if lines else []) + _summary(report)
     if lines:
         lines.append("")
     header = ["backends", "grasps", "hold verdicts agree", "joint diff median (deg)", "joint diff max (deg)",
@@ -881,7 +926,12 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
             for c in cols:
                 v = by.get(c)
                 eps = "n/a" if v is None or v.get("epsilon") is None else f"{v['epsilon']:.3f}"
-                cells.append("-" if v is None else f"{'held' if v['held'] else 'dropped'} (eps {eps})")
+                if v is None:
+                    cells.append("-")
+                elif v.get("failed"):
+                    cells.append(f"failed: {_reason_head(v, 60)}")
+                else:
+                    cells.append(f"{'held' if v['held'] else 'dropped'} (eps {eps})")
             kind = next((by[c].get("kind", "") for c in cols if c in by), "")
             rows.append([gid, kind] + cells)
         if len(sets) > 1:

@@ -234,6 +234,34 @@ def test_the_default_task_configs_pass_and_crossval_sims_are_checked():
             check_task(task_cfg("crossval", sims=sims))
 
 
+def test_grasps_a_backend_could_not_simulate_are_named_with_their_reason_not_dropped(tmp_path):
+    ok = record("pybullet", [True, False, True, False], job=0, overrides=["+sim=pybullet"])
+    bad = record("mujoco", [False] * 4, job=1, overrides=["+sim=mujoco"])
+    for g in bad["grasps"]:
+        g.update(failed=True, failed_phase="load", start=None, epsilon=0.0, centroids={},
+                 reason="cannot load the object: mujoco: cannot compile the model of object 'box'")
+    report, md = sweep(tmp_path, [ok, bad])
+    assert report["held"]["mujoco"]["not_simulated"] == 4
+    p = report["pairs"]["mujoco-pybullet"]
+    assert p["grasps"] == 0 and p["not_simulated"] == 4 and p["agreement"] is None
+    g = report["grasps"]["box-0"]["mujoco"]
+    assert g["failed"] and g["failed_phase"] == "load" and "cannot compile" in g["reason"]
+    assert md.count("WARNING: mujoco could not simulate 4 of its 4 grasps") == 1
+    rows = [line.strip("|").split(" | ") for line in md.splitlines() if line.startswith("| box-")]
+    assert len(rows) == 4 and all(r[-1].strip().startswith("failed: cannot load the object") for r in rows), rows
+    assert_tables_well_formed(md)
+
+
+def test_grasps_touching_nothing_in_both_backends_are_pointed_out(tmp_path):
+    a = record("pybullet", [False] * 4, job=0, overrides=["+sim=pybullet"])
+    b = record("mujoco", [False] * 4, job=1, overrides=["+sim=mujoco"])
+    for g in a["grasps"][:3] + b["grasps"][:3]:
+        g["centroids"] = {}
+    report, md = sweep(tmp_path, [a, b])
+    assert report["pairs"]["mujoco-pybullet"]["touching_nothing"] == 3
+    assert "in 3 of the 4 grasps compared the hand touched nothing in both backends" in md
+
+
 def test_task_objects_take_a_mesh_path_a_mapping_or_a_config_on_the_search_path(tmp_path):
     import trimesh
 
