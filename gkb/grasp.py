@@ -117,7 +117,10 @@ class HoldResult:
 
     ``displacement`` (m) and ``rotation`` (rad) are the worst seen in any measured phase,
     relative to the object's pose once it settled in the fingers; ``failed_phase`` names
-    the first phase that broke a limit ('' when it held).
+    the first phase that broke a limit ('' when it held). ``settle_displacement`` and
+    ``settle_rotation`` are how far the object moved and turned while it settled (from the
+    executed grasp's pose; not judged), and ``joints`` the hand's simulated joint angles
+    when the test ended (None where nothing was simulated).
     """
 
     held: bool
@@ -127,6 +130,9 @@ class HoldResult:
     reason: str = ""
     phases: list[dict] = field(default_factory=list)
     steps: int = 0
+    settle_displacement: float = float("nan")
+    settle_rotation: float = float("nan")
+    joints: list[float] | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -137,4 +143,7 @@ class HoldResult:
             "reason": self.reason,
             "phases": self.phases,
             "steps": self.steps,
+            "settle_displacement": float(self.settle_displacement),
+            "settle_rotation": float(self.settle_rotation),
+            "joints": None if self.joints is None else [float(v) for v in self.joints],
         }

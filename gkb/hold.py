@@ -5,8 +5,11 @@ Defined once here, run by every backend over its dynamics primitives
 ``conf/``. From the closed (kinematic) grasp, each finger is driven at the stall torque of
 the grasp's finger force (the force times the lever from the joint to the finger's
 contacts) and the object, now free, settles in the fingers without gravity: soft contacts
-need a little penetration to carry force, and two fingers at equal torque push the third
-back a few millimetres, so the settling is not judged. Then the load phases, each measured
+need a little penetration to carry force, and fingers at equal torque on opposite sides do
+not balance (two fingers push the object against the third until the geometry or the
+servos' squeeze does), so the object moves while it settles: under a millimetre to several
+centimetres (a box pushed across the palm), which the result reports
+(``settle_displacement``, ``settle_rotation``) but does not judge. Then the load phases, each measured
 against the settled pose: gravity alone, then gravity plus a force of ``disturbance`` times
 the object's weight along +x, -x, +y, -y, +z, -z of the world (as DexGraspBench does). The
 grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
@@ -236,6 +239,25 @@ def com_pose(X_WO: np.ndarray, com_O: np.ndarray):
     return tuple(X_WO[:3, :3] @ com_O + X_WO[:3, 3]), tuple(quat_wxyz(X_WO[:3, :3]))
 
 
+def pose_change(P0, P1) -> tuple[float, float]:
+    """Distance (m) between the centres of mass and angle (rad) between the orientations of
+    two sampled poses (:func:`com_pose`'s); inf when either is None (non-finite)."""
+    if P0 is None or P1 is None:
+        return float("inf"), float("inf")
+    (x0, y0, z0), (w0, a0, b0, c0) = P0
+    (x1, y1, z1), (w1, a1, b1, c1) = P1
+    dist = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2)
+    return dist, 2.0 * math.acos(min(1.0, abs(w0 * w1 + a0 * a1 + b0 * b1 + c0 * c1)))
+
+
+def finish(res: HoldResult, joints, closed, settled) -> HoldResult:
+    """``res`` with the hand's final ``joints`` and how far the object moved and turned while
+    it settled, from the ``closed`` pose (the executed grasp's) to the ``settled`` one."""
+    res.joints = None if joints is None else [float(v) for v in joints]
+    res.settle_displacement, res.settle_rotation = pose_change(closed, settled)
+    return res
+
+
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
     """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
     cfg = config or HoldConfig()
@@ -249,17 +271,18 @@ def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = No
     sim.set_hand(outcome.X_WH, outcome.joints)
     sim.dynamics_begin(target, limits, cfg.timestep)
     try:
+        closed = sim.object_com_pose(com_O)
         sim.dynamics_step(cfg.settle_steps, np.zeros(3), gravity=False)
         P0 = sim.object_com_pose(com_O)
         if P0 is None:
-            return HoldJudge.unstable_at_settle(cfg.settle_steps)
+            return finish(HoldJudge.unstable_at_settle(cfg.settle_steps), sim.hand_joints(), closed, P0)
         judge = HoldJudge(cfg, *P0, cfg.settle_steps)
         for name, n, direction in cfg.phases():
             force = direction * cfg.disturbance * weight_N
             failed = judge.run_phase(name, n, lambda k: sim.dynamics_step(k, force, gravity=True),
                                      lambda: sim.object_com_pose(com_O))
             if failed is not None:
-                return failed
-        return judge.held()
+                return finish(failed, sim.hand_joints(), closed, P0)
+        return finish(judge.held(), sim.hand_joints(), closed, P0)
     finally:
         sim.dynamics_end()

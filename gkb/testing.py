@@ -475,6 +475,13 @@ class BackendContract:
         assert res.held, res
         assert res.displacement < HoldConfig().max_displacement
         np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-9, err_msg="dynamics_end must restore")
+        # what the fingers did: the simulated joints at the end, squeezed past the closed ones
+        # (the fingers pressed in), within the hand's limits; the settling figures are finite
+        q = np.asarray(res.joints)
+        assert q.shape == out.joints.shape and np.all(np.isfinite(q))
+        assert np.all(q >= sim.hand.lower() - 0.02) and np.all(q <= sim.hand.upper() + 0.02), q
+        assert not np.allclose(q, out.joints, atol=1e-6), "hold().joints must be the simulated ones, not the closed"
+        assert 0.0 <= res.settle_displacement < 0.05 and 0.0 <= res.settle_rotation < 1.0, res
 
     def test_hold_is_reproducible_in_any_order(self, hand, cylinder):
         """A hold test depends on its grasp only: the same grasp held twice in a row, or after

@@ -551,7 +551,12 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
                 records.append({
                     "id": c.id, "object": c.object, "kind": c.kind, "start": (np.linalg.inv(sim.X_WO) @ X_WH).tolist(),
                     "failed": out.failed, "reason": out.reason or res.reason,
-                    "joints": out.joints.tolist(), "epsilon": out.epsilon, "held": res.held,
+                    # the hand's joints at the end of the hold test (the closed ones where it
+                    # ran none): what the engines' fingers did, not the shared kinematic close
+                    "joints": res.joints if res.joints is not None else out.joints.tolist(),
+                    "closed_joints": out.joints.tolist(), "epsilon": out.epsilon, "held": res.held,
+                    "settle_displacement": None if not np.isfinite(res.settle_displacement)
+                    else res.settle_displacement,
                     "displacement": None if not np.isfinite(res.displacement) else res.displacement,
                     "rotation": None if not np.isfinite(res.rotation) else res.rotation,
                     "failed_phase": res.failed_phase, "centroids": _centroids(out.contacts),
@@ -712,6 +717,7 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
                                                            "kind": g.get("kind", ""),
                                                            "failed": bool(g.get("failed")),
                                                            "failed_phase": g.get("failed_phase") or "",
+                                                           "settle_displacement": g.get("settle_displacement"),
                                                            "reason": g.get("reason") or ""}
     groups: dict = {}  # fingerprint -> the runs (labels) of that set, in the runs' order
     for l, r in zip(labels, runs):

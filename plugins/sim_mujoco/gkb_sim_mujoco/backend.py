@@ -46,7 +46,7 @@ from gkb.decompose import box_pose, cylinder_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
-from gkb.hold import G, HoldConfig, HoldJudge, drive_targets, hold_test
+from gkb.hold import G, HoldConfig, HoldJudge, drive_targets, finish, hold_test
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load
 
@@ -889,24 +889,26 @@ class MujocoSimulator(Simulator):
             return None if warn.number > bad0 else _com_pose(qp.tolist(), cx, cy, cz)
 
         steps = 0
+        qpos, qadr = self._qpos, self._qadr
         try:
             gravity[:] = 0.0
             xfrc[:] = 0.0
             self._version += 1
+            closed = pose()
             if cfg.settle_steps > 0:
                 mujoco.mj_step(m, d, cfg.settle_steps)
             steps += cfg.settle_steps
             P0 = pose()
             if P0 is None:
-                return HoldJudge.unstable_at_settle(steps)
+                return finish(HoldJudge.unstable_at_settle(steps), qpos[qadr], closed, P0)
             judge = HoldJudge(cfg, *P0, steps)
             gravity[2] = -G
             for name, n, direction in cfg.phases():
                 xfrc[:3] = direction * cfg.disturbance * weight_N
                 failed = judge.run_phase(name, n, lambda k: mujoco.mj_step(m, d, k), pose)
                 if failed is not None:
-                    return failed
-            return judge.held()
+                    return finish(failed, qpos[qadr], closed, P0)
+            return finish(judge.held(), qpos[qadr], closed, P0)
         finally:
             self.dynamics_end()
 
@@ -1043,7 +1045,8 @@ class MujocoSimulator(Simulator):
                         still.append(r)
                         continue
                     load = np.concatenate(loads[r]) if loads[r] else np.zeros((0, n_state))
-                    res = self._judge(cfg, x1[r], load, o_qpos, t_settle, timestep, partial=direction is not None)
+                    res = self._judge(cfg, x1[r], load, o_qpos, t_settle, timestep, partial=direction is not None,
+                                      x_closed=x0[r])
                     if res is _PENDING:
                         still.append(r)
                     else:
@@ -1089,14 +1092,25 @@ class MujocoSimulator(Simulator):
         return q[..., :3].copy(), u  # B's origin is the centre of mass
 
     def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, t_settle: float,
-               dt: float, partial: bool = False):
-        """:meth:`hold`'s verdict on one rollout's states (the settled one, then one per load
-        step); None when the rollout stopped early on a MuJoCo warning (its time stalls);
-        ``_PENDING`` when ``partial`` and the states end before a verdict."""
+               dt: float, partial: bool = False, x_closed: np.ndarray | None = None):
+        """:meth:`hold`'s verdict on one rollout's states (the closed one, the settled one, then
+        one per load step); None when the rollout stopped early on a MuJoCo warning (its time
+        stalls); ``_PENDING`` when ``partial`` and the states end before a verdict."""
         cx, cy, cz = 0.0, 0.0, 0.0  # the centre of mass in B
+        o_hand = o_qpos - self._obj_qadr + np.asarray(self._qadr)  # the hand's joints in a state
 
         def pose(x):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
+
+        closed = pose(x_closed) if x_closed is not None else None
+        ended = self._judged(cfg, x_settled, load, pose, dt, partial)
+        if ended is None or ended is _PENDING:
+            return ended
+        res, x = ended
+        return finish(res, x[o_hand], closed, pose(x_settled))
+
+    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, partial: bool):
+        """:meth:`_judge`'s verdict and the state it ended on (or None, or ``_PENDING``)."""
 
         def stalled(x, steps_done):
             return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
@@ -1106,8 +1120,9 @@ class MujocoSimulator(Simulator):
             return None
         P0 = pose(x_settled)
         if P0 is None:
-            return HoldJudge.unstable_at_settle(steps)
+            return HoldJudge.unstable_at_settle(steps), x_settled
         judge = HoldJudge(cfg, *P0, steps)
+        x = x_settled
         k0 = 0  # load steps before the phase
         for name, n, _direction in cfg.phases():
             judge.begin(name)
@@ -1121,14 +1136,14 @@ class MujocoSimulator(Simulator):
                     return None
                 verdict = judge.sample(done, pose(x))
                 if isinstance(verdict, HoldResult):
-                    return verdict
+                    return verdict, x
                 if verdict:
                     break
             k0 += n
             failed = judge.end_phase()
             if failed is not None:
-                return failed
-        return judge.held()
+                return failed, x
+        return judge.held(), x
 
     # -- introspection (tests, debugging) --------------------------------------------------
     def link_poses(self) -> dict[str, np.ndarray]:

@@ -344,6 +344,11 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
                         assert g.displacement == pytest.approx(r.displacement, rel=1e-3, abs=1e-5, nan_ok=True)
                         assert g.rotation == pytest.approx(r.rotation, rel=1e-3, abs=1e-4, nan_ok=True)
                         assert [p["phase"] for p in g.phases] == [p["phase"] for p in r.phases]
+                        assert g.settle_displacement == pytest.approx(r.settle_displacement, rel=1e-3, abs=1e-5,
+                                                                      nan_ok=True)
+                        assert (g.joints is None) == (r.joints is None)
+                        if g.joints is not None and g.held:
+                            np.testing.assert_allclose(g.joints, r.joints, atol=5e-3)  # rad; the steps are not bitwise
                 np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)  # nothing moved
             with pytest.raises(ConfigError, match="hold.sample_every"):  # it would never end
                 sim.hold_many(outs, forces, HoldConfig(sample_every=0))
