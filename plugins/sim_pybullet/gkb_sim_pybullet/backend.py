@@ -128,6 +128,10 @@ DEFAULTS: dict[str, Any] = {
 
 _FAR = [1.0e4, 1.0e4, 1.0e4]
 
+#: Objects loaded into one pair of pybullet clients before both are started afresh
+#: (:meth:`PybulletSimulator._renew_worlds`).
+RENEW_EVERY = 25
+
 #: Below this corrected distance (m), a link's distance to a rounded edge or corner of its box
 #: is measured again on an exact (margin-0) copy of the box. The correction is off by at most
 #: 0.15 mm (and never too far), so above the band no finger can be within the close's stop
@@ -569,11 +573,9 @@ class PybulletSimulator(Simulator):
         self._raw_cache: dict[tuple[int, int], tuple] = {}
         self._correct = bool(self.opts["correct_margins"])
         self._qlist = self.q.tolist()
+        self._loads = 0  # objects loaded into the current pair of worlds
         try:
-            self._kin = _World(hand, self.opts, sat=False, features=False)
-            self._dyn = _World(hand, self.opts, sat=bool(self.opts["enable_sat"]),
-                               features=bool(self.opts["polyhedral_features"]),
-                               anchor=bool(self.opts["friction_anchor"]), object_ignores_obstacles=True)
+            self._kin, self._dyn = self._new_worlds()
             self._m_hull = self._measure_hull_margin() if self._correct else 0.0
             # Bullet reports distances of padded shapes: a box link looks up to (sqrt(3) - 1) m_h
             # farther than it is, a hull piece m_o nearer. Queries reach that much farther, so no
@@ -585,6 +587,41 @@ class PybulletSimulator(Simulator):
         except BaseException:
             self.close()
             raise
+
+    def _new_worlds(self) -> tuple[_World, _World]:
+        """A kinematic and a dynamic world with the hand alone."""
+        o = self.opts
+        kin = _World(self.hand, o, sat=False, features=False)
+        try:
+            dyn = _World(self.hand, o, sat=bool(o["enable_sat"]), features=bool(o["polyhedral_features"]),
+                         anchor=bool(o["friction_anchor"]), object_ignores_obstacles=True)
+        except BaseException:
+            kin.close()
+            raise
+        return kin, dyn
+
+    def _renew_worlds(self) -> None:
+        """Both worlds built anew, with the obstacles: pybullet keeps a removed body's collision
+        shapes until its client ends (0.5 MB an object loaded, measured), so a simulator that
+        loads object after object (training, a stream of novel objects) starts fresh clients
+        every :data:`RENEW_EVERY` objects. Nothing else changes: a hold test does not depend on
+        what the worlds simulated before (the contract kit checks it)."""
+        for w in (self._kin, self._dyn):  # first: the old clients' memory serves the new ones
+            if w is not None:
+                w.close()
+        self._kin = self._dyn = None
+        self._kin, self._dyn = kin, dyn = self._new_worlds()  # on failure the simulator stays closed
+        try:
+            for ob in self.obstacles:
+                kin.add_obstacle(ob, self._m_hull)
+                dyn.add_obstacle(ob, 0.0)
+        except BaseException:
+            self.close()
+            raise
+        self._raw_cache.clear()
+        self._version += 1
+        self._loads = 0
+        self.set_hand(self.X_WH, self.q)
 
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
@@ -634,10 +671,14 @@ class PybulletSimulator(Simulator):
 
     # -- scene -----------------------------------------------------------------------------
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
-        w = self._world()
+        self._world()
         X_WO = check_load(obj, X_WO)
         if self._in_dynamics:
             self.dynamics_end()
+        if self._loads >= RENEW_EVERY:
+            self._renew_worlds()
+        self._loads += 1
+        w = self._world()
         what = f"object '{obj.name}'"
         pieces = list(obj.pieces) or [obj.mesh.convex_hull]  # not decomposed: its hull
         data = _piece_data(pieces, what)

@@ -397,3 +397,38 @@ def test_cone_friction_reaches_the_solver_and_holds_alike(hand, box):
     assert [d for _, d in square] != [d for _, d in circle]
     with pytest.raises(ConfigError, match="cone_friction"):
         create_simulator("pybullet", hand, {"cone_friction": "yes"})
+
+
+def test_loading_object_after_object_starts_fresh_clients_and_changes_no_result(hand, box, mug, monkeypatch):
+    """pybullet keeps a removed object's collision shapes until its client ends; every
+    RENEW_EVERY loads both clients are started anew, with the obstacles, and grasps, distances
+    and hold tests come out exactly as before."""
+    from gkb.testing import cube_behind_box
+    from gkb_sim_pybullet import backend
+
+    monkeypatch.setattr(backend, "RENEW_EVERY", 2)
+    F = np.full(3, 10.0)
+    with create_simulator("pybullet", hand) as sim:
+        sim.load_object(box)
+        worlds = (sim._kin, sim._dyn)
+        ref = sim.execute(side_pose(0.025, 0.02), 0.0, F)
+        ref_hold = sim.hold(ref, F)
+        assert not ref.failed and ref_hold.held
+        d_ref = sim.link_distances(hand.link_names, 0.05)
+        sim.add_obstacle(cube_behind_box())
+        for obj in (mug, box, mug, box):
+            sim.load_object(obj)
+        assert sim._kin is not worlds[0] and sim._dyn is not worlds[1] and len(sim.obstacles) == 1
+        inside = make_pose(p=cube_behind_box().X_WB[:3, 3])  # the obstacle is still there: a hand in it collides
+        sim.set_hand(inside, hand.open_configuration(0.0))
+        with_obstacle = sim.link_distances(hand.link_names, 0.05, obstacles=True)
+        assert np.any(with_obstacle < sim.link_distances(hand.link_names, 0.05, obstacles=False) - 1e-3)
+        sim.clear_obstacles()
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, F)
+        np.testing.assert_array_equal(out.joints, ref.joints)
+        assert out.epsilon == ref.epsilon
+        np.testing.assert_equal(sim.hold(out, F).to_dict(), ref_hold.to_dict())
+        sim.set_hand(ref.X_WH, ref.joints)
+        np.testing.assert_array_equal(sim.link_distances(hand.link_names, 0.05), d_ref)
+    with pytest.raises(BackendError, match="closed"):
+        sim.load_object(box)
