@@ -492,7 +492,12 @@ def default_grasp_set(objects, per_object: int = 24, seed: int = 0, clearance: f
         if len(picked) < per_object:
             log.warning("grasp set: %s has %d candidates of the %d grasps asked for", obj.name, len(picked), per_object)
         lo, hi = cfg.force_range
-        lo = min(max(lo, cfg.min_force_weights * obj.weight * G), hi)
+        want = cfg.min_force_weights * obj.weight * G
+        if want > hi and picked:
+            log.warning("grasp set: %s (%.3g kg) would need %.3g N a finger (%g x its weight), more than "
+                        "force_range's %.3g N: its grasps get %.3g N", obj.name, obj.weight, want,
+                        cfg.min_force_weights, hi, hi)
+        lo = min(max(lo, want), hi)
         for k, (kind, ((i, r, s), X_OH, back)) in enumerate(picked):
             cases.append(GraspCase(f"{obj.name}-{k}", obj.name, X_OH, spreads[s], float(rng.uniform(lo, hi)), kind,
                                    f"{lines[i][2]} roll {cfg.rolls_deg[r]:g}", float(back)))

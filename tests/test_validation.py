@@ -167,3 +167,14 @@ def test_an_open_round_mesh_gets_a_grasp_set(hand, tmp_path):
     assert obj.pieces and all(len(p.vertices) <= MAX_PIECE_VERTICES for p in obj.pieces)
     cases = default_grasp_set([obj], per_object=4, hand=hand)
     assert 1 <= len(cases) <= 4
+
+
+def test_a_heavy_object_gets_the_largest_force_and_a_warning(hand, caplog):
+    from gkb.catalog import ObjectSpec, build_object
+
+    heavy = build_object(ObjectSpec(name="ingot", shape="box", extents=[0.06, 0.06, 0.15], material="metal",
+                                    weight=2.0), hand)
+    with caplog.at_level("WARNING", logger="gkb.validation"):
+        cases = default_grasp_set([heavy], per_object=4, hand=hand)
+    assert cases and all(c.force == 20.0 for c in cases)
+    assert any("ingot (2 kg) would need 39.2 N a finger" in r.getMessage() for r in caplog.records), caplog.text

@@ -935,7 +935,9 @@ class MujocoSimulator(Simulator):
         is a model option too: the settling runs as one batched rollout on the copies without
         gravity, then every load phase as one more with gravity, each started from the full
         physics state (``mjSTATE_FULLPHYSICS``, warm start included) where the last ended, so
-        the steps are those of :meth:`hold` (the figures agree to ~1e-5 m, not bitwise). After
+        the steps are those of :meth:`hold` (not bitwise: on a held grasp the figures agree to
+        ~1e-5 m and the final joints to ~1e-3 rad; a failed grasp's, taken while the object
+        moves fast, can differ by up to ~1 mm, with the same verdict, phase and steps). After
         each phase the grasps whose samples come near a threshold are judged, and those that
         failed are not simulated further. The judging is :meth:`hold`'s on the object poses
         every ``sample_every`` steps (same phases, thresholds, failed phase, figures; a failed
