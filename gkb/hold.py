@@ -105,13 +105,18 @@ def _drive_plan(hand) -> list[list[tuple]]:
 _CAPPED: set[tuple[str, str]] = set()  # (hand, joint) already warned about in this process
 
 
-def _warn_capped(hand, joint: str, force: float, effort: float) -> None:
-    """Say once a process that a joint cannot push as hard as a finger force asks."""
+def _warn_capped(hand, finger, joint: str, force: float, effort: float) -> None:
+    """Say once a process that a joint cannot push as hard as a finger force asks: a warning
+    when the force is beyond the finger's rated force (the input asks the impossible), else
+    at info level (a contact far out on a link needs more torque than the joint has)."""
     if (hand.name, joint) in _CAPPED:
         return
     _CAPPED.add((hand.name, joint))
-    log.warning("hold test: a finger force of %.4g N needs more torque than joint %s of hand '%s' has "
-                "(%.4g N m); it pushes with that (said once)", force, joint, hand.name, effort)
+    beyond = force > float(finger.force_limit)
+    (log.warning if beyond else log.info)(
+        "hold test: a finger force of %.4g N%s needs more torque than joint %s of hand '%s' has (%.4g N m); "
+        "it pushes with that (said once)", force,
+        f" (beyond the finger's rated {float(finger.force_limit):.4g} N)" if beyond else "", joint, hand.name, effort)
 
 
 def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
@@ -146,7 +151,7 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
                 lever = fallback
             want = force * max(lever, 0.01)
             if want > effort:
-                _warn_capped(hand, jname, force, effort)
+                _warn_capped(hand, hand.fingers[k], jname, force, effort)
             limits[i] = min(effort, want)
             target[i] = min(q[i] + squeeze, upper)
     return target, limits

@@ -89,8 +89,9 @@ def test_a_force_past_a_joints_effort_pushes_with_the_effort_and_says_so_once(si
         drive_targets(sim, out, np.full(3, 1e6), squeeze=0.3)
     moved = [hand.joint_index(n) for f in hand.fingers for n in (f.proximal_joint, f.distal_joint)]
     np.testing.assert_array_equal(limits[moved], efforts[moved])
-    said = [r.getMessage() for r in caplog.records if "needs more torque" in r.getMessage()]
+    said = [r for r in caplog.records if "needs more torque" in r.getMessage()]
     assert len(said) == len(moved), said  # once a joint, not once a hold test
+    assert all(r.levelname == "WARNING" and "beyond the finger's rated 20 N" in r.getMessage() for r in said)
 
 
 def test_hold_settings_are_checked_before_a_step(sim):
