@@ -251,8 +251,12 @@ def get_backend(name: str) -> BackendInfo:
     """The backend called ``name``, available here, or a one-line error saying why not."""
     table = backends()
     if name not in table:
+        import difflib
+
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
-        raise BackendError(f"unknown backend '{name}'; installed: {known}")
+        near = difflib.get_close_matches(str(name), list(table), n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        raise BackendError(f"unknown backend '{name}'{hint}; installed: {known}")
     info = table[name]
     if info.also_by:
         raise BackendError(f"{info.reason}: uninstall one of them, or block one with {DISABLE_ENV}=<plugin>")

@@ -9,6 +9,7 @@ import pytest
 from gkb.plugins import available_backends
 
 from clihelp import gkb as run_gkb
+from clihelp import one_line_error
 
 
 def gkb(*args, cwd):
@@ -58,6 +59,18 @@ def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path,
     report = json.loads((tmp_path / "run" / "crossval.json").read_text())
     assert "no_such_engine" in report["unavailable"] and "unknown backend" in report["unavailable"]["no_such_engine"]
     assert "no_such_engine" in r.stdout
+
+
+def test_a_run_that_validated_nothing_is_a_one_line_error(tmp_path):
+    """Only an unknown backend asked for (a typo): nothing ran, exit 2, with a hint; in a
+    sweep the same job is named in the report instead (above)."""
+    r = gkb("task=crossval", "task.sims=[mujoko]", "task.objects=[box]", "task.per_object=2",
+            "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "crossval: no backend ran the grasp set: mujoko: unknown backend 'mujoko' "
+                      "(did you mean 'mujoco'?)")
+    r = gkb("default_sim=nosuch", "task=validate", "task.objects=[box]", "task.per_object=2",
+            "hydra.run.dir=run2", cwd=tmp_path)
+    one_line_error(r, "validate: nosuch not run: unknown backend 'nosuch'")
 
 
 def test_an_engine_error_fails_the_grasp_not_the_run(two, monkeypatch):

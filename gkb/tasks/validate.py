@@ -8,7 +8,7 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from gkb.catalog import spec_from_mapping
-from gkb.errors import ConfigError
+from gkb.errors import BackendError, ConfigError
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
 from gkb.resources import conf_dir
@@ -182,9 +182,21 @@ def run_validate(cfg: DictConfig) -> dict:
     if run["available"]:
         held = sum(g["held"] for g in run["grasps"])
         print(f"gkb validate: {name}: {held}/{len(run['grasps'])} grasps held ({run['time_s']:.1f} s)")
+    elif not _in_sweep():  # a sweep's report names it; a run of its own validated nothing
+        raise BackendError(f"validate: {name} not run: {run['reason']}")
     else:
         print(f"gkb validate: {name} not run: {run['reason']}")
     return run
+
+
+def _in_sweep() -> bool:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except Exception:  # outside Hydra: as a run of its own
+        return False
 
 
 def run_crossval(cfg: DictConfig) -> dict:
@@ -199,4 +211,7 @@ def run_crossval(cfg: DictConfig) -> dict:
     js, md = write_report(report, output_dir())
     print(format_table(report))
     print(f"report: {md}")
+    if not report["backends"]:
+        raise BackendError("crossval: no backend ran the grasp set: " + "; ".join(
+            f"{n}: {why}" for n, why in report["unavailable"].items()))
     return report
