@@ -9,7 +9,8 @@ need a little penetration to carry force, and fingers at equal torque on opposit
 not balance (two fingers push the object against the third until the geometry or the
 servos' squeeze does), so the object moves while it settles: under a millimetre to several
 centimetres (a box pushed across the palm), which the result reports
-(``settle_displacement``, ``settle_rotation``) but does not judge. Then the load phases, each measured
+(``settle_displacement``, ``settle_rotation``) and judges only where
+``max_settle_displacement`` / ``max_settle_rotation_deg`` are set (failed phase ``settle``). Then the load phases, each measured
 against the settled pose: gravity alone, then gravity plus a force of ``disturbance`` times
 the object's weight along +x, -x, +y, -y, +z, -z of the world (as DexGraspBench does). The
 grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
@@ -49,6 +50,8 @@ class HoldConfig:
     squeeze: float = 0.3  # rad: how far past the closed pose the fingers are driven
     sample_every: int = 5  # steps between pose checks
     unstable_distance: float = 0.5  # m: farther than this in one phase is a blown-up simulation
+    max_settle_displacement: float | None = None  # m the object may move while it settles (None: not judged)
+    max_settle_rotation_deg: float | None = None  # deg it may turn while it settles (None: not judged)
 
     def validate(self) -> None:
         """A ConfigError naming the first bad setting (every hold test checks its settings)."""
@@ -71,6 +74,9 @@ class HoldConfig:
         number("max_rotation_deg", 0.0, True)
         number("squeeze", 0.0, False)
         number("unstable_distance", 0.0, True)
+        for k in ("max_settle_displacement", "max_settle_rotation_deg"):
+            if getattr(self, k) is not None:
+                number(k, 0.0, True)
         if isinstance(self.directions, str) or not all(isinstance(d, str) for d in self.directions):
             raise ConfigError(f"hold.directions must be a list of {', '.join(DIRECTIONS)}, got {self.directions!r}")
         bad = [d for d in self.directions if d not in DIRECTIONS]
@@ -182,6 +188,23 @@ class HoldJudge:
         self.name, self.d, self.r, self.done = "", 0.0, 0.0, 0
 
     @staticmethod
+    def settle_failed(cfg: HoldConfig, closed, settled, steps: int) -> HoldResult | None:
+        """The verdict when the settling moved or turned the object past
+        ``max_settle_displacement`` or ``max_settle_rotation_deg`` (when they are set): the
+        grasp that holds would not be the one executed. None when it may go on."""
+        if cfg.max_settle_displacement is None and cfg.max_settle_rotation_deg is None:
+            return None
+        d, r = pose_change(closed, settled)
+        if cfg.max_settle_displacement is not None and d > cfg.max_settle_displacement:
+            why = f"object moved {d * 1e3:.1f} mm while the fingers settled"
+        elif cfg.max_settle_rotation_deg is not None and r > math.radians(cfg.max_settle_rotation_deg):
+            why = f"object turned {math.degrees(r):.1f} deg while the fingers settled"
+        else:
+            return None
+        return HoldResult(False, d, r, "settle", why, [{"phase": "settle", "displacement": d, "rotation": r}],
+                          steps=steps)
+
+    @staticmethod
     def unstable_at_settle(steps: int) -> HoldResult:
         return HoldResult(False, float("inf"), float("inf"), "settle", "simulation unstable (non-finite pose)",
                           steps=steps)
@@ -281,6 +304,9 @@ def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = No
         P0 = sim.object_com_pose(com_O)
         if P0 is None:
             return finish(HoldJudge.unstable_at_settle(cfg.settle_steps), sim.hand_joints(), closed, P0)
+        moved = HoldJudge.settle_failed(cfg, closed, P0, cfg.settle_steps)
+        if moved is not None:
+            return finish(moved, sim.hand_joints(), closed, P0)
         judge = HoldJudge(cfg, *P0, cfg.settle_steps)
         for name, n, direction in cfg.phases():
             force = direction * cfg.disturbance * weight_N

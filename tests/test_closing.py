@@ -129,6 +129,14 @@ def test_hold_protocol_ignores_settling_and_names_the_failed_phase(sim):
     res = hold_test(sim, out, np.full(3, 10.0), cfg)
     assert not res.held and res.failed_phase == "force +x"
     assert res.displacement > cfg.max_displacement
+    assert res.settle_displacement == pytest.approx(0.015) and res.settle_rotation == pytest.approx(0.0, abs=1e-7)
+    # judged where asked: the grasp that would hold is not the one executed
+    strict = HoldConfig(max_settle_displacement=0.01)
+    res = hold_test(sim, out, np.full(3, 10.0), strict)
+    assert (res.held, res.failed_phase, res.reason) == (False, "settle", "object moved 15.0 mm while the fingers settled")
+    assert res.steps == cfg.settle_steps and res.joints is not None
+    res = hold_test(sim, out, np.full(3, 10.0), HoldConfig(max_settle_displacement=0.02, max_settle_rotation_deg=5.0))
+    assert res.failed_phase == "force +x"
 
 def test_hold_protocol_reports_rotation_and_instability(sim):
     out = sim.execute(top_down(0.02), 0.0, np.full(3, 10.0))

@@ -11,3 +11,5 @@ max_rotation_deg: 10.0
 squeeze: 0.3             # rad past the closed angle the fingers are driven
 sample_every: 5          # steps between pose checks
 unstable_distance: 0.5   # m: farther in one phase is a blown-up simulation
+max_settle_displacement: null  # m the object may move while it settles (null: reported, not judged)
+max_settle_rotation_deg: null  # deg it may turn while it settles (null: reported, not judged)

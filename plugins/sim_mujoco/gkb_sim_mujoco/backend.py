@@ -901,6 +901,9 @@ class MujocoSimulator(Simulator):
             P0 = pose()
             if P0 is None:
                 return finish(HoldJudge.unstable_at_settle(steps), qpos[qadr], closed, P0)
+            moved = HoldJudge.settle_failed(cfg, closed, P0, steps)
+            if moved is not None:
+                return finish(moved, qpos[qadr], closed, P0)
             judge = HoldJudge(cfg, *P0, steps)
             gravity[2] = -G
             for name, n, direction in cfg.phases():
@@ -1105,17 +1108,27 @@ class MujocoSimulator(Simulator):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
 
         closed = pose(x_closed) if x_closed is not None else None
+        P0 = pose(x_settled)
+        if P0 is not None and not (cfg.settle_steps > 0 and self._stalled(x_settled, cfg.settle_steps, dt)):
+            moved = HoldJudge.settle_failed(cfg, closed, P0, cfg.settle_steps)
+            if moved is not None:
+                return finish(moved, x_settled[o_hand], closed, P0)
         ended = self._judged(cfg, x_settled, load, pose, dt, partial)
         if ended is None or ended is _PENDING:
             return ended
         res, x = ended
         return finish(res, x[o_hand], closed, pose(x_settled))
 
+    @staticmethod
+    def _stalled(x, steps_done: int, dt: float) -> bool:
+        """Whether a rollout's state is short of its time: it stopped early on a MuJoCo warning."""
+        return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
+
     def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, partial: bool):
         """:meth:`_judge`'s verdict and the state it ended on (or None, or ``_PENDING``)."""
 
         def stalled(x, steps_done):
-            return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
+            return self._stalled(x, steps_done, dt)
 
         steps = cfg.settle_steps
         if cfg.settle_steps > 0 and stalled(x_settled, steps):

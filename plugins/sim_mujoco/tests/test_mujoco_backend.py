@@ -254,7 +254,8 @@ def _same_result(fast, ref):
 
 def test_hold_override_keeps_the_core_protocol(mug_sim, hand, box):
     """The backend's hold() gives the core's hold_test verdicts, phases and figures."""
-    cfgs = (HoldConfig(), HoldConfig(settle_steps=0, sample_every=3, directions=["+z", "-y"], disturbance=2.0))
+    cfgs = (HoldConfig(), HoldConfig(settle_steps=0, sample_every=3, directions=["+z", "-y"], disturbance=2.0),
+            HoldConfig(max_settle_displacement=0.001, max_settle_rotation_deg=2.0))
     with create_simulator("mujoco", hand) as box_sim:
         box_sim.load_object(box)
         cases = [(mug_sim, _mug_grasp(mug_sim)), (box_sim, box_sim.execute(side_pose(0.025, 0.02), 0.3, np.full(3, 10.0))),
@@ -350,6 +351,9 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
                         if g.joints is not None and g.held:
                             np.testing.assert_allclose(g.joints, r.joints, atol=5e-3)  # rad; the steps are not bitwise
                 np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)  # nothing moved
+                if cfg.max_settle_displacement is not None:
+                    assert any(r.failed_phase == "settle" for r in ref) and any(r.held for r in ref), (
+                        kind, [r.failed_phase for r in ref])
             with pytest.raises(ConfigError, match="hold.sample_every"):  # it would never end
                 sim.hold_many(outs, forces, HoldConfig(sample_every=0))
             with pytest.raises(ConfigError, match="forces"):
