@@ -47,6 +47,24 @@ def _verbose_argv(argv: list[str]) -> bool:
 _GROUP_WORDS = {"sim": "backend"}
 
 
+def _unparsable_override() -> str | None:
+    """The first command-line override Hydra's grammar rejects, if any."""
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        parser = OverridesParser.create()
+    except Exception:
+        return None
+    for a in sys.argv[1:]:
+        if a.startswith("-"):
+            continue
+        try:
+            parser.parse_override(a)
+        except Exception:
+            return a
+    return None
+
+
 def config_error_line(exc: BaseException) -> str:
     """One line for an error Hydra or OmegaConf raises on the command line's config (an
     unknown backend or config option, a value of the wrong type, an override that does not
@@ -60,6 +78,11 @@ def config_error_line(exc: BaseException) -> str:
                     "search path (its gkb_config_search_paths hook, and the file in the package's data)")
         what = _GROUP_WORDS.get(group, f"{group} config")
         line = f"unknown {what} '{name}' ({group}={name})"
+        import difflib
+
+        near = difflib.get_close_matches(name, sorted(exc.options or []), n=1)
+        if near:
+            line += f" (did you mean '{near[0]}'?)"
         if exc.options:
             line += f"; {'installed' if group == 'sim' else 'available'}: {', '.join(sorted(exc.options))}"
         return line
@@ -72,6 +95,10 @@ def config_error_line(exc: BaseException) -> str:
         if value and value.endswith(at):  # in the value: quoting it helps
             line += f": quote the value for Hydra, as in '{key}=\"{value}\"'"
         return line
+    if isinstance(exc, OverrideParseException):  # no caret: find the override Hydra cannot read
+        bad = _unparsable_override()
+        if bad is not None:
+            return f"cannot parse the override '{bad}': {lines[0] if lines else exc}"
     parts: list[str] = []
     key = ""
     for e in (exc, exc.__cause__):

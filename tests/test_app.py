@@ -105,6 +105,8 @@ def test_execute_on_a_box_writes_result_json(tmp_path, backend):
         (["task.approach=[0,0,0]"], "task.approach"),
         (["object.extents=[0.06,0.06]"], "object 'box': box extents must be 3 lengths"),
         (["object=mesh", "object.mesh=."], "is a directory"),
+        (["object.weight=["], "cannot parse the override 'object.weight=['"),
+        (["+sim=bullet"], "unknown backend 'bullet' (sim=bullet) (did you mean 'pybullet'?)"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, overrides, needle):

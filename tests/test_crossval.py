@@ -291,8 +291,8 @@ def test_validation_runs_the_command_lines_mesh_and_configs_on_the_search_path(t
     mesh = tmp_path / "pebble.stl"
     trimesh.creation.icosphere(subdivisions=2, radius=0.03).export(mesh)
     (tmp_path / "mine" / "object").mkdir(parents=True)
-    (tmp_path / "mine" / "object" / "stone.yaml").write_text(f"name: stone\nshape: mesh\nmesh: {mesh}\n"
-                                                             "material: wood\nweight: 0.1\n")
+    (tmp_path / "mine" / "object" / "stone.yaml").write_text("name: stone\nshape: mesh\nmesh: ../../pebble.stl\n"
+                                                             "material: wood\nweight: 0.1\n")  # from its folder
     r = gkb("task=crossval", "task.sims=[mujoco]", f"object.mesh={mesh}", "task.per_object=2",
             "hydra.run.dir=run1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -209,7 +209,8 @@ def summary_lines(r: dict) -> list[str]:
         lines.append(f"  time spent without finding a good grasp: {1e3 * r['time_s']:.1f} ms ({decomposition})")
     if r.get("learned"):
         L = r["learned"]
-        lines.append(f"  learned: {L['action']} ({L.get('type')})" + (f": {L['reason']}" if L.get("reason") else ""))
+        into = f" into {r['store']}" if r.get("store") and L["action"] not in ("none", "skipped") else ""
+        lines.append(f"  learned: {L['action']} ({L.get('type')}){into}" + (f": {L['reason']}" if L.get("reason") else ""))
     return lines
 
 

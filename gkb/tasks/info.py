@@ -17,7 +17,8 @@ def run(cfg: DictConfig) -> dict:
     for name, b in backends().items():
         ok = b.probe()
         rows.append({"name": name, "plugin": b.plugin, "available": ok, "reason": b.reason,
-                     "install_hint": b.spec.install_hint, "description": b.spec.description})
+                     "install_hint": b.spec.install_hint, "description": b.spec.description,
+                     "twice": bool(b.also_by)})
     objects = sorted(p.stem for p in (conf_dir() / "object").glob("*.yaml"))
     decomposition = _decomposition(cfg)
     info = {
@@ -32,7 +33,7 @@ def run(cfg: DictConfig) -> dict:
     out = ["backends:"]
     for r in rows:
         mark = "available" if r["available"] else f"unavailable: {r['reason']}"
-        if not r["available"] and r["install_hint"] and r["install_hint"] not in mark:
+        if not r["available"] and r["install_hint"] and r["install_hint"] not in mark and not r["twice"]:
             mark += f" (install: {r['install_hint']})"
         star = " (default)" if r["name"] == default else ""
         out.append(f"  {r['name']:<10} {mark}{star}")

@@ -101,8 +101,8 @@ def _object_spec(cfg: DictConfig, entry):
         return object_spec(cfg)
     for d in _config_dirs():
         path = d / "object" / f"{entry}.yaml"
-        if path.is_file():
-            return spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
+        if path.is_file():  # a relative mesh path is taken from the config's folder, as a training file's
+            return spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True), base_dir=path.parent)
     if Path(entry).suffix.lower() in _MESH_SUFFIXES or Path(entry).is_file():
         base = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
         return spec_from_mapping({**base, "mesh": entry})
