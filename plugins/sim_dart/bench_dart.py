@@ -64,7 +64,7 @@ def close_and_contacts_ms(sim, X_WH, forces, repeats: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--repeats", "--repeat", dest="repeats", type=int, default=30)
     ap.add_argument("--force", type=float, default=15.0, help="finger force (N)")
     ap.add_argument("--option", action="append", default=[], help="a backend option key=value (YAML value)")
     args = ap.parse_args()

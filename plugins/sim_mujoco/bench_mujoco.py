@@ -255,7 +255,7 @@ def main(argv=None) -> int:
     ap.add_argument("--breakdown", action="store_true", help="where an execute's CPU time goes (means), per object")
     ap.add_argument("--batched", action="store_true",
                     help="hold_many throughput (ms per grasp) on 1 and 2 threads, --grasps grasps a batch")
-    ap.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+    ap.add_argument("--set", "--option", dest="set", action="append", default=[], metavar="OPTION=VALUE",
                     help="a backend option (YAML value), e.g. --set multiccd=false")
     args = ap.parse_args(argv)
     import yaml

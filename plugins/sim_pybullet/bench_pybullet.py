@@ -12,6 +12,7 @@ all grasps, and over those that held, which run every phase), and how many held.
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import time
@@ -105,7 +106,7 @@ def _option(text: str):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grasps", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", "--repeat", dest="repeats", type=int, default=5)
     ap.add_argument("--option", action="append", type=_option, metavar="KEY=VALUE",
                     help="a backend option (sim.KEY), e.g. --option solver_iterations=50")
     args = ap.parse_args(argv)
@@ -132,7 +133,8 @@ def main(argv=None) -> int:
                 f"{obj.name:4s} ({len(obj.pieces):2d} pieces): execute {r['close_contacts_ms']:.2f} ms "
                 f"(close + contacts; {r['execute_ms']:.2f} ms with the core's quality), "
                 f"iterations {r['iterations']:.0f}, hold {r['hold_ms']:.1f} ms "
-                f"({r['held_ms']:.1f} ms for those that held, every phase run), held {r['held']}\n"
+                + (f"({r['held_ms']:.1f} ms for those that held, every phase run), " if not math.isnan(r["held_ms"]) else "(none held) ")
+                + f"held {r['held']}\n"
             )
     return 0
 
