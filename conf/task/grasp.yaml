@@ -9,7 +9,8 @@
 # Writes result.json and grasp.png into the run directory; without a good grasp within
 # grasp.budget executions they say so and show the best grasp executed (held: null, its hold
 # not tested).
-# The store is only read (opened read-only: nothing is created or written) unless
+# The store is only read (opened read-only: its data is never written; SQLite may leave its -wal and -shm
+# side files beside it) unless
 # grasp.learn=true; a missing, empty or typeless store is refused, and left as it was.
 name: grasp
 pose: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}   # the object's mesh frame in the world
