@@ -238,10 +238,11 @@ def run_grasp(cfg: DictConfig) -> dict:
     if not path.exists() and per_sim.exists():
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout), write=settings.learn) as store, ExitStack() as learning:
+        # its size first: an object the hand cannot grasp is refused before CoACD runs on it
+        check_graspable(build_object(spec, hand, decompose=False), hand, settings.min_length)
         t0 = time.perf_counter()
         obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
         t_dec = time.perf_counter() - t0
-        check_graspable(obj, hand, settings.min_length)
         scene = build_scene(obj, OmegaConf.to_container(task.pose, resolve=True),
                             OmegaConf.to_container(task.obstacles, resolve=True), support=bool(task.support),
                             support_extents=list(task.support_extents), hand=hand, cache_dir=cfg.cache_dir)
