@@ -248,6 +248,12 @@ class DartSimulator(Simulator):
             self._detector = self._filter = None
             shutil.rmtree(self._tmp, ignore_errors=True)
 
+    def __del__(self):  # a forgotten close() must not leave its folder of URDFs in the temp dir
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown, or a simulator whose __init__ failed early
+            pass
+
     # -- scene -----------------------------------------------------------------------------
     def _write_urdf(self, name: str, pieces, mass: float | None, com=None, inertia=None) -> str:
         """A URDF of one link whose collisions are the pieces (boxes, cylinders or simplified hulls)."""

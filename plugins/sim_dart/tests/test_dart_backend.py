@@ -271,3 +271,15 @@ def test_a_face_pressed_on_a_vertex_touches_at_the_vertex(depth):
     assert d == pytest.approx(-depth, abs=1e-9)
     assert np.allclose(point, [0.0, 0.0, 0.02], atol=1e-6), point  # on the piece: its tip
     assert np.allclose(normal, [0.0, 0.0, -1.0], atol=1e-9)
+
+
+def test_a_simulator_dropped_without_close_removes_its_temporary_files(hand):
+    import gc
+    import os
+
+    sim = create_simulator("dart", hand)
+    tmp = sim._tmp
+    assert os.path.isdir(tmp)
+    del sim
+    gc.collect()
+    assert not os.path.exists(tmp)
