@@ -277,6 +277,8 @@ def test_a_simulator_dropped_without_close_removes_its_temporary_files(hand):
     import gc
     import os
 
+    from gkb.plugins import create_simulator
+
     sim = create_simulator("dart", hand)
     tmp = sim._tmp
     assert os.path.isdir(tmp)
