@@ -10,10 +10,10 @@ not balance (two fingers push the object against the third until the geometry or
 servos' squeeze does), so the object moves while it settles: under a millimetre to several
 centimetres (a box pushed across the palm), which the result reports
 (``settle_displacement``, ``settle_rotation``) and judges only where
-``max_settle_displacement`` / ``max_settle_rotation_deg`` are set (failed phase ``settle``). Then the load phases, each measured
-against the settled pose: gravity alone, then gravity plus a force of ``disturbance`` times
-the object's weight along +x, -x, +y, -y, +z, -z of the world (as DexGraspBench does). The
-grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
+``max_settle_displacement`` / ``max_settle_rotation_deg`` are set (failed phase
+``settle``). Then the load phases, each measured against the settled pose: gravity alone,
+then gravity plus a force of ``disturbance`` times the object's weight along +x, -x, +y, -y,
++z, -z of the world (as DexGraspBench does). The grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
 object turns less than ``max_rotation_deg`` in every phase. A simulation that produces
 non-finite poses or throws the object far is reported as unstable, never as held.
 """
@@ -217,11 +217,7 @@ class HoldJudge:
         if pose is None:
             return HoldResult(False, float("inf"), float("inf"), self.name, "simulation unstable (non-finite pose)",
                               self.phases, self.steps + done)
-        (px, py, pz), (w, a, b, c) = pose
-        x0, y0, z0 = self.p0
-        w0, a0, b0, c0 = self.q0
-        dist = math.sqrt((px - x0) ** 2 + (py - y0) ** 2 + (pz - z0) ** 2)
-        rot = 2.0 * math.acos(min(1.0, abs(w0 * w + a0 * a + b0 * b + c0 * c)))
+        dist, rot = pose_change((self.p0, self.q0), pose)
         self.d, self.r = max(self.d, dist), max(self.r, rot)
         if dist > self.cfg.unstable_distance:
             self.phases.append({"phase": self.name, "displacement": self.d, "rotation": self.r})
