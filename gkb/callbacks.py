@@ -157,7 +157,7 @@ class CrossvalCallback(Callback):
         runs.sort(key=order)
         report = compare(runs)
         write_report(report, sweep_dir)
-        print("\ncross-simulator validation\n" + format_table(report) + f"\nreport: {sweep_dir / 'crossval.md'}")
+        print("\ncross-simulator validation\n" + format_table(report) + f"\nreport: {(sweep_dir / 'crossval.md').resolve()}")
 
 
 def warm_worker(backend: str | None) -> int:

@@ -792,12 +792,15 @@ def _compare_pair(a: dict, b: dict, finger_idx: list[int]) -> dict:
                      "joint_diff_deg": float(dq.max()), "joint_diff_median_deg": float(np.median(dq)),
                      "displacement_diff": dd, "centroid_distance": dc,
                      "epsilon": [x["epsilon"], y["epsilon"]]})
+    untouched = {i for i in ids if not ga[i]["centroids"] and not gb[i]["centroids"]}
     return {
         "agreement": float(np.mean([r["agree"] for r in rows])) if rows else None,
         "grasps": len(rows),
         "different_start": len(both) - len(ids),
         "not_simulated": not_simulated,
-        "touching_nothing": sum(1 for i in ids if not ga[i]["centroids"] and not gb[i]["centroids"]),
+        "touching_nothing": len(untouched),
+        "agreement_touching": (float(np.mean([r["agree"] for r in rows if r["id"] not in untouched]))
+                               if len(rows) > len(untouched) else None),
         "agreement_by_kind": {k: float(np.mean([r["agree"] for r in rows if r["kind"] == k]))
                               for k in dict.fromkeys(r["kind"] for r in rows)},
         "disagreements": [r["id"] for r in rows if not r["agree"]],
@@ -846,8 +849,10 @@ def _warnings(report: dict) -> list[str]:
                        "within the hand's reach, task.clearance small enough?)")
     for key, p in (report.get("pairs") or {}).items():
         if p.get("touching_nothing"):
+            rest = p.get("agreement_touching")
             out.append(f"note: {key}: in {p['touching_nothing']} of the {p['grasps']} grasps compared the hand "
-                       "touched nothing in both backends (they agree trivially: the object falls)")
+                       "touched nothing in both backends (they agree trivially: the object falls)"
+                       + (f"; the others agree on {100 * rest:.0f} %" if rest is not None else ""))
     return out
 
 

@@ -259,7 +259,9 @@ def test_grasps_touching_nothing_in_both_backends_are_pointed_out(tmp_path):
         g["centroids"] = {}
     report, md = sweep(tmp_path, [a, b])
     assert report["pairs"]["mujoco-pybullet"]["touching_nothing"] == 3
+    assert report["pairs"]["mujoco-pybullet"]["agreement_touching"] == 1.0
     assert "in 3 of the 4 grasps compared the hand touched nothing in both backends" in md
+    assert "the others agree on 100 %" in md
 
 
 def test_task_objects_take_a_mesh_path_a_mapping_or_a_config_on_the_search_path(tmp_path):
