@@ -90,8 +90,11 @@ def _summary(r: dict, path) -> None:
     if r["hold"] is not None:
         h = r["hold"]
         verdict = "held" if h["held"] else f"not held ({h['failed_phase']}: {h['reason']})"
+        settle = h.get("settle_displacement")
         lines.append(f"  hold test: {verdict}; worst displacement {1e3 * (h['displacement'] or 0):.1f} mm, "
-                     f"rotation {np.rad2deg(h['rotation'] or 0):.1f} deg")
+                     f"rotation {np.rad2deg(h['rotation'] or 0):.1f} deg"
+                     + (f" (after settling {1e3 * settle:.1f} mm from the executed pose)"
+                        if settle is not None and np.isfinite(settle) else ""))
     t = r["time_s"]
     lines.append(f"  time: execute {1e3 * t['execute']:.2f} ms" + (f", hold {1e3 * t['hold']:.1f} ms" if t["hold"] else ""))
     lines.append(f"  result: {path}")
