@@ -16,7 +16,7 @@ import hydra
 from omegaconf import DictConfig
 
 from gkb.config import register_schema
-from gkb.errors import SIGINT_SEEN, ConfigError, GkbError, is_interrupt
+from gkb.errors import SIGINT_SEEN, ConfigError, GkbError, did_you_mean, is_interrupt
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
@@ -77,12 +77,7 @@ def config_error_line(exc: BaseException) -> str:
             return (f"backend '{name}' is installed but its plugin has no config sim/{name}.yaml on Hydra's "
                     "search path (its gkb_config_search_paths hook, and the file in the package's data)")
         what = _GROUP_WORDS.get(group, f"{group} config")
-        line = f"unknown {what} '{name}' ({group}={name})"
-        import difflib
-
-        near = difflib.get_close_matches(name, sorted(exc.options or []), n=1)
-        if near:
-            line += f" (did you mean '{near[0]}'?)"
+        line = f"unknown {what} '{name}' ({group}={name}){did_you_mean(name, exc.options)}"
         if exc.options:
             line += f"; {'installed' if group == 'sim' else 'available'}: {', '.join(sorted(exc.options))}"
         return line

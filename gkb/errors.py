@@ -27,6 +27,14 @@ def is_interrupt(exc: BaseException | None) -> bool:
     return False
 
 
+def did_you_mean(name, options) -> str:
+    """`` (did you mean 'X'?)`` for the option nearest a misspelt ``name``, or ''."""
+    import difflib
+
+    near = difflib.get_close_matches(str(name), sorted(options or []), n=1)
+    return f" (did you mean '{near[0]}'?)" if near else ""
+
+
 class GkbError(Exception):
     """Base of every error gkb reports to its user as one line."""
 

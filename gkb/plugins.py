@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import pluggy
 
 from gkb import hookspecs
-from gkb.errors import BackendError
+from gkb.errors import BackendError, did_you_mean
 
 if TYPE_CHECKING:  # pragma: no cover
     from gkb.hand import HandModel
@@ -251,12 +251,8 @@ def get_backend(name: str) -> BackendInfo:
     """The backend called ``name``, available here, or a one-line error saying why not."""
     table = backends()
     if name not in table:
-        import difflib
-
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
-        near = difflib.get_close_matches(str(name), list(table), n=1)
-        hint = f" (did you mean '{near[0]}'?)" if near else ""
-        raise BackendError(f"unknown backend '{name}'{hint}; installed: {known}")
+        raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}")
     info = table[name]
     if info.also_by:
         raise BackendError(f"{info.reason}: uninstall one of them, or block one with {DISABLE_ENV}=<plugin>")

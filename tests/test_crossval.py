@@ -267,7 +267,7 @@ def test_grasps_touching_nothing_in_both_backends_are_pointed_out(tmp_path):
 def test_task_objects_take_a_mesh_path_a_mapping_or_a_config_on_the_search_path(tmp_path):
     import trimesh
 
-    from gkb.tasks.validate import _object_entries, _object_spec
+    from gkb.tasks.validate import check_task
 
     mesh = tmp_path / "pebble.stl"
     trimesh.creation.icosphere(subdivisions=2, radius=30.0).export(mesh)  # millimetres
@@ -275,12 +275,9 @@ def test_task_objects_take_a_mesh_path_a_mapping_or_a_config_on_the_search_path(
     (tmp_path / "object" / "stone.yaml").write_text(f"name: stone\nshape: mesh\nmesh: {mesh}\nscale: 0.001\n"
                                                     "material: stone\nweight: null\n")
     cfg = task_cfg("crossval", objects=["box", str(mesh), {"mesh": str(mesh), "scale": 0.001, "name": "p2"}])
-    from gkb.tasks.validate import check_task
-
     with pytest.raises(ConfigError, match="task.objects: two objects are named pebble"):  # both after the file
         check_task(task_cfg("crossval", objects=[str(mesh), {"mesh": str(mesh)}]))
-    check_task(cfg)
-    specs = [_object_spec(cfg, o) for o in _object_entries(cfg)]
+    specs = check_task(cfg)
     assert specs[0].name == "box" and specs[1].mesh == str(mesh) and specs[1].material == "plastic"
     assert (specs[2].name, specs[2].scale) == ("p2", 0.001)
     with pytest.raises(ConfigError, match="'stone' is no object config"):

@@ -55,6 +55,13 @@ def _task_overrides() -> list[str] | None:
         return None
 
 
+def mesh_defaults() -> dict:
+    """``conf/object/mesh.yaml``: what a mesh object is when only its mesh is given."""
+    from gkb.resources import conf_dir
+
+    return OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
+
+
 def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
     """The object of a run (``execute``, ``grasp``) as a :class:`gkb.catalog.ObjectSpec`.
 
@@ -65,7 +72,6 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
     group (``object=cylinder object.mesh=PATH``) the group's values stay and the mesh wins
     over its shape. ``overrides``: the command line's (default: Hydra's, when running)."""
     from gkb.catalog import spec_from_mapping
-    from gkb.resources import conf_dir
 
     given = OmegaConf.to_container(cfg.object, resolve=True)
     if given.get("mesh"):
@@ -73,7 +79,7 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
         if overrides is not None and not any(o.split("=", 1)[0].lstrip("+~") == "object" for o in overrides):
             mine = {o.split("=", 1)[0].lstrip("+~")[len("object."):].split(".")[0] for o in overrides
                     if o.split("=", 1)[0].lstrip("+~").startswith("object.")}
-            spec = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
+            spec = mesh_defaults()
             spec.update({k: given[k] for k in mine if k in given})  # the values as Hydra parsed them
             spec["mesh"] = given["mesh"]
             return spec_from_mapping(spec)

@@ -44,9 +44,6 @@ def set_settings(cfg: DictConfig) -> GraspSetConfig:
     return GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
 
 
-_MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".dae", ".3mf")
-
-
 def _config_dirs() -> list:
     """Where object configs are looked for: gkb's ``conf/``, then every directory of the run's
     config search path (``hydra.searchpath`` included)."""
@@ -86,33 +83,34 @@ def _object_entries(cfg: DictConfig) -> list:
     return objects
 
 
-def _object_spec(cfg: DictConfig, entry):
+def _object_spec(cfg: DictConfig, entry, dirs: list):
     """The ObjectSpec of one entry of ``task.objects``: ``object`` (the object the config
-    selects, as ``task=execute`` takes it), the name of an object config on the config search
-    path, the path of a mesh file, or a mapping of object settings (``{mesh: PATH, scale:
-    0.001, material: wood}``; ``conf/object/mesh.yaml``'s defaults for the rest)."""
-    from gkb.tasks.common import object_spec
+    selects, as ``task=execute`` takes it), the name of an object config in one of ``dirs``'
+    ``object/`` (:func:`_config_dirs`), the path of a mesh file, or a mapping of object
+    settings (``{mesh: PATH, scale: 0.001, material: wood}``; ``conf/object/mesh.yaml``'s
+    defaults for the rest)."""
+    import trimesh
+
+    from gkb.tasks.common import mesh_defaults, object_spec
 
     if isinstance(entry, dict):
-        base = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False) \
-            if entry.get("mesh") else {}
-        return spec_from_mapping({**base, **entry})
+        return spec_from_mapping({**(mesh_defaults() if entry.get("mesh") else {}), **entry})
     if entry == "object":
         return object_spec(cfg)
-    for d in _config_dirs():
+    for d in dirs:
         path = d / "object" / f"{entry}.yaml"
         if path.is_file():  # a relative mesh path is taken from the config's folder, as a training file's
             return spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True), base_dir=path.parent)
-    if Path(entry).suffix.lower() in _MESH_SUFFIXES or Path(entry).is_file():
-        base = OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
-        return spec_from_mapping({**base, "mesh": entry})
-    where = ", ".join(str(d / "object") for d in _config_dirs() if (d / "object").is_dir())
+    if Path(entry).suffix.lower().lstrip(".") in trimesh.available_formats() or Path(entry).is_file():
+        return spec_from_mapping({**mesh_defaults(), "mesh": entry})
+    where = ", ".join(str(d / "object") for d in dirs if (d / "object").is_dir())
     raise ConfigError(f"task.objects: '{entry}' is no object config (looked in {where}) and no mesh file")
 
 
-def check_task(cfg: DictConfig) -> None:
+def check_task(cfg: DictConfig) -> list:
     """A one-line :class:`ConfigError` for the first value of ``task`` (validate or crossval)
-    no grasp set can be built or run with, before any object is built or backend started."""
+    no grasp set can be built or run with, before any object is built or backend started;
+    the specs of the task's objects when there is none."""
     task = cfg.task
     objects = _object_entries(cfg)
     ok = (lambda o: (isinstance(o, str) and o.strip()) or (isinstance(o, dict) and o))
@@ -123,7 +121,8 @@ def check_task(cfg: DictConfig) -> None:
     twice = sorted({o for o in names if names.count(o) > 1})
     if twice:
         raise ConfigError(f"task.objects lists {', '.join(twice)} more than once")
-    specs = [_object_spec(cfg, o) for o in objects]
+    dirs = _config_dirs()
+    specs = [_object_spec(cfg, o, dirs) for o in objects]
     named = [s.name or (Path(s.mesh).stem if s.mesh else s.shape) for s in specs]
     twice = sorted({n for n in named if named.count(n) > 1})
     if twice:
@@ -145,13 +144,13 @@ def check_task(cfg: DictConfig) -> None:
         twice = sorted({s for s in sims if sims.count(s) > 1})
         if twice:
             raise ConfigError(f"task.sims lists {', '.join(twice)} more than once")
+    return specs
 
 
 def grasp_set_from(cfg: DictConfig, hand):
     """The task's objects and grasp set, and the set's record for ``validate.json``: its
     settings and :func:`gkb.validation.grasp_set_fingerprint`."""
-    check_task(cfg)
-    specs = [_object_spec(cfg, o) for o in _object_entries(cfg)]
+    specs = check_task(cfg)
     objects = build_objects(specs, hand, cfg.cache_dir)
     settings = set_settings(cfg)
     cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),

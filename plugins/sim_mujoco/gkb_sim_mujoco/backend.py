@@ -1108,27 +1108,17 @@ class MujocoSimulator(Simulator):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
 
         closed = pose(x_closed) if x_closed is not None else None
-        P0 = pose(x_settled)
-        if P0 is not None and not (cfg.settle_steps > 0 and self._stalled(x_settled, cfg.settle_steps, dt)):
-            moved = HoldJudge.settle_failed(cfg, closed, P0, cfg.settle_steps)
-            if moved is not None:
-                return finish(moved, x_settled[o_hand], closed, P0)
-        ended = self._judged(cfg, x_settled, load, pose, dt, partial)
+        ended = self._judged(cfg, x_settled, load, pose, dt, partial, closed)
         if ended is None or ended is _PENDING:
             return ended
         res, x = ended
         return finish(res, x[o_hand], closed, pose(x_settled))
 
-    @staticmethod
-    def _stalled(x, steps_done: int, dt: float) -> bool:
-        """Whether a rollout's state is short of its time: it stopped early on a MuJoCo warning."""
-        return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
-
-    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, partial: bool):
+    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, partial: bool, closed):
         """:meth:`_judge`'s verdict and the state it ended on (or None, or ``_PENDING``)."""
 
         def stalled(x, steps_done):
-            return self._stalled(x, steps_done, dt)
+            return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
 
         steps = cfg.settle_steps
         if cfg.settle_steps > 0 and stalled(x_settled, steps):
@@ -1136,6 +1126,9 @@ class MujocoSimulator(Simulator):
         P0 = pose(x_settled)
         if P0 is None:
             return HoldJudge.unstable_at_settle(steps), x_settled
+        moved = HoldJudge.settle_failed(cfg, closed, P0, steps)
+        if moved is not None:
+            return moved, x_settled
         judge = HoldJudge(cfg, *P0, steps)
         x = x_settled
         k0 = 0  # load steps before the phase
