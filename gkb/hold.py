@@ -90,21 +90,40 @@ class HoldConfig:
         return out
 
 
-def _drive_plan(hand) -> list[list[tuple]]:
-    """Per finger, for its proximal and its distal joint: the joint's name, index, effort,
-    upper limit, the links it moves and the lever used when none of them touches (half the
-    links' reach). Fixed by the hand, so computed once per hand."""
-    plan = hand.__dict__.get("_gkb_drive_plan")
-    if plan is None:
-        plan = []
-        for f in hand.fingers:
-            rows = []
+class _DrivePlan:
+    """What :func:`drive_targets` needs of a hand, fixed by the hand, so computed once: per
+    finger joint (the proximal, then the distal joint of every finger, in finger order) the
+    finger, the joint's name, index, effort and upper limit, its parent link, its frame in
+    the parent and its axis, the links it moves, and the lever used when none of them
+    touches (half the links' reach)."""
+
+    def __init__(self, hand):
+        rows = []
+        for k, f in enumerate(hand.fingers):
             for jname, moved in ((f.proximal_joint, f.proximal_links + f.distal_links), (f.distal_joint, f.distal_links)):
                 j = hand.joint(jname)
-                rows.append((jname, hand.joint_index(jname), float(j.effort), float(j.upper), frozenset(moved),
-                             0.5 * max(hand.origin_reach(l) for l in moved)))
-            plan.append(rows)
-        hand.__dict__["_gkb_drive_plan"] = plan
+                rows.append((k, jname, hand.joint_index(jname), float(j.effort), float(j.upper), frozenset(moved),
+                             0.5 * max(hand.origin_reach(l) for l in moved), j.parent))
+        self.rows = rows
+        self.efforts = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
+        self.finger = np.array([r[0] for r in rows], dtype=np.intp)
+        self.index = np.array([r[2] for r in rows], dtype=np.intp)
+        self.effort = np.array([r[3] for r in rows])
+        self.upper = np.array([r[4] for r in rows])
+        self.fallback = np.array([r[6] for r in rows])
+        self.X_PJ = np.array([hand.joint(r[1]).X_PJ for r in rows], dtype=float)
+        self.axis = np.array([hand.joint(r[1]).axis for r in rows], dtype=float)
+        self.moves = {}  # link -> rows whose joint moves it
+        for n, r in enumerate(rows):
+            for link in r[5]:
+                self.moves.setdefault(link, []).append(n)
+
+
+def _drive_plan(hand) -> _DrivePlan:
+    plan = hand.__dict__.get("_gkb_drive")
+    if plan is None:
+        plan = _DrivePlan(hand)
+        hand.__dict__["_gkb_drive"] = plan
     return plan
 
 
@@ -133,33 +152,34 @@ def drive_targets(sim, outcome: GraspOutcome, forces, squeeze: float) -> tuple[n
     moves (half the links' reach when they touch nothing). The spread keeps its angle.
     """
     hand = sim.hand
+    plan = _drive_plan(hand)
     q = np.asarray(outcome.joints, dtype=float)
     forces = hand.finger_forces(forces)
     target = q.copy()
-    limits = np.array([hand.joint(n).effort for n in hand.joint_names], dtype=float)
-    by_link: dict[str, list[int]] = {}
+    limits = plan.efforts.copy()
+    lever = plan.fallback.copy()
+    mine = np.zeros((len(plan.rows), len(outcome.contacts)))  # 1 where a row's joint moves the contact's link
     for n, c in enumerate(outcome.contacts):
-        by_link.setdefault(c.link, []).append(n)
-    poses = pts_H = None
-    for k, rows in enumerate(_drive_plan(hand)):
-        force = float(forces[k])
-        for jname, i, effort, upper, moved, fallback in rows:
-            mine = sorted(n for l in moved.intersection(by_link) for n in by_link[l])
-            if mine:
-                if poses is None:
-                    poses = hand.fk(q)
-                    X_HW = np.linalg.inv(outcome.X_WH)
-                    pts_H = np.array([c.point for c in outcome.contacts]).reshape(-1, 3) @ X_HW[:3, :3].T + X_HW[:3, 3]
-                p, a = hand.joint_axis_H(q, jname, poses)
-                v = pts_H[mine] - p  # distance to the axis: |v - (v.a) a|
-                lever = float(np.mean(np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - (v @ a) ** 2, 0.0))))
-            else:
-                lever = fallback
-            want = force * max(lever, 0.01)
-            if want > effort:
-                _warn_capped(hand, hand.fingers[k], jname, force, effort)
-            limits[i] = min(effort, want)
-            target[i] = min(q[i] + squeeze, upper)
+        mine[plan.moves.get(c.link, ()), n] = 1.0
+    count = mine.sum(axis=1)
+    touching = count > 0
+    if touching.any():
+        poses = hand.fk(q)
+        X_WH = np.asarray(outcome.X_WH, dtype=float)
+        R, t = X_WH[:3, :3], X_WH[:3, 3]
+        pts_H = (np.array([c.point for c in outcome.contacts], dtype=float).reshape(-1, 3) - t) @ R
+        X_HJ = np.array([poses[r[7]] for r in plan.rows]) @ plan.X_PJ
+        p = X_HJ[:, :3, 3]
+        a = np.einsum("rij,rj->ri", X_HJ[:, :3, :3], plan.axis)
+        v = pts_H[None, :, :] - p[:, None, :]  # (rows, contacts, 3); distance to the axis: |v - (v.a) a|
+        dist = np.sqrt(np.maximum(np.einsum("rcj,rcj->rc", v, v) - np.einsum("rcj,rj->rc", v, a) ** 2, 0.0))
+        lever[touching] = (dist * mine).sum(axis=1)[touching] / count[touching]
+    want = forces[plan.finger] * np.maximum(lever, 0.01)
+    for n in np.flatnonzero(want > plan.effort):
+        k, jname = plan.rows[n][0], plan.rows[n][1]
+        _warn_capped(hand, hand.fingers[k], jname, float(forces[k]), float(plan.effort[n]))
+    limits[plan.index] = np.minimum(plan.effort, want)
+    target[plan.index] = np.minimum(q[plan.index] + squeeze, plan.upper)
     return target, limits
 
 
