@@ -17,9 +17,12 @@ joints moved since (:class:`_Bounds`), so most queries of a close compute no bou
 
 Dynamic path (hold test): the object's free joint is released, the hand's position servos
 push at the torque limits the core asks for (gravity-compensated links), gravity and the
-disturbance are applied and ``mj_step`` runs. Outside an episode the object never moves
-(nothing steps). :meth:`MujocoSimulator.hold` runs the core's protocol with cheaper pose
-checks.
+disturbance are applied and ``mj_step`` runs. Gravity is applied as forces, every body's
+weight at its centre of mass (``xfrc_applied``; ``opt.gravity`` stays zero), which is the
+force MuJoCo's gravity gives, so the hold test's phases differ only in applied forces and
+:meth:`MujocoSimulator.hold_many` runs a whole test as one open-loop rollout. Outside an
+episode the object never moves (nothing steps). :meth:`MujocoSimulator.hold` runs the core's
+protocol with cheaper pose checks.
 
 Collision filtering: hand geoms are contype 2 / conaffinity 1 (the generated MJCF's
 defaults), the object and the obstacles contype 1 / conaffinity 0, so the hand's links never
@@ -58,7 +61,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "cone": "elliptic",
     "impratio": 10.0,
     "solver": "newton",
-    "jacobian": "sparse",
+    "jacobian": "dense",
     "iterations": 50,
     "ls_iterations": 20,
     "tolerance": 1e-8,
@@ -92,7 +95,6 @@ _PRIM_PREFIX = "gkb_dynprim"  # the box or cylinder geom a piece has in the dyna
 _DIRECT_PAIRS = 12  # queries with at most this many pairs skip the bounds (calling is cheaper)
 _DISTMAX = 0.05  # m: bounds are kept for queries this far at least (gkb.closing's cut-off)
 _SKIN = 0.02  # m: a link moving more than this since the cached distance bounds refreshes them
-_PENDING = object()  # MujocoSimulator._judge: no verdict yet, the rollout goes on
 _ZERO_SEGMENT = 1e-7  # m: closest points closer than this give no direction: use the face normal
 
 
@@ -363,7 +365,7 @@ class MujocoSimulator(Simulator):
         spec.option.ls_iterations = o["ls_iterations"]
         spec.option.tolerance = o["tolerance"]
         spec.option.noslip_iterations = o["noslip_iterations"]
-        spec.option.gravity = [0.0, 0.0, 0.0]  # on only while the hold test asks for it
+        spec.option.gravity = [0.0, 0.0, 0.0]  # gravity is applied as forces (self._weights_W)
         # an unstable step must show as non-finite poses, not be reset silently to qpos0
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         _set_multiccd(spec.option, o["multiccd"])
@@ -499,6 +501,10 @@ class MujocoSimulator(Simulator):
         self._gxpos = d.geom_xpos
         self._gxmat = d.geom_xmat.reshape(-1, 3, 3)
         self._forcerange0 = m.actuator_forcerange.copy()
+        # every body's weight in W at its centre of mass, less its gravity compensation (the
+        # hand's links): what opt.gravity would apply, applied through xfrc_applied instead
+        self._weights_W = np.zeros((m.nbody, 3))
+        self._weights_W[:, 2] = -G * m.body_mass * (1.0 - m.body_gravcomp)
         self._timestep0 = float(m.opt.timestep)
         self._plans: dict = {}
         self._batch_models: list[mujoco.MjModel] = []  # copies of m for hold_many, one per rollout
@@ -785,7 +791,6 @@ class MujocoSimulator(Simulator):
             qp = self._obj_qpos
             qp[:3] = self._body_pos(self.X_WO)
             mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
-        m.opt.gravity[:] = 0.0
         self._version += 1
 
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
@@ -814,11 +819,18 @@ class MujocoSimulator(Simulator):
         steps = int(steps)
         if steps <= 0:
             return
-        m.opt.gravity[2] = -G if gravity else 0.0
-        if self._obj_body >= 0:
-            d.xfrc_applied[self._obj_body, :3] = force_W
+        self._load_forces(d.xfrc_applied, force_W, gravity)
         self._version += 1
         mujoco.mj_step(m, d, steps)
+
+    def _load_forces(self, xfrc: np.ndarray, force_W, gravity: bool) -> None:
+        """Write the applied forces of a hold-test phase into ``xfrc`` (an ``xfrc_applied``,
+        nbody x 6): the bodies' weights when ``gravity``, plus ``force_W`` on the object."""
+        xfrc[:] = 0.0
+        if gravity:
+            xfrc[:, :3] = self._weights_W
+        if self._obj_body >= 0:
+            xfrc[self._obj_body, :3] += force_W
 
     def object_pose(self) -> np.ndarray:
         if self._m is None:
@@ -880,7 +892,7 @@ class MujocoSimulator(Simulator):
         target, limits = drive_targets(self, outcome, forces, cfg.squeeze)
         self.set_hand(outcome.X_WH, outcome.joints)
         self.dynamics_begin(target, limits, cfg.timestep)
-        qp, xfrc, gravity = self._obj_qpos, d.xfrc_applied[self._obj_body], m.opt.gravity
+        qp, xfrc = self._obj_qpos, d.xfrc_applied
         warn = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         bad0 = self._badqacc0
 
@@ -891,7 +903,6 @@ class MujocoSimulator(Simulator):
         steps = 0
         qpos, qadr = self._qpos, self._qadr
         try:
-            gravity[:] = 0.0
             xfrc[:] = 0.0
             self._version += 1
             closed = pose()
@@ -905,9 +916,8 @@ class MujocoSimulator(Simulator):
             if moved is not None:
                 return finish(moved, qpos[qadr], closed, P0)
             judge = HoldJudge(cfg, *P0, steps)
-            gravity[2] = -G
             for name, n, direction in cfg.phases():
-                xfrc[:3] = direction * cfg.disturbance * weight_N
+                self._load_forces(xfrc, direction * cfg.disturbance * weight_N, True)
                 failed = judge.run_phase(name, n, lambda k: mujoco.mj_step(m, d, k), pose)
                 if failed is not None:
                     return finish(failed, qpos[qadr], closed, P0)
@@ -929,24 +939,19 @@ class MujocoSimulator(Simulator):
                   threads: int = 2) -> list[HoldResult]:
         """The hold tests of several executed grasps on the loaded object as batched rollouts.
 
-        Every grasp is one rollout of ``mujoco.rollout`` (``threads`` threads) from its closed
-        state (hand joints, object pose, no velocities, no warm start, as :meth:`hold` starts):
-        constant per-step controls (the servo targets of :func:`gkb.hold.drive_targets`, the
-        hand's mocap pose) and the external force of each phase on the object
-        (``xfrc_applied``). Torque limits are model parameters, so each rollout gets its own
-        copy of the model (kept between calls) with its grasp's actuator force ranges. Gravity
-        is a model option too: the settling runs as one batched rollout on the copies without
-        gravity, then every load phase as one more with gravity, each started from the full
-        physics state (``mjSTATE_FULLPHYSICS``, warm start included) where the last ended, so
-        the steps are those of :meth:`hold` (not bitwise: on a held grasp the figures agree to
-        ~1e-5 m and the final joints to ~1e-3 rad; a failed grasp's, taken while the object
-        moves fast, can differ by up to ~1 mm, with the same verdict, phase and steps). After
-        each phase the grasps whose samples come near a threshold are judged, and those that
-        failed are not simulated further. The judging is :meth:`hold`'s on the object poses
-        every ``sample_every`` steps (same phases, thresholds, failed phase, figures; a failed
-        grasp is judged on the samples up to its failure). A rollout that
-        stopped on a MuJoCo warning (its time stalls; an unstable step among them) and any
-        grasp :meth:`hold` would not simulate (failed execution, no object) are run by
+        Every grasp's whole test is one open-loop rollout of ``mujoco.rollout`` (``threads``
+        threads) from its closed state, as :meth:`hold` starts it (hand joints, object pose,
+        no velocities, no warm start), with the controls of every step: the servo targets of
+        :func:`gkb.hold.drive_targets` and the hand's mocap pose, constant, and the applied
+        forces of each phase (none while the fingers settle; then the weights, plus the
+        disturbance on the object). Torque limits are model parameters, so each rollout has
+        its own copy of the model (kept between calls) with its grasp's actuator force
+        ranges. The rollout steps exactly as :meth:`hold` does, so the figures are the same;
+        the judging is :meth:`hold`'s on the object poses every ``sample_every`` steps (same
+        phases, thresholds, failed phase, figures), and a failed grasp is judged on the
+        samples up to its failure (the steps after it are simulated and ignored). A rollout
+        that stopped on a MuJoCo warning (its time stalls; an unstable step among them) and
+        any grasp :meth:`hold` would not simulate (failed execution, no object) are run by
         :meth:`hold` instead, so their verdicts are the sequential ones by construction.
         """
         cfg = config or HoldConfig()
@@ -967,8 +972,6 @@ class MujocoSimulator(Simulator):
         if not batch:
             return results  # type: ignore[return-value]
         timestep = float(cfg.timestep)
-        if not (timestep > 0 and math.isfinite(timestep)):
-            raise ConfigError(f"mujoco: the timestep must be > 0 s, not {timestep!r}")
         m = self._m
         n_b = len(batch)
         nj = self.hand.n_joints
@@ -988,12 +991,11 @@ class MujocoSimulator(Simulator):
         # offsets in the state vectors (mj_getState's order: the spec's bits, lowest first:
         # time, qpos, ... and ctrl, xfrc_applied, mocap_pos, mocap_quat)
         o_qpos = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME)) + self._obj_qadr
-        o_xfrc = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_CTRL)) + 6 * self._obj_body
+        o_xfrc = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_CTRL))
 
         d0 = mujoco.MjData(m)
-        mujoco.mj_resetData(m, d0)
         x0 = np.empty((n_b, n_state))
-        ctrl = np.zeros((n_b, n_ctrl))
+        ctrl = np.empty((n_b, n_ctrl))
         for r, i in enumerate(batch):
             o = outcomes[i]
             target, limits = drive_targets(self, o, forces_list[i], cfg.squeeze)
@@ -1018,104 +1020,47 @@ class MujocoSimulator(Simulator):
             mujoco.mj_getState(m, d0, x0[r], full)
             mujoco.mj_getState(m, d0, ctrl[r], spec_ctrl)
 
-        phases = cfg.phases()
+        # the controls of every step: the grasp's, with each phase's applied forces
+        phases = [(n, direction) for _, n, direction in cfg.phases()]
+        steps = cfg.settle_steps + sum(n for n, _ in phases)
+        controls = np.repeat(ctrl[:, None, :], steps, axis=1)
+        forces = np.zeros((m.nbody, 6))
         weight_N = self.obj.weight * G
-        pool = self._pool(threads)
-        t_settle = cfg.settle_steps * timestep
-        pending = list(range(n_b))  # rollouts not judged yet
-        loads: list[list[np.ndarray]] = [[] for _ in range(n_b)]  # their load states, phase by phase
-        try:
-            for mr in models:
-                mr.opt.gravity[:] = 0.0
-            if cfg.settle_steps > 0:
-                settle = pool.rollout(models, datas, x0, ctrl[:, None, :], control_spec=spec_ctrl,
-                                      nstep=cfg.settle_steps)[0]
-                x1 = settle[:, -1, :].copy()
-            else:
-                x1 = x0
-            for mr in models:
-                mr.opt.gravity[:] = (0.0, 0.0, -G)
-            cur = x1
-            phase_list = [(n, direction) for _, n, direction in phases if n > 0]
-            ref = self._com_quat(x1, o_qpos)  # settled com and orientation of every rollout
-            steps_done = cfg.settle_steps
-            suspect = np.ones(n_b, dtype=bool)  # the settled pose may already be non-finite
-            for p, (n, direction) in enumerate(phase_list + [(0, None)]):
-                # judge the grasps whose last phase may have ended them (a cheap vectorised test
-                # over the phase's samples: non-finite, moved or turned too far, time stalled) or
-                # all of them at the end; the failed ones are not simulated further
-                still = []
-                for r in pending:
-                    if not (suspect[r] or direction is None):
-                        still.append(r)
-                        continue
-                    load = np.concatenate(loads[r]) if loads[r] else np.zeros((0, n_state))
-                    res = self._judge(cfg, x1[r], load, o_qpos, t_settle, timestep, partial=direction is not None,
-                                      x_closed=x0[r])
-                    if res is _PENDING:
-                        still.append(r)
-                    else:
-                        i = batch[r]
-                        results[i] = res if res is not None else self.hold(outcomes[i], forces_list[i], cfg)
-                pending = still
-                if not pending or direction is None:
-                    break
-                rows = np.asarray(pending)
-                c = np.repeat(ctrl[rows][:, None, :], n, axis=1)
-                c[:, :, o_xfrc:o_xfrc + 3] = direction * cfg.disturbance * weight_N
-                states = pool.rollout([models[r] for r in pending], datas, cur[rows],
-                                      c, control_spec=spec_ctrl, nstep=n)[0]
-                for k, r in enumerate(pending):
-                    loads[r].append(states[k])
-                at = np.minimum(np.arange(cfg.sample_every, n + cfg.sample_every, cfg.sample_every), n) - 1
-                smp = states[:, at, :]  # (rollouts, samples, state)
-                com, quat = self._com_quat(smp, o_qpos)
-                dist = np.linalg.norm(com - ref[0][rows][:, None, :], axis=-1)
-                dot = np.abs(np.einsum("rsk,rk->rs", quat, ref[1][rows]))
-                rot = 2.0 * np.arccos(np.minimum(1.0, dot))
-                t_want = (steps_done + at + 1) * timestep
-                stall = ~(np.abs(smp[:, :, 0] - t_want) <= 1e-9 * np.maximum(1.0, t_want))
-                with np.errstate(invalid="ignore"):
-                    bad = ~np.isfinite(dist) | ~np.isfinite(rot) | (dist > 0.5 * cfg.max_displacement) \
-                        | (rot > 0.5 * np.deg2rad(cfg.max_rotation_deg)) | stall
-                suspect[:] = False
-                suspect[rows] = bad.any(axis=1)
-                steps_done += n
-                nxt = np.empty_like(x1)
-                nxt[rows] = states[:, -1, :]
-                cur = nxt
-        finally:
-            for mr in models:
-                mr.opt.gravity[:] = 0.0
+        k = cfg.settle_steps  # the settling: no applied forces (the closed state's, zero)
+        for n, direction in phases:
+            self._load_forces(forces, direction * cfg.disturbance * weight_N, True)
+            controls[:, k:k + n, o_xfrc:o_xfrc + forces.size] = forces.ravel()
+            k += n
+        if steps > 0:
+            states = self._pool(threads).rollout(models, datas, x0, controls, control_spec=spec_ctrl, nstep=steps)[0]
+        else:
+            states = np.zeros((n_b, 0, n_state))
+        settled = states[:, cfg.settle_steps - 1, :] if cfg.settle_steps > 0 else x0
+        for r, i in enumerate(batch):
+            res = self._judge(cfg, settled[r], states[r, cfg.settle_steps:], o_qpos, timestep, x0[r])
+            results[i] = res if res is not None else self.hold(outcomes[i], forces_list[i], cfg)
         return results  # type: ignore[return-value]
 
-    def _com_quat(self, x: np.ndarray, o_qpos: int) -> tuple[np.ndarray, np.ndarray]:
-        """The object's com in W and unit quaternion from states (..., nstate), vectorised."""
-        q = x[..., o_qpos:o_qpos + 7]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            u = q[..., 3:7] / np.linalg.norm(q[..., 3:7], axis=-1, keepdims=True)
-        return q[..., :3].copy(), u  # B's origin is the centre of mass
-
-    def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, t_settle: float,
-               dt: float, partial: bool = False, x_closed: np.ndarray | None = None):
+    def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, dt: float,
+               x_closed: np.ndarray):
         """:meth:`hold`'s verdict on one rollout's states (the closed one, the settled one, then
         one per load step); None when the rollout stopped early on a MuJoCo warning (its time
-        stalls); ``_PENDING`` when ``partial`` and the states end before a verdict."""
+        stalls)."""
         cx, cy, cz = 0.0, 0.0, 0.0  # the centre of mass in B
         o_hand = o_qpos - self._obj_qadr + np.asarray(self._qadr)  # the hand's joints in a state
 
         def pose(x):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
 
-        closed = pose(x_closed) if x_closed is not None else None
-        ended = self._judged(cfg, x_settled, load, pose, dt, partial, closed)
-        if ended is None or ended is _PENDING:
-            return ended
+        closed = pose(x_closed)
+        ended = self._judged(cfg, x_settled, load, pose, dt, closed)
+        if ended is None:
+            return None
         res, x = ended
         return finish(res, x[o_hand], closed, pose(x_settled))
 
-    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, partial: bool, closed):
-        """:meth:`_judge`'s verdict and the state it ended on (or None, or ``_PENDING``)."""
+    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, closed):
+        """:meth:`_judge`'s verdict and the state it ended on (or None)."""
 
         def stalled(x, steps_done):
             return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
@@ -1135,8 +1080,6 @@ class MujocoSimulator(Simulator):
         for name, n, _direction in cfg.phases():
             judge.begin(name)
             done = 0
-            if partial and k0 + n > len(load):
-                return _PENDING
             while done < n:
                 done += min(cfg.sample_every, n - done)
                 x = load[k0 + done - 1]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -325,7 +326,8 @@ def _grasp_set(sim, kind):
 
 
 def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
-    """hold_many (batched rollouts on 1 and 2 threads) judges every grasp as hold() does."""
+    """hold_many (one rollout a grasp, on 1 and 2 threads) steps as hold() does: the very
+    verdicts, figures and final joints, to the bit."""
     cfgs = (HoldConfig(), HoldConfig(settle_steps=0, sample_every=3, directions=["+z", "-y"], disturbance=2.0))
     n = 0
     for obj, kind in ((box, "box"), (mug, "mug")):
@@ -341,15 +343,7 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
                     got = sim.hold_many(outs, forces, cfg, threads=threads)
                     assert len(got) == len(ref)
                     for g, r in zip(got, ref):
-                        assert (g.held, g.failed_phase, g.reason, g.steps) == (r.held, r.failed_phase, r.reason, r.steps)
-                        assert g.displacement == pytest.approx(r.displacement, rel=1e-3, abs=1e-5, nan_ok=True)
-                        assert g.rotation == pytest.approx(r.rotation, rel=1e-3, abs=1e-4, nan_ok=True)
-                        assert [p["phase"] for p in g.phases] == [p["phase"] for p in r.phases]
-                        assert g.settle_displacement == pytest.approx(r.settle_displacement, rel=1e-3, abs=1e-5,
-                                                                      nan_ok=True)
-                        assert (g.joints is None) == (r.joints is None)
-                        if g.joints is not None and g.held:
-                            np.testing.assert_allclose(g.joints, r.joints, atol=5e-3)  # rad; the steps are not bitwise
+                        np.testing.assert_equal(dataclasses.asdict(g), dataclasses.asdict(r))  # NaN == NaN here
                 np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)  # nothing moved
                 if cfg.max_settle_displacement is not None:
                     assert any(r.failed_phase == "settle" for r in ref) and any(r.held for r in ref), (

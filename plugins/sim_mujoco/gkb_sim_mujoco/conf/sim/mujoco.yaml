@@ -9,8 +9,9 @@ integrator: implicitfast   # euler | implicit | implicitfast | rk4; implicitfast
 cone: elliptic             # elliptic | pyramidal; pyramidal let objects creep under steady load
 impratio: 10               # frictional-to-normal impedance ratio: > 1 makes friction harder (less slip)
 solver: newton             # newton | cg | pgs
-jacobian: sparse           # sparse | dense | auto (MuJoCo's auto picks dense here); sparse was 12 %
-                           # faster a step on the mug (14 contacts), the same on box and cylinder
+jacobian: dense            # dense | sparse | auto (MuJoCo's auto picks dense here): with MuJoCo 4.2
+                           # dense steps the mug 10 % faster than sparse, with the same results
+                           # (sparse was the faster one with MuJoCo 4.0)
 iterations: 50             # constraint solver iterations per step (MuJoCo's default 100)
 ls_iterations: 20          # line-search iterations per solver iteration (MuJoCo's default 50)
 tolerance: 1.0e-8          # solver tolerance: the solver stops early when it has converged
