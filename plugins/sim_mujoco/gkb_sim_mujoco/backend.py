@@ -993,9 +993,19 @@ class MujocoSimulator(Simulator):
         o_qpos = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME)) + self._obj_qadr
         o_xfrc = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_CTRL))
 
+        # every rollout starts from the reset state with the object where it is, the grasp's
+        # hand joints, servo targets and palm pose
         d0 = mujoco.MjData(m)
-        x0 = np.empty((n_b, n_state))
-        ctrl = np.empty((n_b, n_ctrl))
+        qp = d0.qpos[self._obj_qadr:self._obj_qadr + 7]
+        qp[:3] = self._body_pos(self.X_WO)
+        mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
+        x = np.empty(n_state)
+        mujoco.mj_getState(m, d0, x, full)
+        x0 = np.tile(x, (n_b, 1))
+        ctrl = np.zeros((n_b, n_ctrl))
+        o_hand = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME)) + self._qadr
+        o_mocap = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+        quat = np.empty(4)
         for r, i in enumerate(batch):
             o = outcomes[i]
             target, limits = drive_targets(self, o, forces_list[i], cfg.squeeze)
@@ -1008,17 +1018,11 @@ class MujocoSimulator(Simulator):
             mr.actuator_forcerange[self._act, 0] = -limits
             mr.actuator_forcerange[self._act, 1] = limits
             mr.opt.timestep = timestep
-            mujoco.mj_resetData(m, d0)
             X_WH = np.asarray(o.X_WH, dtype=float)
-            d0.qpos[self._qadr] = np.asarray(o.joints, dtype=float)
-            qp = d0.qpos[self._obj_qadr:self._obj_qadr + 7]
-            qp[:3] = self._body_pos(self.X_WO)
-            mujoco.mju_mat2Quat(qp[3:7], np.ascontiguousarray(self.X_WO[:3, :3]).ravel())
-            d0.ctrl[self._act] = np.clip(target, lo, hi)
-            d0.mocap_pos[0] = X_WH[:3, 3]
-            mujoco.mju_mat2Quat(d0.mocap_quat[0], np.ascontiguousarray(X_WH[:3, :3]).ravel())
-            mujoco.mj_getState(m, d0, x0[r], full)
-            mujoco.mj_getState(m, d0, ctrl[r], spec_ctrl)
+            x0[r, o_hand] = o.joints
+            ctrl[r, self._act] = np.clip(target, lo, hi)
+            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(X_WH[:3, :3]).ravel())
+            ctrl[r, o_mocap:o_mocap + 7] = (*X_WH[:3, 3], *quat)
 
         # the controls of every step: the grasp's, with each phase's applied forces
         phases = [(n, direction) for _, n, direction in cfg.phases()]
