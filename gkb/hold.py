@@ -261,6 +261,15 @@ class HoldJudge:
                 break
         return self.end_phase()
 
+    def record_phase(self, name: str, steps: int, displacement: float, rotation: float) -> HoldResult | None:
+        """Judge a phase of ``steps`` steps whose samples the caller reduced itself: the
+        largest ``displacement`` and ``rotation`` of any (finite, none beyond
+        ``unstable_distance``, none past a threshold before the last: else use
+        :meth:`sample`). What :meth:`end_phase` gives after those samples."""
+        self.begin(name)
+        self.done, self.d, self.r = steps, max(0.0, displacement), max(0.0, rotation)
+        return self.end_phase()
+
     def end_phase(self) -> HoldResult | None:
         self.steps += self.done
         self.phases.append({"phase": self.name, "displacement": self.d, "rotation": self.r})

@@ -1040,16 +1040,69 @@ class MujocoSimulator(Simulator):
         else:
             states = np.zeros((n_b, 0, n_state))
         settled = states[:, cfg.settle_steps - 1, :] if cfg.settle_steps > 0 else x0
+        quiet = self._quiet_phases(cfg, settled, states[:, cfg.settle_steps:], o_qpos, timestep)
         for r, i in enumerate(batch):
-            res = self._judge(cfg, settled[r], states[r, cfg.settle_steps:], o_qpos, timestep, x0[r])
+            res = self._judge(cfg, settled[r], states[r, cfg.settle_steps:], o_qpos, timestep, x0[r], quiet[r])
             results[i] = res if res is not None else self.hold(outcomes[i], forces_list[i], cfg)
         return results  # type: ignore[return-value]
 
+    def _quiet_phases(self, cfg: HoldConfig, settled: np.ndarray, load: np.ndarray, o_qpos: int, dt: float):
+        """Per rollout, each phase's largest displacement and rotation from the settled pose
+        over its samples, computed for all rollouts at once with :meth:`hold`'s arithmetic
+        (``_com_pose``, ``pose_change``: the same floats); None for a rollout where a sample
+        is not finite, stalls in time or comes near a threshold, which
+        :meth:`_judged` then judges sample by sample."""
+        n_b = len(settled)
+        names, bounds, rows = [], [0], []
+        k0 = 0
+        for name, n, _ in cfg.phases():
+            at = list(range(cfg.sample_every, n, cfg.sample_every)) + ([n] if n > 0 else [])
+            rows += [k0 + a - 1 for a in at]
+            names.append(name)
+            bounds.append(len(rows))
+            k0 += n
+        if not rows:
+            return [None] * n_b
+
+        def unit(q):  # _com_pose's quaternion (the com is B's origin)
+            w, a, b, c = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
+            n = np.sqrt(w * w + a * a + b * b + c * c)
+            return w / n, a / n, b / n, c / n
+
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            q0 = settled[:, o_qpos:o_qpos + 7]
+            smp = load[:, rows, :]
+            q = smp[..., o_qpos:o_qpos + 7]
+            u0, u = unit(q0), unit(q)
+            dist2 = (q[..., 0] - q0[:, None, 0]) ** 2 + (q[..., 1] - q0[:, None, 1]) ** 2 \
+                + (q[..., 2] - q0[:, None, 2]) ** 2
+            dot = np.abs(u0[0][:, None] * u[0] + u0[1][:, None] * u[1] + u0[2][:, None] * u[2]
+                         + u0[3][:, None] * u[3])
+            steps = cfg.settle_steps + 1 + np.asarray(rows)  # the steps done at each sample
+            t_want = steps * dt
+            finite = np.isfinite(q.sum(axis=-1)) & np.isfinite(q0.sum(axis=-1))[:, None]
+            near = 0.999 * min(cfg.max_displacement, cfg.unstable_distance)
+            ok = (finite & (np.abs(smp[..., 0] - t_want) <= 1e-9 * np.maximum(1.0, t_want))
+                  & (dist2 <= near * near) & (2.0 * np.arccos(np.minimum(1.0, dot)) <= 0.999 * np.deg2rad(cfg.max_rotation_deg)))
+        out: list = [None] * n_b
+        for r in np.flatnonzero(ok.all(axis=1)):
+            figures = []
+            for p, name in enumerate(names):
+                lo, hi = bounds[p], bounds[p + 1]
+                if lo == hi:
+                    figures.append((name, 0.0, 0.0))
+                    continue
+                # sqrt and acos are monotonic: the largest of the samples' figures
+                figures.append((name, math.sqrt(float(dist2[r, lo:hi].max())),
+                                2.0 * math.acos(min(1.0, float(dot[r, lo:hi].min())))))
+            out[r] = figures
+        return out
+
     def _judge(self, cfg: HoldConfig, x_settled: np.ndarray, load: np.ndarray, o_qpos: int, dt: float,
-               x_closed: np.ndarray):
+               x_closed: np.ndarray, quiet=None):
         """:meth:`hold`'s verdict on one rollout's states (the closed one, the settled one, then
         one per load step); None when the rollout stopped early on a MuJoCo warning (its time
-        stalls)."""
+        stalls). ``quiet``: the phases' figures when :meth:`_quiet_phases` found them."""
         cx, cy, cz = 0.0, 0.0, 0.0  # the centre of mass in B
         o_hand = o_qpos - self._obj_qadr + np.asarray(self._qadr)  # the hand's joints in a state
 
@@ -1057,13 +1110,13 @@ class MujocoSimulator(Simulator):
             return _com_pose(x[o_qpos:o_qpos + 7].tolist(), cx, cy, cz)
 
         closed = pose(x_closed)
-        ended = self._judged(cfg, x_settled, load, pose, dt, closed)
+        ended = self._judged(cfg, x_settled, load, pose, dt, closed, quiet)
         if ended is None:
             return None
         res, x = ended
         return finish(res, x[o_hand], closed, pose(x_settled))
 
-    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, closed):
+    def _judged(self, cfg: HoldConfig, x_settled, load, pose, dt: float, closed, quiet=None):
         """:meth:`_judge`'s verdict and the state it ended on (or None)."""
 
         def stalled(x, steps_done):
@@ -1079,6 +1132,10 @@ class MujocoSimulator(Simulator):
         if moved is not None:
             return moved, x_settled
         judge = HoldJudge(cfg, *P0, steps)
+        if quiet is not None:  # every sample finite and within the thresholds: each phase's figures
+            for (name, n, _direction), (_, d, r) in zip(cfg.phases(), quiet):
+                judge.record_phase(name, n, d, r)
+            return judge.held(), (load[-1] if len(load) else x_settled)
         x = x_settled
         k0 = 0  # load steps before the phase
         for name, n, _direction in cfg.phases():
