@@ -20,6 +20,7 @@ non-finite poses or throws the object far is reported as unstable, never as held
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -299,7 +300,8 @@ def pose_change(P0, P1) -> tuple[float, float]:
         return float("inf"), float("inf")
     (x0, y0, z0), (w0, a0, b0, c0) = P0
     (x1, y1, z1), (w1, a1, b1, c1) = P1
-    dist = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2)
+    dx, dy, dz = x1 - x0, y1 - y0, z1 - z0  # products, not ** 2: numpy's arrays square so, to the bit
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     return dist, 2.0 * math.acos(min(1.0, abs(w0 * w1 + a0 * a1 + b0 * b1 + c0 * c1)))
 
 
@@ -311,10 +313,51 @@ def finish(res: HoldResult, joints, closed, settled) -> HoldResult:
     return res
 
 
+def hold_config(config) -> HoldConfig:
+    """``config`` as a validated :class:`HoldConfig`: None is the defaults, a mapping its
+    fields (``hold`` of the Hydra config); else a ConfigError."""
+    from gkb.errors import ConfigError
+
+    if config is None:
+        cfg = HoldConfig()
+    elif isinstance(config, HoldConfig):
+        cfg = config
+    elif hasattr(config, "keys"):
+        known = {f.name for f in dataclasses.fields(HoldConfig)}
+        unknown = sorted(set(map(str, config.keys())) - known)
+        if unknown:
+            raise ConfigError(f"hold: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
+        cfg = HoldConfig(**{str(k): config[k] for k in config.keys()})
+    else:
+        raise ConfigError(f"the hold test's config must be a gkb.hold.HoldConfig or a mapping of its settings, "
+                          f"not {type(config).__name__}")
+    cfg.validate()
+    return cfg
+
+
+def check_outcome(sim, outcome) -> None:
+    """A ConfigError unless ``outcome`` is a :class:`GraspOutcome` of ``sim``'s hand (its
+    joints, its hand pose a rigid transform); a BackendError when ``sim`` has no object."""
+    from gkb.errors import BackendError, ConfigError
+    from gkb.transforms import check_pose
+
+    if not isinstance(outcome, GraspOutcome):
+        raise ConfigError(f"a hold test takes the GraspOutcome of an execute, not {type(outcome).__name__}")
+    if outcome.failed:
+        return
+    q = np.asarray(outcome.joints, dtype=float).reshape(-1)
+    if len(q) != sim.hand.n_joints or not np.all(np.isfinite(q)):
+        raise ConfigError(f"the grasp's joints must be {sim.hand.n_joints} finite angles of hand '{sim.hand.name}', "
+                          f"got {q.tolist()}")
+    check_pose(outcome.X_WH, "the grasp's hand pose X_WH")
+    if sim.obj is None:
+        raise BackendError(f"{sim.name}: a hold test needs an object: call load_object first")
+
+
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
     """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
-    cfg = config or HoldConfig()
-    cfg.validate()
+    cfg = hold_config(config)
+    check_outcome(sim, outcome)
     if outcome.failed:
         return HoldResult(False, float("nan"), float("nan"), failed_phase="execute", reason=outcome.reason)
     obj = sim.obj

@@ -49,7 +49,7 @@ from gkb.decompose import box_pose, cylinder_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
-from gkb.hold import G, HoldConfig, HoldJudge, drive_targets, finish, hold_test
+from gkb.hold import G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load
 
@@ -881,9 +881,10 @@ class MujocoSimulator(Simulator):
         """The core's hold test (:func:`gkb.hold.hold_test`) with its pose checks done on the
         free joint's coordinates in plain floats instead of 4x4 matrices: the same phases, steps,
         sampling and thresholds, the same verdicts (``tests/test_contract.py`` compares them)."""
-        cfg = config or HoldConfig()
-        cfg.validate()
-        if outcome.failed or self.obj is None or self._m is None:
+        cfg = hold_config(config)
+        self._model()
+        check_outcome(self, outcome)
+        if outcome.failed:
             return hold_test(self, outcome, forces, cfg)
         m, d = self._m, self._d
         obj = self.obj
@@ -927,11 +928,15 @@ class MujocoSimulator(Simulator):
 
     # -- batched hold tests -----------------------------------------------------------------
     def _pool(self, threads: int):
-        """A cached ``mujoco.rollout.Rollout`` thread pool (none for one thread: the caller's)."""
+        """A ``mujoco.rollout.Rollout`` thread pool of ``threads`` threads (none for one thread:
+        the caller's), kept until another count is asked for."""
         from mujoco import rollout
 
         pools = self.__dict__.setdefault("_pools", {})
         if threads not in pools:
+            for old in pools.values():
+                old.close()
+            pools.clear()
             pools[threads] = rollout.Rollout(nthread=threads if threads > 1 else 0)
         return pools[threads]
 
@@ -954,23 +959,28 @@ class MujocoSimulator(Simulator):
         any grasp :meth:`hold` would not simulate (failed execution, no object) are run by
         :meth:`hold` instead, so their verdicts are the sequential ones by construction.
         """
-        cfg = config or HoldConfig()
-        cfg.validate()
+        cfg = hold_config(config)
+        self._model()
         outcomes = list(outcomes)
+        if isinstance(forces_list, (str, bytes)) or not hasattr(forces_list, "__iter__"):
+            raise ConfigError(f"mujoco: hold_many takes a list of forces, one per grasp, not {forces_list!r}")
         forces_list = list(forces_list)
         if len(forces_list) != len(outcomes):
             raise ConfigError(f"mujoco: hold_many needs one set of forces per grasp ({len(outcomes)}), "
                               f"got {len(forces_list)}")
-        threads = max(1, int(threads))
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ConfigError(f"mujoco: hold_many's threads must be a whole number >= 1, got {threads!r}")
+        for o in outcomes:
+            check_outcome(self, o)
         results: list[HoldResult | None] = [None] * len(outcomes)
-        if self.obj is None or self._m is None:
-            return [self.hold(o, f, cfg) for o, f in zip(outcomes, forces_list)]
         batch = [i for i, o in enumerate(outcomes) if not o.failed]
         for i, o in enumerate(outcomes):
             if o.failed:
                 results[i] = self.hold(o, forces_list[i], cfg)
         if not batch:
             return results  # type: ignore[return-value]
+        threads = int(min(threads, len(batch)))  # more threads than rollouts would idle
+        X_WH0, q0 = self.X_WH.copy(), np.array(self.q, dtype=float)
         timestep = float(cfg.timestep)
         m = self._m
         n_b = len(batch)
@@ -1024,9 +1034,10 @@ class MujocoSimulator(Simulator):
             mujoco.mju_mat2Quat(quat, np.ascontiguousarray(X_WH[:3, :3]).ravel())
             ctrl[r, o_mocap:o_mocap + 7] = (*X_WH[:3, 3], *quat)
 
-        # the controls of every step: the grasp's, with each phase's applied forces
+        # the controls of every step: the grasp's, with each phase's applied forces; one step
+        # more than the test's, whose state only tells whether the test's last step warned
         phases = [(n, direction) for _, n, direction in cfg.phases()]
-        steps = cfg.settle_steps + sum(n for n, _ in phases)
+        steps = cfg.settle_steps + sum(n for n, _ in phases) + 1
         controls = np.repeat(ctrl[:, None, :], steps, axis=1)
         forces = np.zeros((m.nbody, 6))
         weight_N = self.obj.weight * G
@@ -1035,15 +1046,17 @@ class MujocoSimulator(Simulator):
             self._load_forces(forces, direction * cfg.disturbance * weight_N, True)
             controls[:, k:k + n, o_xfrc:o_xfrc + forces.size] = forces.ravel()
             k += n
-        if steps > 0:
-            states = self._pool(threads).rollout(models, datas, x0, controls, control_spec=spec_ctrl, nstep=steps)[0]
-        else:
-            states = np.zeros((n_b, 0, n_state))
+        states = self._pool(threads).rollout(models, datas, x0, controls, control_spec=spec_ctrl, nstep=steps)[0]
         settled = states[:, cfg.settle_steps - 1, :] if cfg.settle_steps > 0 else x0
         quiet = self._quiet_phases(cfg, settled, states[:, cfg.settle_steps:], o_qpos, timestep)
+        fell_back = False
         for r, i in enumerate(batch):
             res = self._judge(cfg, settled[r], states[r, cfg.settle_steps:], o_qpos, timestep, x0[r], quiet[r])
-            results[i] = res if res is not None else self.hold(outcomes[i], forces_list[i], cfg)
+            if res is None:
+                res, fell_back = self.hold(outcomes[i], forces_list[i], cfg), True
+            results[i] = res
+        if fell_back:  # hold() places the hand at its grasp: put it back where it was
+            self.set_hand(X_WH0, q0)
         return results  # type: ignore[return-value]
 
     def _quiet_phases(self, cfg: HoldConfig, settled: np.ndarray, load: np.ndarray, o_qpos: int, dt: float):
@@ -1078,11 +1091,12 @@ class MujocoSimulator(Simulator):
                 + (q[..., 2] - q0[:, None, 2]) ** 2
             dot = np.abs(u0[0][:, None] * u[0] + u0[1][:, None] * u[1] + u0[2][:, None] * u[2]
                          + u0[3][:, None] * u[3])
-            steps = cfg.settle_steps + 1 + np.asarray(rows)  # the steps done at each sample
+            steps = cfg.settle_steps + 2 + np.asarray(rows)  # the steps done at the step after each sample
             t_want = steps * dt
+            t_next = load[:, np.asarray(rows) + 1, 0]  # it stalls when the sampled step warned
             finite = np.isfinite(q.sum(axis=-1)) & np.isfinite(q0.sum(axis=-1))[:, None]
             near = 0.999 * min(cfg.max_displacement, cfg.unstable_distance)
-            ok = (finite & (np.abs(smp[..., 0] - t_want) <= 1e-9 * np.maximum(1.0, t_want))
+            ok = (finite & (np.abs(t_next - t_want) <= 1e-9 * np.maximum(1.0, t_want))
                   & (dist2 <= near * near) & (2.0 * np.arccos(np.minimum(1.0, dot)) <= 0.999 * np.deg2rad(cfg.max_rotation_deg)))
         out: list = [None] * n_b
         for r in np.flatnonzero(ok.all(axis=1)):
@@ -1122,8 +1136,12 @@ class MujocoSimulator(Simulator):
         def stalled(x, steps_done):
             return not abs(float(x[0]) - steps_done * dt) <= 1e-9 * max(1.0, steps_done * dt)
 
+        # the rollout stops stepping after a step that warned (an unstable step among them):
+        # the states after it repeat, their time stalls. hold() calls a pose after such a step
+        # unstable, so a sample is judged only when the step after it did not stall; the
+        # rollout has one step more than the test for the last sample's sake
         steps = cfg.settle_steps
-        if cfg.settle_steps > 0 and stalled(x_settled, steps):
+        if cfg.settle_steps > 0 and stalled(load[0], steps + 1):
             return None
         P0 = pose(x_settled)
         if P0 is None:
@@ -1135,7 +1153,7 @@ class MujocoSimulator(Simulator):
         if quiet is not None:  # every sample finite and within the thresholds: each phase's figures
             for (name, n, _direction), (_, d, r) in zip(cfg.phases(), quiet):
                 judge.record_phase(name, n, d, r)
-            return judge.held(), (load[-1] if len(load) else x_settled)
+            return judge.held(), (load[-2] if len(load) > 1 else x_settled)
         x = x_settled
         k0 = 0  # load steps before the phase
         for name, n, _direction in cfg.phases():
@@ -1144,7 +1162,7 @@ class MujocoSimulator(Simulator):
             while done < n:
                 done += min(cfg.sample_every, n - done)
                 x = load[k0 + done - 1]
-                if stalled(x, judge.steps + done):
+                if stalled(load[k0 + done], judge.steps + done + 1):
                     return None
                 verdict = judge.sample(done, pose(x))
                 if isinstance(verdict, HoldResult):

@@ -428,3 +428,53 @@ def test_a_mesh_drawn_far_from_its_origin_holds_as_at_it(hand, box, offset):
     far.pieces = [p.copy().apply_translation(shift) for p in box.pieces]
     np.testing.assert_allclose(far.com, np.asarray(box.com) + shift, atol=1e-9)
     assert_holds_alike(box_grasp_holds("mujoco", hand, box), box_grasp_holds("mujoco", hand, far), 1e-4)
+
+
+def test_hold_many_judges_a_step_that_warned_as_hold_does(hand, tmp_path, monkeypatch):
+    """A step on which MuJoCo warns (here: an unstable servo) is an unstable pose to hold()
+    even where its state is finite; hold_many's rollouts record that step as any other, so
+    they must see the warning from the step after it, the test's last step included. The
+    hand is where it was afterwards, whichever way each grasp was judged."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
+    box = build_object(ObjectSpec(name="box", shape="box", extents=[0.05, 0.05, 0.1], material="wood", weight=0.2),
+                       hand)
+    X_WH = np.array([[-0.3406579299511778, 0.762980855102635, 0.5493745439208394, -0.02828825054516149],
+                     [0.22397573269596013, -0.5016445561067499, 0.8355762146517633, -0.04302527223222164],
+                     [0.913119403979943, 0.4076922295988896, 0.0, -0.004042152551712769], [0.0, 0.0, 0.0, 1.0]])
+    opts = {"kp": 1e6, "kv": 0.0, "armature": 0.0, "damping": 0.0, "integrator": "euler"}
+    F = np.full(3, 10.0)
+    with create_simulator("mujoco", hand, opts) as sim:
+        sim.load_object(box)
+        out = sim.execute(X_WH, 0.6, F)
+        sim.set_hand(make_pose(p=(0.0, 0.0, -0.5)), np.zeros(hand.n_joints))
+        X0, q0 = sim.X_WH.copy(), sim.q.copy()
+        for cfg in (HoldConfig(timestep=0.05, settle_steps=0),
+                    HoldConfig(timestep=0.05, settle_steps=0, gravity_steps=5, directions=[], max_displacement=0.45),
+                    HoldConfig(timestep=0.05)):
+            got, = sim.hold_many([out], [F], cfg, threads=1)
+            np.testing.assert_array_equal(sim.X_WH, X0)
+            np.testing.assert_array_equal(sim.q, q0)
+            ref = sim.hold(out, F, cfg)
+            sim.set_hand(X0, q0)
+            assert not ref.held and "unstable" in ref.reason
+            np.testing.assert_equal(dataclasses.asdict(got), dataclasses.asdict(ref))
+
+
+def test_hold_many_refuses_what_it_cannot_run(hand, box):
+    with create_simulator("mujoco", hand) as sim:
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+        with pytest.raises(BackendError, match="a hold test needs an object: call load_object first"):
+            sim.hold_many([out], [np.full(3, 10.0)])
+        sim.load_object(box)
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+        for threads in (0, None, float("nan"), 1.5):
+            with pytest.raises(ConfigError, match="threads must be a whole number >= 1"):
+                sim.hold_many([out], [np.full(3, 10.0)], threads=threads)
+        with pytest.raises(ConfigError, match="a list of forces, one per grasp"):
+            sim.hold_many([out], 10.0)
+        with pytest.raises(ConfigError, match="takes the GraspOutcome of an execute, not NoneType"):
+            sim.hold_many([None], [np.full(3, 10.0)])
+        with pytest.raises(ConfigError, match="hold: unknown setting"):
+            sim.hold_many([out], [np.full(3, 10.0)], {"settle_step": 3})
+        res, = sim.hold_many([out], [np.full(3, 10.0)], {"settle_steps": 3})  # a mapping of settings works
+        assert res.steps == sim.hold(out, np.full(3, 10.0), HoldConfig(settle_steps=3)).steps
