@@ -705,17 +705,20 @@ def compare(runs: list[dict], hand: HandModel | None = None) -> dict:
     }
     for l, r in ok:
         gs = r["grasps"]
+        errors = [g for g in gs if _not_simulated(g)]
+        ran = [g for g in gs if not _not_simulated(g)]  # the fraction held is of the grasps simulated
+        unstable = [g for g in ran if "unstable" in (g.get("reason") or "")]
         report["held"][l] = {
-            "held": sum(g["held"] for g in gs), "grasps": len(gs),
-            "fraction": float(np.mean([g["held"] for g in gs])) if gs else None,
-            "by_kind": {k: [sum(g["held"] for g in gs if (g.get("kind") or "") == k),
-                            sum((g.get("kind") or "") == k for g in gs)]
+            "held": sum(g["held"] for g in gs), "grasps": len(gs), "simulated": len(ran),
+            "fraction": float(np.mean([g["held"] for g in ran])) if ran else None,
+            "by_kind": {k: [sum(g["held"] for g in ran if (g.get("kind") or "") == k),
+                            sum((g.get("kind") or "") == k for g in ran)]
                         for k in dict.fromkeys(g.get("kind") or "" for g in gs)},
             "sim": r["sim"], "grasp_set": _fingerprint(r),
+            "not_simulated": len(errors),
+            "not_simulated_reasons": dict(Counter(_reason_head(g) for g in errors)),
+            "unstable": len(unstable),
         }
-        errors = [g for g in gs if _not_simulated(g)]
-        report["held"][l]["not_simulated"] = len(errors)
-        report["held"][l]["not_simulated_reasons"] = dict(Counter(_reason_head(g) for g in errors))
         for g in gs:
             report["grasps"].setdefault(g["id"], {})[l] = {"held": g["held"], "epsilon": g["epsilon"],
                                                            "displacement": g["displacement"],
@@ -844,6 +847,10 @@ def _warnings(report: dict) -> list[str]:
             why = "; ".join(f"{r} ({n})" if n > 1 else r for r, n in h["not_simulated_reasons"].items())
             out.append(f"WARNING: {name} could not simulate {h['not_simulated']} of its {h['grasps']} grasps "
                        f"(left out of every comparison): {why}")
+        if h.get("unstable"):
+            out.append(f"WARNING: {name}: the simulation went unstable (non-finite or thrown object) in "
+                       f"{h['unstable']} of its {h.get('simulated', h['grasps'])} hold tests: those verdicts are "
+                       "the engine's failure, not the grasps'")
         if h.get("grasps") == 0:
             out.append(f"WARNING: {name} ran a grasp set of no grasps: nothing was tested (are the objects "
                        "within the hand's reach, task.clearance small enough?)")
@@ -913,7 +920,8 @@ def format_table(report: dict) -> str:
         header = (["backend"] + (["grasp set"] if several else []) + ["held"]
                   + [f"held, {k or 'other'} grasps" for k in kinds] + ["time (s)"])
         rows = [[name] + ([_short(h.get("grasp_set"))] if several else [])
-                + [f"{h['held']}/{h['grasps']} ({f(h['fraction'], 100, '{:.0f} %')})"]
+                + [f"{h['held']}/{h.get('simulated', h['grasps'])} ({f(h['fraction'], 100, '{:.0f} %')})"
+                   + (f", {h['not_simulated']} not simulated" if h.get("not_simulated") else "")]
                 + ["{}/{}".format(*h["by_kind"][k]) if k in h["by_kind"] else "-" for k in kinds]
                 + [f((report.get("time_s") or {}).get(name))]
                 for name, h in held.items()]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -96,8 +97,21 @@ def _jsonable(x):
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
+def _strict(x):
+    """``x`` with every non-finite float as None: strict JSON has no Infinity or NaN."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_strict(v) for v in x]
+    return x
+
+
 def write_json(path: Path, data: dict) -> Path:
-    """Write ``data`` as JSON atomically (a temp file renamed over the target)."""
+    """Write ``data`` as strict JSON (a non-finite number is null) atomically (a temp file
+    renamed over the target)."""
+    text = json.dumps(_strict(data), indent=2, default=lambda x: _strict(_jsonable(x)), allow_nan=False)
     with atomic_write(path) as f:
-        f.write(json.dumps(data, indent=2, default=_jsonable) + "\n")
+        f.write(text + "\n")
     return path
