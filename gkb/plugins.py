@@ -16,6 +16,7 @@ import importlib
 import importlib.metadata
 import logging
 import os
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -33,6 +34,7 @@ ENTRY_POINT_GROUP = "gkb.backends"
 DISABLE_ENV = "GKB_DISABLE_PLUGINS"
 
 hookimpl = pluggy.HookimplMarker("gkb")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # a backend name Hydra reads unquoted
 log = logging.getLogger(__name__)
 
 
@@ -53,9 +55,9 @@ class BackendSpec:
 
     def __post_init__(self) -> None:
         # the name is what ``+sim=NAME`` and ``default_sim=NAME`` take on the command line
-        if not isinstance(self.name, str) or not self.name or any(c.isspace() or c in ",=+~/\\'\"" for c in self.name):
-            raise BackendError(f"BackendSpec.name must be a non-empty name without spaces, quotes or any of "
-                               f",=+~/\\ (it is what +sim=NAME takes), got {self.name!r}")
+        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name):
+            raise BackendError(f"BackendSpec.name must be letters, digits, '_', '.' or '-', starting with a "
+                               f"letter or a digit (it is what +sim=NAME takes), got {self.name!r}")
         if not callable(self.load):
             raise BackendError(f"BackendSpec '{self.name}': load must be a function returning the "
                                f"gkb.sim.Simulator subclass, got {type(self.load).__name__}")
@@ -87,7 +89,11 @@ class BackendInfo:
                 self.available = False
                 self.reason = f"{type(exc).__name__}: {exc}".strip()
             else:
-                if isinstance(cls, type) and issubclass(cls, Simulator):
+                if isinstance(cls, type) and issubclass(cls, Simulator) and getattr(cls, "name", None) != self.name:
+                    self.available = False
+                    self.reason = (f"the load function of plugin '{self.plugin}' returned {cls.__name__}, whose name "
+                                   f"is {getattr(cls, 'name', None)!r}, not the backend's name '{self.name}'")
+                elif isinstance(cls, type) and issubclass(cls, Simulator):
                     self.cls, self.available = cls, True
                 else:
                     self.available = False
@@ -115,7 +121,12 @@ class _Registry:
 _reg = _Registry()
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def _mark_broken(name: str, reason: str) -> None:
+    reason = _one_line(reason)
     if not any(b.name == name and b.reason == reason for b in _reg.broken):
         _reg.broken.append(BrokenPlugin(name, reason))
         log.warning("gkb plugin '%s' is broken: %s", name, reason)
@@ -131,9 +142,14 @@ def _answers(hook: str, check: Callable[[Any], Any]) -> list[tuple[str, Any]]:
     for impl in reversed(getattr(pm.hook, hook).get_hookimpls()):
         name = pm.get_name(impl.plugin) or repr(impl.plugin)
         try:
-            answer = check(impl.function())
+            answer = impl.function()
         except Exception as exc:
             _mark_broken(name, f"its {hook}() hook raised {type(exc).__name__}: {exc}")
+            continue
+        try:
+            answer = check(answer)
+        except Exception as exc:
+            _mark_broken(name, f"its {hook}() hook returned what gkb cannot use: {exc}")
             continue
         out.append((name, answer))
     return out
@@ -164,8 +180,8 @@ def plugin_manager() -> pluggy.PluginManager:
             try:
                 plugin = ep.load()
             except Exception as exc:
-                _reg.broken.append(BrokenPlugin(ep.name, f"importing it raised {type(exc).__name__}: {exc}"))
-                log.warning("gkb plugin '%s' failed to import: %s", ep.name, exc)
+                _reg.broken.append(BrokenPlugin(ep.name, _one_line(f"importing it raised {type(exc).__name__}: {exc}")))
+                log.warning("gkb plugin '%s' failed to import: %s", ep.name, _one_line(exc))
                 continue
             try:
                 pm.register(plugin, name=ep.name)
@@ -173,8 +189,8 @@ def plugin_manager() -> pluggy.PluginManager:
             except Exception as exc:  # hooks pluggy refuses, or hooks gkb does not have
                 if pm.is_registered(plugin):
                     pm.unregister(plugin)
-                _reg.broken.append(BrokenPlugin(ep.name, f"{type(exc).__name__}: {exc}"))
-                log.warning("gkb plugin '%s' cannot be registered: %s", ep.name, exc)
+                _reg.broken.append(BrokenPlugin(ep.name, _one_line(f"{type(exc).__name__}: {exc}")))
+                log.warning("gkb plugin '%s' cannot be registered: %s", ep.name, _one_line(exc))
         pm.check_pending()
         _reg.pm = pm
     return _reg.pm
@@ -252,7 +268,11 @@ def get_backend(name: str) -> BackendInfo:
     table = backends()
     if name not in table:
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
-        raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}")
+        broken = [b for b in _reg.broken if b.name == name]
+        why = (f" (plugin '{name}' is broken: {broken[0].reason})" if broken else
+               "; a backend's package must be installed (pip install), which registers its gkb.backends "
+               "entry point" if not did_you_mean(name, table) else "")
+        raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}{why}")
     info = table[name]
     if info.also_by:
         raise BackendError(f"{info.reason}: uninstall one of them, or block one with {DISABLE_ENV}=<plugin>")

@@ -170,6 +170,9 @@ class BackendContract:
         s = create_simulator(self.backend, hand, self.options)
         try:
             s.load_object(box)
+            assert s.obj is box, (f"after load_object the simulator's obj must be the object loaded (the base class's "
+                                  f"obj, kept current), got {s.obj!r}")
+            np.testing.assert_allclose(s.X_WO, np.eye(4), atol=1e-12, err_msg="after load_object(obj) X_WO is the identity")
             yield s
         finally:
             s.close()

@@ -105,12 +105,12 @@ def test_a_hook_answer_of_the_wrong_type_breaks_its_plugin(hook, answer, expecte
     plugins.register(mod, name="wrong")
     assert plugins.backends() == {} and plugins.config_search_paths() == [] and plugins.plugin_hands() == {}
     (b,) = plugins.broken_plugins()
-    assert b.name == "wrong" and f"its {hook}() hook raised TypeError: it {expected}" in b.reason, b.reason
+    assert b.name == "wrong" and f"its {hook}() hook returned what gkb cannot use: it {expected}" in b.reason, b.reason
 
 
-@pytest.mark.parametrize("name", ["", "my sim", "a,b", "x=y", None])
+@pytest.mark.parametrize("name", ["", "my sim", "a,b", "x=y", "my[sim]", "-x", "a:b", "s$", None])
 def test_a_backend_name_the_command_line_cannot_take_is_refused(name):
-    with pytest.raises(BackendError, match=r"BackendSpec.name must be a non-empty name without spaces.*got "):
+    with pytest.raises(BackendError, match=r"BackendSpec.name must be letters, digits, '_', '.' or '-'.*got "):
         BackendSpec(name, load=lambda: _Dummy)
 
 
@@ -361,3 +361,73 @@ def test_a_backend_without_its_sim_config_is_named_as_installed(tmp_path, monkey
     err = capsys.readouterr().err.strip()
     assert end.value.code == 2 and len(err.splitlines()) == 1, err
     assert "backend 'ghost' is installed but its plugin has no config sim/ghost.yaml" in err, err
+
+
+def test_a_backend_whose_class_has_another_name_is_unavailable(no_installed_plugins):
+    """+sim=NAME must run the backend NAME: a load function returning a class of another
+    name (a copied plugin not renamed) makes the backend unavailable, saying so."""
+    p = _plugin(BackendSpec("other", load=lambda: _Dummy))
+    plugins.register(p, name="copy")
+    try:
+        with pytest.raises(BackendError, match=r"backend 'other' is unavailable \(the load function of plugin 'copy' "
+                                               r"returned _Dummy, whose name is 'dummy', not the backend's name 'other'\)"):
+            plugins.get_backend("other")
+    finally:
+        plugins.unregister(p)
+
+
+def test_an_unknown_backend_named_like_a_broken_plugin_says_why(no_installed_plugins):
+    mod = types.SimpleNamespace(gkb_backends=hookimpl(lambda: 1 / 0))
+    plugins.register(mod, name="mysim")
+    try:
+        plugins.backends()
+        with pytest.raises(BackendError, match=r"unknown backend 'mysim'.*\(plugin 'mysim' is broken: its gkb_backends\(\) "
+                                               r"hook raised ZeroDivisionError"):
+            plugins.get_backend("mysim")
+    finally:
+        plugins.unregister(mod)
+
+
+def test_an_exception_in_a_backend_is_one_line_naming_the_backend(tmp_path):
+    """A third-party backend that raises something else than gkb's errors (its engine failed,
+    its code has a bug): the run ends with one line naming the backend and where, exit 2."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    mod = tmp_path / "mods"
+    (mod / "sim").mkdir(parents=True)
+    (mod / "sim" / "exploding.yaml").write_text("name: exploding\n")
+    (mod / "p_exploding.py").write_text(textwrap.dedent(f'''
+        from gkb.plugins import BackendSpec, hookimpl
+
+        def _load():
+            from gkb_sim_mujoco.backend import MujocoSimulator
+
+            class Exploding(MujocoSimulator):
+                name = "exploding"
+
+                def execute(self, *a, **k):
+                    raise RuntimeError("engine exploded\\nin execute")
+            return Exploding
+
+        @hookimpl
+        def gkb_backends():
+            return [BackendSpec("exploding", load=_load)]
+
+        @hookimpl
+        def gkb_config_search_paths():
+            return ["file://{mod}"]
+        '''))
+    dist = tmp_path / "site" / "gkb_exploding-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: gkb-exploding\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[gkb.backends]\nexploding = p_exploding\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), str(mod), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-m", "gkb", "+sim=exploding", "task=execute"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300, env=env)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith("gkb: error: backend 'exploding' failed: RuntimeError: engine exploded in execute (at ")
+    assert "p_exploding.py:" in lines[0], lines[0]

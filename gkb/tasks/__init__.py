@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 from omegaconf import DictConfig
 
-from gkb.errors import ConfigError
+from gkb.errors import BackendError, ConfigError, GkbError
 
 
 def _tasks() -> dict[str, Callable[[DictConfig], object]]:
@@ -27,7 +27,34 @@ def run_task(cfg: DictConfig):
     if name != "info":
         validate(cfg)
     _decompose_limits(cfg)
-    return tasks[name](cfg)
+    try:
+        return tasks[name](cfg)
+    except GkbError:
+        raise
+    except Exception as exc:
+        failed = _backend_failure(exc)
+        if failed is None:
+            raise  # gkb's own bug: its traceback
+        raise failed from exc
+
+
+def _backend_failure(exc: Exception):
+    """A one-line BackendError for an exception a backend's code raised (a plugin's bug or its
+    engine's failure: the run names the backend and where, as it does bad input), or None
+    when no backend's code is in the traceback."""
+    import traceback
+
+    from gkb.plugins import backends
+
+    packages = {b.cls.__module__.split(".")[0]: n for n, b in backends().items() if b.cls is not None}
+    for frame, line in reversed(list(traceback.walk_tb(exc.__traceback__))):
+        name = packages.get(str(frame.f_globals.get("__name__", "")).split(".")[0])
+        if name is not None:
+            where = f"{frame.f_code.co_filename}:{line}"
+            text = " ".join(str(exc).split()) or "(no message)"
+            return BackendError(f"backend '{name}' failed: {type(exc).__name__}: {text} (at {where}; "
+                                "hydra.verbose=true shows the traceback)")
+    return None
 
 
 def _decompose_limits(cfg: DictConfig) -> None:

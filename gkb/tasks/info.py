@@ -18,6 +18,7 @@ def run(cfg: DictConfig) -> dict:
         ok = b.probe()
         rows.append({"name": name, "plugin": b.plugin, "available": ok, "reason": b.reason,
                      "install_hint": b.spec.install_hint, "description": b.spec.description,
+                     "requires": list(b.spec.requires),
                      "twice": bool(b.also_by)})
     objects = sorted(p.stem for p in (conf_dir() / "object").glob("*.yaml"))
     decomposition = _decomposition(cfg)
