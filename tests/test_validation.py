@@ -121,6 +121,28 @@ def test_compare_reports_agreement_held_fractions_and_time(hand):
     assert report["time_s"] == {"a": 1.0, "b": 2.0}
 
 
+def test_held_fractions_are_of_the_grasps_simulated_and_instability_is_named(hand):
+    """A grasp a backend could not simulate is no dropped grasp; hold tests that went unstable
+    are the engine's failure, which the report's warnings say."""
+    from gkb.validation import _warnings
+
+    def g(i, held, **kw):
+        return {"id": f"g{i}", "kind": "palm", "start": np.eye(4).tolist(), "held": held, "joints": [0.0] * 8,
+                "epsilon": 0.1, "displacement": 0.001, "centroids": {"palm": [0.0, 0.0, 0.0]}, **kw}
+
+    a = [g(0, True), g(1, True), g(2, False), g(3, False)]
+    b = [g(0, True), g(1, False, failed=True, failed_phase="simulate", reason="RuntimeError: boom"),
+         g(2, False, failed_phase="settle", reason="simulation unstable (non-finite pose)"), g(3, False)]
+    report = compare([{"sim": s, "available": True, "reason": "", "grasps": gs, "time_s": 1.0}
+                      for s, gs in (("a", a), ("b", b))], hand)
+    h = report["held"]["b"]
+    assert (h["held"], h["simulated"], h["not_simulated"], h["unstable"]) == (1, 3, 1, 1)
+    assert h["fraction"] == pytest.approx(1 / 3)
+    warnings = "\n".join(_warnings(report))
+    assert "b could not simulate 1 of its 4 grasps" in warnings
+    assert "b: the simulation went unstable (non-finite or thrown object) in 1 of its 3 hold tests" in warnings
+
+
 def test_the_clearance_test_stays_a_lower_bound_on_a_piece_of_thousands_of_vertices():
     """On a round piece of 10,242 vertices only some separating axes are tried: the gap it
     gives never exceeds the true distance, and it comes near it."""
