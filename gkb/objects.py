@@ -168,7 +168,21 @@ def _unit_hint(length: float) -> str:
     return f"is it in centimetres? set object.scale=0.01 (it is then {cm} long; 0.001 for millimetres: {mm})"
 
 
-def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:
+def _check_size(label: str, length: float, scale: float = 1.0) -> None:
+    """A MeshError when a mesh ``length`` m long (at ``scale``) is in another unit or at a
+    wrong scale: too long (or beyond floating point) or smaller than any hand can hold."""
+    shown = f"{length:.0f}" if 100 <= length < 1e6 else f"{length:.3g}"
+    at = f"at object.scale={scale:g}: is the scale right? (at object.scale=1 it is {length / scale:.3g} m long)"
+    if not math.isfinite(length):
+        raise MeshError(f"mesh '{label}' is too large to compute with {at}")
+    if length > MAX_LENGTH:
+        raise MeshError(f"mesh '{label}' is {shown} m long " + at if scale != 1.0
+                        else f"mesh '{label}' is {shown} m long: {_unit_hint(length)}")
+    if 0.0 < length < MIN_THICKNESS and scale != 1.0:
+        raise MeshError(f"mesh '{label}' is {shown} m long, smaller than any hand can hold, {at}")
+
+
+def validate_mesh(mesh: trimesh.Trimesh, label: str, scale: float = 1.0) -> OBB:
     """Check that ``mesh`` is a solid in metres and return its bounding box.
 
     ``label`` names the mesh in the messages (its file name, say).
@@ -184,6 +198,10 @@ def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:
         bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
         raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
     used = vertices[np.unique(np.asarray(mesh.faces))]
+    with np.errstate(over="ignore", invalid="ignore"):
+        length = float(np.ptp(used, axis=0).max())
+    if scale != 1.0 or not math.isfinite(length):  # a wrong scale before a flat or long mesh
+        _check_size(label, length, scale)
     # flat check first: trimesh's bounding box of a flat mesh needs optional packages
     centred = used - used.mean(axis=0)
     _, _, vt = np.linalg.svd(centred, full_matrices=False)
@@ -378,11 +396,15 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     if not np.all(np.isfinite(vertices)):
         bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
         raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
+    with np.errstate(over="ignore", invalid="ignore"):  # a wrong scale first: trimesh warns on huge numbers
+        length = float(np.ptp(vertices[np.unique(np.asarray(raw.faces))], axis=0).max() * float(scale))
+    if float(scale) != 1.0 or not math.isfinite(length):
+        _check_size(label, length, float(scale))
     mesh = trimesh.Trimesh(vertices=vertices * float(scale), faces=raw.faces, process=True)
     _wind_consistently(mesh)
     mesh.metadata["file_name"] = label
     mesh.metadata["file_path"] = str(p.resolve())
-    validate_mesh(mesh, label)
+    validate_mesh(mesh, label, float(scale))
     return mesh
 
 
@@ -492,7 +514,7 @@ def make_object(
         if name is None and mesh.metadata.get("file_name"):
             name = Path(str(mesh.metadata["file_name"])).stem
         source = mesh.metadata.get("file_path")
-        obb = validate_mesh(mesh, label)
+        obb = validate_mesh(mesh, label, float(scale))
     else:
         mesh = load_mesh(mesh_or_path, scale=scale)
         source = str(mesh_or_path)

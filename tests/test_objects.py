@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -448,7 +449,8 @@ def test_object_scale_and_mesh_checks():
     # 1.6 units long, accepted as metres; scale it down as its URDF does
     obj = make_object(duck_raw, scale=0.05, max_volume=MAX_VOLUME)
     assert obj.obb.extents[0] == pytest.approx(0.05 * compute_obb(duck_raw).extents[0])
-    with pytest.raises(MeshError, match="'duck.obj' is 1607 m long: is it in millimetres"):
+    with pytest.raises(MeshError, match=r"'duck.obj' is 1655 m long at object.scale=1000: is the scale right\? "
+                                        r"\(at object.scale=1 it is 1.65 m long\)"):
         make_object(duck_raw, scale=1000.0, max_volume=MAX_VOLUME)
     with pytest.raises(MeshError, match="scale must be"):
         make_object(duck_raw, scale=-1.0, max_volume=MAX_VOLUME)
@@ -493,3 +495,14 @@ def test_obb_dataclass_direct():
     assert obb.volume == pytest.approx(0.006)
     assert obb.contains([0.149, 0.099, 0.049])
     assert not obb.contains([0.151, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("scale, words", [(1e300, "is 1.46e+299 m long at object.scale=1e+300: is the scale right?"),
+                                          (1e6, "is 146000 m long at object.scale=1e+06: is the scale right?"),
+                                          (1e-6, "smaller than any hand can hold, at object.scale=1e-06")])
+def test_a_wrong_scale_is_named_as_such(tmp_path, scale, words):
+    """Not a flat mesh, not a unit hint that ignores the scale given (a 146 mm part)."""
+    path = tmp_path / "part.obj"
+    trimesh.creation.box(extents=[0.146, 0.07, 0.01]).export(path)
+    with pytest.raises(MeshError, match=re.escape(words)):
+        load_mesh(path, scale=scale)
