@@ -137,9 +137,19 @@ def _config_errors() -> tuple[type[BaseException], ...]:
 _in_task: list[bool] = [False]  # a task is running: a Hydra or OmegaConf error now is gkb's own bug
 
 
+_TERMINATED: list[bool] = [False]
+
+
 def _on_sigint(signum, frame):
     SIGINT_SEEN[0] = True
     signal.default_int_handler(signum, frame)
+
+
+def _on_sigterm(signum, frame):
+    """SIGTERM (a batch scheduler, ``timeout``, ``kill``) ends the run as Ctrl-C does: what
+    is being written is kept or dropped whole, one line, exit code 143."""
+    _TERMINATED[0] = True
+    _on_sigint(signal.SIGINT, frame)
 
 
 @hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")
@@ -180,17 +190,26 @@ def main() -> None:
     previous = signal.getsignal(signal.SIGINT)
     if previous is signal.default_int_handler:
         signal.signal(signal.SIGINT, _on_sigint)
+    previous_term = signal.getsignal(signal.SIGTERM)
+    _TERMINATED[0] = False
+    if previous_term == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         _hydra_main()
     except BaseException as exc:
         if isinstance(exc, SystemExit) or not is_interrupt(exc):
             _report(exc, verbose)
             raise
+        if _TERMINATED[0]:
+            sys.stderr.write("gkb: terminated\n")
+            sys.exit(143)
         sys.stderr.write("gkb: interrupted\n")
         sys.exit(130)
     finally:
         if previous is signal.default_int_handler:
             signal.signal(signal.SIGINT, previous)
+        if previous_term == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, previous_term)
         if not user_full:
             os.environ.pop("HYDRA_FULL_ERROR", None)
 

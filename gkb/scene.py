@@ -35,7 +35,8 @@ def pose_from(xyz=(0.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 0.0), what: str = "pose") 
     except (TypeError, ValueError):
         raise ConfigError(f"{what}: xyz and rpy_deg must be three numbers each, got {xyz!r} and {rpy_deg!r}") from None
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r))):
-        raise ConfigError(f"{what}: xyz and rpy_deg must be finite, got {list(p)} and {list(np.rad2deg(r))}")
+        raise ConfigError(f"{what}: xyz and rpy_deg must be finite, got {np.asarray(p, float).tolist()} and "
+                          f"{np.rad2deg(np.asarray(r, float)).tolist()}")
     return make_pose(rpy_matrix(r), p)
 
 

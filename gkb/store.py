@@ -190,6 +190,15 @@ def _nan(v) -> float:
     return math.nan if v is None else float(v)
 
 
+def _type_label(d, k: int) -> str:
+    """How an export's messages name its type ``d``, the ``k``-th of its list (from 0)."""
+    if isinstance(d, dict):
+        tid, name = d.get("id"), d.get("name")
+        if tid is not None or name:
+            return " ".join(x for x in (f"id {tid}" if tid is not None else "", f"'{name}'" if name else "") if x)
+    return f"#{k + 1} of the list"
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
@@ -1132,14 +1141,17 @@ class GraspStore:
         if not isinstance(types_doc, list):
             raise bad("'types' must be a list")
         types, run_of, times = [], {}, {}
-        for i, d in enumerate(types_doc):
+        for k, d in enumerate(types_doc):
+            # a type is named by its id and name in the messages (its place in the list, from 1,
+            # when it has neither): "type 1" must not read as the id of another type
+            i = _type_label(d, k)
             try:
                 t = ObjectType.from_dict(d)
             except (ValueError, TypeError) as exc:
                 raise bad(f"type {i}: {_one_line(exc)}") from None
             problem = type_problem(t, spread_limits, hand)
             if problem:
-                raise bad(f"type {i} '{t.name}': {problem}")
+                raise bad(f"type {i}: {problem}")
             if t.id is not None and not (_integer(t.id) and t.id >= 1):
                 raise bad(f"type {i}: id must be an integer from 1 to {_INT_MAX} or null, not {t.id!r}")
             run_id = d.get("run_id")
@@ -1149,8 +1161,8 @@ class GraspStore:
             if any(v is not None and not isinstance(v, str) for v in stamps):
                 raise bad(f"type {i}: created and updated must be times (strings) or null, not {list(stamps)!r}")
             types.append(t)
-            run_of[i] = run_id
-            times[i] = stamps
+            run_of[k] = run_id
+            times[k] = stamps
         ids = [t.id for t in types if t.id is not None]
         if len(ids) != len(set(ids)):
             raise bad("two types have the same id")
@@ -1184,7 +1196,8 @@ class GraspStore:
         known_runs = {r["id"] for r in clean}
         if len(known_runs) != len(clean):
             raise bad("two runs have the same id")
-        for i, rid in run_of.items():
+        for k, rid in run_of.items():
+            i = _type_label(types_doc[k], k)
             if rid is not None and rid not in known_runs:
                 raise bad(f"type {i}: run_id {rid} is not among the runs")
         return types, run_of, ft, clean, times

@@ -144,7 +144,10 @@ def test_verbose_shows_the_traceback_with_the_same_exit_code(tmp_path, args):
     assert r.returncode == 2 and "Traceback" in r.stderr, r.stderr
 
 
-def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
+@pytest.mark.parametrize("sig, code, line", [("SIGINT", 130, "gkb: interrupted"), ("SIGTERM", 143, "gkb: terminated")])
+def test_ctrl_c_ends_a_run_with_one_line(tmp_path, sig, code, line):
+    """Ctrl-C, and SIGTERM as a batch scheduler or timeout sends it: one line, the shell's
+    code of the signal, the store as before."""
     import signal
     import time
 
@@ -155,10 +158,15 @@ def test_ctrl_c_ends_a_run_with_one_line(tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(4.0)  # in the search by now (or still starting: either way the same end)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(getattr(signal, sig))
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
-    assert err.strip().splitlines()[-1] == "gkb: interrupted" and "Traceback" not in err, err
+    assert p.returncode == code, err
+    assert err.strip().splitlines()[-1] == line and "Traceback" not in err, err
+    from gkb.store import GraspStore
+
+    if (tmp_path / "kb.sqlite").exists():
+        with GraspStore(tmp_path / "kb.sqlite") as store:
+            assert store.types() == []  # the type was being trained: not stored half
 
 
 def test_ctrl_c_inside_compiled_code_is_still_an_interrupt():

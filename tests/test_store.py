@@ -200,7 +200,7 @@ def test_export_import_round_trip(tmp_path):
         ('{"format": "something else"}', "not a gkb store export"),
         ('{"format": "gkb-store", "schema_version": 99, "types": []}', "newer"),
         ('{"format": "gkb-store", "schema_version": 2, "types": {}}', "'types' must be a list"),
-        ("BAD_GRASP", "type 1"),
+        ("BAD_GRASP", "type id 1 .type 0."),
         ("BAD_RUN", "run_id"),
     ],
 )

@@ -341,7 +341,7 @@ def test_an_import_of_values_training_refuses_changes_nothing(tmp_path, change, 
         with GraspStore(path) as store:
             with pytest.raises(StoreError) as err:
                 store.import_json(bad, replace=replace, spread_limits=(0.0, math.pi))
-        one_line(err, str(bad), "type 0", field)
+        one_line(err, str(bad), "type id 1", field)
     assert path.read_bytes() == before and table_counts(path)["types"] == 2
 
 

@@ -298,6 +298,8 @@ def run_import(cfg: DictConfig) -> dict:
     from gkb.train import open_store
 
     source = _json_path(cfg, "import")
+    if source.is_dir():
+        raise ConfigError(f"task=import: '{source}' is a folder, not a gkb store export (a .json file)")
     if not source.is_file():
         raise ConfigError(f"task=import: '{source}' does not exist")
     task = cfg.task or {}
