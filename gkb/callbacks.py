@@ -53,7 +53,11 @@ def record_job_error(exc: BaseException) -> Path | None:
     code = int(getattr(exc, "exit_code", 2))
     sys.stderr.write(f"gkb: error: {exc}\n")
     sys.stderr.flush()
-    log.error("%s", exc)  # and in the job's app.log
+    # and in the job's app.log: its file handlers only (the console has the line above)
+    record = log.makeRecord(log.name, logging.ERROR, __file__, 0, "%s", (exc,), None)
+    for h in logging.getLogger().handlers:
+        if isinstance(h, logging.FileHandler):
+            h.handle(record)
     return write_json(Path(job["dir"]) / JOB_ERROR, {"job": job["job"], "overrides": job["overrides"],
                                                       "error": str(exc), "exit_code": code})
 

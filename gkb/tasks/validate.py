@@ -177,7 +177,11 @@ def run_validate(cfg: DictConfig) -> dict:
     name, options = sim_choice(cfg)
     objects, cases, record = grasp_set_from(cfg, hand)
     run = run_grasp_set(name, hand, objects, cases, HoldConfig(**OmegaConf.to_container(cfg.hold)), options)
-    write_json(output_dir() / "validate.json", {"hand": hand.name, **_job(), "grasp_set": record, **run})
+    job = _job()
+    write_json(output_dir() / "validate.json", {"hand": hand.name, **job, "grasp_set": record, **run})
+    if _in_sweep():  # what tells this job's line from the others' (task.seed=1, say)
+        own = [o for o in job["overrides"] if not o.lstrip("+~").startswith(("sim=", "task="))]
+        name = f"{name} ({' '.join(own)})" if own else name
     if run["available"]:
         held = sum(g["held"] for g in run["grasps"])
         print(f"gkb validate: {name}: {held}/{len(run['grasps'])} grasps held ({run['time_s']:.1f} s)")
