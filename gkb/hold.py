@@ -84,6 +84,11 @@ class HoldConfig:
         if bad:
             raise ConfigError(f"hold.directions: unknown {bad}; known: {', '.join(DIRECTIONS)}")
 
+    def samples(self, n: int) -> list[int]:
+        """The steps done in a phase of ``n`` steps at which the object is sampled: every
+        ``sample_every`` steps and at the phase's end."""
+        return list(range(self.sample_every, n, self.sample_every)) + ([n] if n > 0 else [])
+
     def phases(self) -> list[tuple[str, int, np.ndarray]]:
         """(name, steps, force direction) of every measured phase, in order."""
         out = [("gravity", self.gravity_steps, np.zeros(3))]
@@ -251,10 +256,9 @@ class HoldJudge:
         ``pose()`` samples the object; a final result, or None when the test goes on."""
         self.begin(name)
         done = 0
-        while done < n:
-            k = min(self.cfg.sample_every, n - done)
-            advance(k)
-            done += k
+        for at in self.cfg.samples(n):
+            advance(at - done)
+            done = at
             verdict = self.sample(done, pose())
             if isinstance(verdict, HoldResult):
                 return verdict

@@ -1069,8 +1069,7 @@ class MujocoSimulator(Simulator):
         names, bounds, rows = [], [0], []
         k0 = 0
         for name, n, _ in cfg.phases():
-            at = list(range(cfg.sample_every, n, cfg.sample_every)) + ([n] if n > 0 else [])
-            rows += [k0 + a - 1 for a in at]
+            rows += [k0 + a - 1 for a in cfg.samples(n)]
             names.append(name)
             bounds.append(len(rows))
             k0 += n
@@ -1087,8 +1086,8 @@ class MujocoSimulator(Simulator):
             smp = load[:, rows, :]
             q = smp[..., o_qpos:o_qpos + 7]
             u0, u = unit(q0), unit(q)
-            dist2 = (q[..., 0] - q0[:, None, 0]) ** 2 + (q[..., 1] - q0[:, None, 1]) ** 2 \
-                + (q[..., 2] - q0[:, None, 2]) ** 2
+            dx, dy, dz = (q[..., j] - q0[:, None, j] for j in range(3))
+            dist2 = dx * dx + dy * dy + dz * dz  # pose_change's products
             dot = np.abs(u0[0][:, None] * u[0] + u0[1][:, None] * u[1] + u0[2][:, None] * u[2]
                          + u0[3][:, None] * u[3])
             steps = cfg.settle_steps + 2 + np.asarray(rows)  # the steps done at the step after each sample
@@ -1158,9 +1157,7 @@ class MujocoSimulator(Simulator):
         k0 = 0  # load steps before the phase
         for name, n, _direction in cfg.phases():
             judge.begin(name)
-            done = 0
-            while done < n:
-                done += min(cfg.sample_every, n - done)
+            for done in cfg.samples(n):
                 x = load[k0 + done - 1]
                 if stalled(load[k0 + done], judge.steps + done + 1):
                     return None
