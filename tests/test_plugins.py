@@ -388,46 +388,71 @@ def test_an_unknown_backend_named_like_a_broken_plugin_says_why(no_installed_plu
         plugins.unregister(mod)
 
 
-def test_an_exception_in_a_backend_is_one_line_naming_the_backend(tmp_path):
-    """A third-party backend that raises something else than gkb's errors (its engine failed,
-    its code has a bug): the run ends with one line naming the backend and where, exit 2."""
+def _installed_plugin(tmp_path, name: str, backend_body: str, sim_yaml: bool = True) -> dict:
+    """A plugin ``name`` installed as a distribution in ``tmp_path`` (an entry point, as pip
+    writes it), whose backend subclasses MuJoCo's with ``backend_body``; the environment that
+    finds it."""
     import os
-    import subprocess
-    import sys
     import textwrap
 
     mod = tmp_path / "mods"
-    (mod / "sim").mkdir(parents=True)
-    (mod / "sim" / "exploding.yaml").write_text("name: exploding\n")
-    (mod / "p_exploding.py").write_text(textwrap.dedent(f'''
+    (mod / "sim").mkdir(parents=True, exist_ok=True)
+    if sim_yaml:
+        (mod / "sim" / f"{name}.yaml").write_text(f"name: {name}\n")
+    body = textwrap.indent(textwrap.dedent(backend_body), " " * 8)
+    (mod / f"p_{name}.py").write_text(textwrap.dedent(f'''
         from gkb.plugins import BackendSpec, hookimpl
 
         def _load():
             from gkb_sim_mujoco.backend import MujocoSimulator
 
-            class Exploding(MujocoSimulator):
-                name = "exploding"
-
-                def execute(self, *a, **k):
-                    raise RuntimeError("engine exploded\\nin execute")
-            return Exploding
+            class Mine(MujocoSimulator):
+                name = "{name}"
+        ''') + body + textwrap.dedent(f'''
+            return Mine
 
         @hookimpl
         def gkb_backends():
-            return [BackendSpec("exploding", load=_load)]
+            return [BackendSpec("{name}", load=_load)]
 
         @hookimpl
         def gkb_config_search_paths():
             return ["file://{mod}"]
         '''))
-    dist = tmp_path / "site" / "gkb_exploding-0.1.dist-info"
+    dist = tmp_path / "site" / f"gkb_{name}-0.1.dist-info"
     dist.mkdir(parents=True)
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: gkb-exploding\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[gkb.backends]\nexploding = p_exploding\n")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), str(mod), os.environ.get("PYTHONPATH", "")])}
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: gkb-{name}\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[gkb.backends]\n{name} = p_{name}\n")
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), str(mod),
+                                                         os.environ.get("PYTHONPATH", "")])}
+
+
+def test_an_exception_in_a_backend_is_one_line_naming_the_backend(tmp_path):
+    """A third-party backend that raises something else than gkb's errors (its engine failed,
+    its code has a bug): the run ends with one line naming the backend and where, exit 2."""
+    import subprocess
+    import sys
+
+    env = _installed_plugin(tmp_path, "exploding", '''
+        def execute(self, *a, **k):
+            raise RuntimeError("engine exploded\\nin execute")
+        ''')
     r = subprocess.run([sys.executable, "-m", "gkb", "+sim=exploding", "task=execute"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300, env=env)
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
     assert lines[0].startswith("gkb: error: backend 'exploding' failed: RuntimeError: engine exploded in execute (at ")
     assert "p_exploding.py:" in lines[0], lines[0]
+
+
+def test_info_says_when_sim_name_cannot_select_an_available_backend(tmp_path):
+    import subprocess
+    import sys
+
+    env = _installed_plugin(tmp_path, "noyaml", "pass\n", sim_yaml=False)
+    r = subprocess.run([sys.executable, "-m", "gkb", "task=info"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "noyaml     available (but its plugin has no config sim/noyaml.yaml: +sim=noyaml cannot select it)" \
+        in r.stdout, r.stdout
+    assert "mujoco     available" in r.stdout and "cannot select" not in r.stdout.split("mujoco", 1)[1].splitlines()[0]

@@ -31,9 +31,13 @@ def run(cfg: DictConfig) -> dict:
         "objects": objects,
         "decomposition": decomposition,
     }
+    selectable = _sim_configs()
     out = ["backends:"]
     for r in rows:
         mark = "available" if r["available"] else f"unavailable: {r['reason']}"
+        r["sim_config"] = selectable is None or r["name"] in selectable
+        if r["available"] and not r["sim_config"]:
+            mark += f" (but its plugin has no config sim/{r['name']}.yaml: +sim={r['name']} cannot select it)"
         if not r["available"] and r["install_hint"] and r["install_hint"] not in mark and not r["twice"]:
             mark += f" (install: {r['install_hint']})"
         star = " (default)" if r["name"] == default else ""
@@ -53,6 +57,17 @@ def run(cfg: DictConfig) -> dict:
     print("\n".join(out))
     write_json(output_dir() / "info.json", info)
     return info
+
+
+def _sim_configs() -> set[str] | None:
+    """The names ``+sim=NAME`` can take (the sim configs on Hydra's search path); None
+    outside a Hydra run."""
+    try:
+        from hydra.core.global_hydra import GlobalHydra
+
+        return set(GlobalHydra.instance().config_loader().get_group_options("sim"))
+    except Exception:
+        return None
 
 
 def _decomposition(cfg: DictConfig) -> dict:
