@@ -247,16 +247,18 @@ def graspable_problem(obj, hand, min_length: float = 0.015) -> tuple[str, str] |
     e = np.sort(np.asarray(obj.obb.extents))[::-1]
     m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
     dims = f"{1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm"
+    scale = float((getattr(obj.mesh, "metadata", None) or {}).get("scale", 1.0))
+    now = f" (it is {scale:g} now)" if scale != 1.0 else ""
     if e[1] > WIDTH_FACTOR * m[1] + 1e-9:
         return "error", (
             f"object '{obj.name}': {dims} is larger than the {hand.name} hand can grasp (its middle side is more than "
             f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); a mesh in other units? "
-            "object.scale=0.001 for mm, 0.01 for cm")
+            f"object.scale={0.001 * scale:g} for mm, {0.01 * scale:g} for cm{now}")
     if e[0] < min_length:
         return "error", (
             f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
             f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? check object.scale "
-            "(1 for a mesh in metres)")
+            f"(1 for a mesh in metres{f'; it is {scale:g} now' if scale != 1.0 else ''})")
     if e[1] > m[1] + 1e-9:
         return "warning", (f"object '{obj.name}': {dims} is wider than the {1e3 * m[1]:.0f} mm the open {hand.name} "
                            "hand encloses: only grasps of a part of it (a handle, a rim, an edge) can hold")

@@ -404,6 +404,7 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     _wind_consistently(mesh)
     mesh.metadata["file_name"] = label
     mesh.metadata["file_path"] = str(p.resolve())
+    mesh.metadata["scale"] = float(scale)  # what the file's numbers were multiplied by
     validate_mesh(mesh, label, float(scale))
     return mesh
 
@@ -510,6 +511,7 @@ def make_object(
         )
         if float(scale) != 1.0:
             mesh.apply_scale(float(scale))
+            mesh.metadata["scale"] = float(mesh.metadata.get("scale", 1.0)) * float(scale)
         _wind_consistently(mesh)
         if name is None and mesh.metadata.get("file_name"):
             name = Path(str(mesh.metadata["file_name"])).stem
