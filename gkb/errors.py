@@ -27,6 +27,11 @@ def is_interrupt(exc: BaseException | None) -> bool:
     return False
 
 
+def one_line(text) -> str:
+    """``text`` (an exception's message, say) on one line, its whitespace runs as one space."""
+    return " ".join(str(text).split())
+
+
 def did_you_mean(name, options) -> str:
     """`` (did you mean 'X'?)`` for the option nearest a misspelt ``name``, or ''."""
     import difflib

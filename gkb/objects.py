@@ -168,6 +168,17 @@ def _unit_hint(length: float) -> str:
     return f"is it in centimetres? set object.scale=0.01 (it is then {cm} long; 0.001 for millimetres: {mm})"
 
 
+def _check_scale(label: str, vertices, faces, scale: float) -> None:
+    """Before a mesh's numbers (``vertices`` in the file's units) are multiplied by ``scale``:
+    a MeshError when the scale given is wrong (the mesh would be too long to be in metres,
+    beyond floating point, or smaller than any hand can hold). Nothing at scale 1, where
+    :func:`validate_mesh` says what is wrong with the mesh itself."""
+    with np.errstate(over="ignore", invalid="ignore"):  # trimesh warns on numbers this large
+        length = float(np.ptp(np.asarray(vertices)[np.unique(np.asarray(faces))], axis=0).max() * scale)
+    if scale != 1.0 or not math.isfinite(length):
+        _check_size(label, length, scale)
+
+
 def _check_size(label: str, length: float, scale: float = 1.0) -> None:
     """A MeshError when a mesh ``length`` m long (at ``scale``) is in another unit or at a
     wrong scale: too long (or beyond floating point) or smaller than any hand can hold."""
@@ -182,7 +193,7 @@ def _check_size(label: str, length: float, scale: float = 1.0) -> None:
         raise MeshError(f"mesh '{label}' is {shown} m long, smaller than any hand can hold, {at}")
 
 
-def validate_mesh(mesh: trimesh.Trimesh, label: str, scale: float = 1.0) -> OBB:
+def validate_mesh(mesh: trimesh.Trimesh, label: str) -> OBB:
     """Check that ``mesh`` is a solid in metres and return its bounding box.
 
     ``label`` names the mesh in the messages (its file name, say).
@@ -198,10 +209,6 @@ def validate_mesh(mesh: trimesh.Trimesh, label: str, scale: float = 1.0) -> OBB:
         bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
         raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
     used = vertices[np.unique(np.asarray(mesh.faces))]
-    with np.errstate(over="ignore", invalid="ignore"):
-        length = float(np.ptp(used, axis=0).max())
-    if scale != 1.0 or not math.isfinite(length):  # a wrong scale before a flat or long mesh
-        _check_size(label, length, scale)
     # flat check first: trimesh's bounding box of a flat mesh needs optional packages
     centred = used - used.mean(axis=0)
     _, _, vt = np.linalg.svd(centred, full_matrices=False)
@@ -396,16 +403,13 @@ def load_mesh(path: str | os.PathLike, *, scale: float = 1.0) -> trimesh.Trimesh
     if not np.all(np.isfinite(vertices)):
         bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
         raise MeshError(f"mesh '{label}' has {bad} non-finite (nan or inf) vertices")
-    with np.errstate(over="ignore", invalid="ignore"):  # a wrong scale first: trimesh warns on huge numbers
-        length = float(np.ptp(vertices[np.unique(np.asarray(raw.faces))], axis=0).max() * float(scale))
-    if float(scale) != 1.0 or not math.isfinite(length):
-        _check_size(label, length, float(scale))
+    _check_scale(label, vertices, raw.faces, float(scale))  # a wrong scale before a flat or long mesh
     mesh = trimesh.Trimesh(vertices=vertices * float(scale), faces=raw.faces, process=True)
     _wind_consistently(mesh)
     mesh.metadata["file_name"] = label
     mesh.metadata["file_path"] = str(p.resolve())
     mesh.metadata["scale"] = float(scale)  # what the file's numbers were multiplied by
-    validate_mesh(mesh, label, float(scale))
+    validate_mesh(mesh, label)
     return mesh
 
 
@@ -509,6 +513,7 @@ def make_object(
             process=False,
             metadata=dict(mesh_or_path.metadata),
         )
+        _check_scale(label, mesh.vertices, mesh.faces, float(scale))
         if float(scale) != 1.0:
             mesh.apply_scale(float(scale))
             mesh.metadata["scale"] = float(mesh.metadata.get("scale", 1.0)) * float(scale)
@@ -516,7 +521,7 @@ def make_object(
         if name is None and mesh.metadata.get("file_name"):
             name = Path(str(mesh.metadata["file_name"])).stem
         source = mesh.metadata.get("file_path")
-        obb = validate_mesh(mesh, label, float(scale))
+        obb = validate_mesh(mesh, label)
     else:
         mesh = load_mesh(mesh_or_path, scale=scale)
         source = str(mesh_or_path)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import pluggy
 
 from gkb import hookspecs
-from gkb.errors import BackendError, did_you_mean
+from gkb.errors import BackendError, did_you_mean, one_line
 
 if TYPE_CHECKING:  # pragma: no cover
     from gkb.hand import HandModel
@@ -121,12 +121,8 @@ class _Registry:
 _reg = _Registry()
 
 
-def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
-
-
 def _mark_broken(name: str, reason: str) -> None:
-    reason = _one_line(reason)
+    reason = one_line(reason)
     if not any(b.name == name and b.reason == reason for b in _reg.broken):
         _reg.broken.append(BrokenPlugin(name, reason))
         log.warning("gkb plugin '%s' is broken: %s", name, reason)
@@ -180,8 +176,8 @@ def plugin_manager() -> pluggy.PluginManager:
             try:
                 plugin = ep.load()
             except Exception as exc:
-                _reg.broken.append(BrokenPlugin(ep.name, _one_line(f"importing it raised {type(exc).__name__}: {exc}")))
-                log.warning("gkb plugin '%s' failed to import: %s", ep.name, _one_line(exc))
+                _reg.broken.append(BrokenPlugin(ep.name, one_line(f"importing it raised {type(exc).__name__}: {exc}")))
+                log.warning("gkb plugin '%s' failed to import: %s", ep.name, one_line(exc))
                 continue
             try:
                 pm.register(plugin, name=ep.name)
@@ -189,8 +185,8 @@ def plugin_manager() -> pluggy.PluginManager:
             except Exception as exc:  # hooks pluggy refuses, or hooks gkb does not have
                 if pm.is_registered(plugin):
                     pm.unregister(plugin)
-                _reg.broken.append(BrokenPlugin(ep.name, _one_line(f"{type(exc).__name__}: {exc}")))
-                log.warning("gkb plugin '%s' cannot be registered: %s", ep.name, _one_line(exc))
+                _reg.broken.append(BrokenPlugin(ep.name, one_line(f"{type(exc).__name__}: {exc}")))
+                log.warning("gkb plugin '%s' cannot be registered: %s", ep.name, one_line(exc))
         pm.check_pending()
         _reg.pm = pm
     return _reg.pm

@@ -75,7 +75,7 @@ from typing import Iterator, Mapping
 import numpy as np
 
 from gkb import __version__
-from gkb.errors import GkbError
+from gkb.errors import GkbError, one_line
 from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 from gkb.transforms import is_rigid
@@ -200,7 +200,7 @@ def _type_label(d, k: int) -> str:
 
 
 def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
+    return one_line(exc) or type(exc).__name__
 
 
 #: SQLite's busy timeout is a C int of milliseconds.

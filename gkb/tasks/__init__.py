@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 from omegaconf import DictConfig
 
-from gkb.errors import BackendError, ConfigError, GkbError
+from gkb.errors import BackendError, ConfigError, GkbError, one_line
 
 
 def _tasks() -> dict[str, Callable[[DictConfig], object]]:
@@ -51,7 +51,7 @@ def _backend_failure(exc: Exception):
         name = packages.get(str(frame.f_globals.get("__name__", "")).split(".")[0])
         if name is not None:
             where = f"{frame.f_code.co_filename}:{line}"
-            text = " ".join(str(exc).split()) or "(no message)"
+            text = one_line(exc) or "(no message)"
             return BackendError(f"backend '{name}' failed: {type(exc).__name__}: {text} (at {where}; "
                                 "hydra.verbose=true shows the traceback)")
     return None

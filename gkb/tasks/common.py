@@ -92,8 +92,6 @@ def _jsonable(x):
         return x.tolist()
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 

@@ -1066,11 +1066,10 @@ class MujocoSimulator(Simulator):
         is not finite, stalls in time or comes near a threshold, which
         :meth:`_judged` then judges sample by sample."""
         n_b = len(settled)
-        names, bounds, rows = [], [0], []
+        bounds, rows = [0], []
         k0 = 0
-        for name, n, _ in cfg.phases():
+        for _name, n, _ in cfg.phases():
             rows += [k0 + a - 1 for a in cfg.samples(n)]
-            names.append(name)
             bounds.append(len(rows))
             k0 += n
         if not rows:
@@ -1100,13 +1099,12 @@ class MujocoSimulator(Simulator):
         out: list = [None] * n_b
         for r in np.flatnonzero(ok.all(axis=1)):
             figures = []
-            for p, name in enumerate(names):
-                lo, hi = bounds[p], bounds[p + 1]
+            for lo, hi in zip(bounds[:-1], bounds[1:]):
                 if lo == hi:
-                    figures.append((name, 0.0, 0.0))
+                    figures.append((0.0, 0.0))
                     continue
                 # sqrt and acos are monotonic: the largest of the samples' figures
-                figures.append((name, math.sqrt(float(dist2[r, lo:hi].max())),
+                figures.append((math.sqrt(float(dist2[r, lo:hi].max())),
                                 2.0 * math.acos(min(1.0, float(dot[r, lo:hi].min())))))
             out[r] = figures
         return out
@@ -1150,7 +1148,7 @@ class MujocoSimulator(Simulator):
             return moved, x_settled
         judge = HoldJudge(cfg, *P0, steps)
         if quiet is not None:  # every sample finite and within the thresholds: each phase's figures
-            for (name, n, _direction), (_, d, r) in zip(cfg.phases(), quiet):
+            for (name, n, _direction), (d, r) in zip(cfg.phases(), quiet):
                 judge.record_phase(name, n, d, r)
             return judge.held(), (load[-2] if len(load) > 1 else x_settled)
         x = x_settled
