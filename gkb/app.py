@@ -185,6 +185,7 @@ def main() -> None:
     user_full = os.environ.get("HYDRA_FULL_ERROR", "") not in ("", "0")
     verbose = user_full or _verbose_argv(sys.argv[1:])
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing and exiting 1
+    _quiet_joblib_tracker()
     _in_task[0] = False
     SIGINT_SEEN[0] = False
     previous = signal.getsignal(signal.SIGINT)
@@ -212,6 +213,19 @@ def main() -> None:
             signal.signal(signal.SIGTERM, previous_term)
         if not user_full:
             os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+#: joblib's resource tracker (a process a joblib sweep starts) warns at its exit about
+#: temporary folders that joblib itself removed first, a known race of joblib's that ends
+#: a sweep's output with a stray line after gkb's last
+_TRACKER_WARNINGS = "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker"
+
+
+def _quiet_joblib_tracker() -> None:
+    """Silence those warnings in the processes this run starts (they inherit the environment)."""
+    given = os.environ.get("PYTHONWARNINGS", "")
+    if _TRACKER_WARNINGS not in given.split(","):
+        os.environ["PYTHONWARNINGS"] = f"{given},{_TRACKER_WARNINGS}" if given else _TRACKER_WARNINGS
 
 
 def _report(exc: BaseException, verbose: bool) -> None:

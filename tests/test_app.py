@@ -1,6 +1,7 @@
 """The gkb command: configs, tasks, outputs and one-line errors for bad input."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -185,3 +186,12 @@ def test_ctrl_c_inside_compiled_code_is_still_an_interrupt():
 def test_help_runs(tmp_path):
     r = gkb("--help", cwd=tmp_path)
     assert r.returncode == 0 and "task" in r.stdout
+
+
+def test_joblibs_tracker_warnings_are_silenced_for_the_processes_a_run_starts(monkeypatch):
+    from gkb import app
+
+    monkeypatch.setenv("PYTHONWARNINGS", "error::DeprecationWarning")
+    app._quiet_joblib_tracker()
+    app._quiet_joblib_tracker()  # once only
+    assert os.environ["PYTHONWARNINGS"] == f"error::DeprecationWarning,{app._TRACKER_WARNINGS}"
