@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from bisect import bisect_left
 from collections.abc import Sequence
 from functools import lru_cache
@@ -77,6 +78,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "torsional_friction": 0.005,
     "solref": [0.008, 1.0],
     "solimp": [0.9, 0.95, 0.001, 0.5, 2.0],
+    "log_file": None,
 }
 
 _INTEGRATORS = {
@@ -137,7 +139,25 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
         if not isinstance(opts[key], (bool, np.bool_)):
             raise ConfigError(f"sim.{key} must be true or false, not {opts[key]!r}")
         opts[key] = bool(opts[key])
+    log = opts["log_file"]
+    if log is not None and (not isinstance(log, str) or not log.strip()):
+        raise ConfigError(f"sim.log_file must be a file path or null, not {log!r}")
     return opts
+
+
+def _set_log_file(path: str | None) -> None:
+    """Where MuJoCo writes its warnings' log (a setting of the whole process, MuJoCo >= 4):
+    nowhere for None, else appended to ``path``. MuJoCo's default is ``MUJOCO_LOG.TXT`` in
+    the working folder; gkb reports an unstable step in the hold result, and MuJoCo still
+    prints its warning. MuJoCo 3 has no such setting and keeps its default."""
+    config = getattr(mujoco, "MjLogConfig", None)
+    if config is None:
+        return
+    c = config.get()
+    c.logto_file = path is not None
+    if path is not None:
+        c.logfile = os.path.abspath(os.path.expanduser(path))
+    c.set()
 
 
 def _set_damping(joint, value: float) -> None:
@@ -314,6 +334,7 @@ class MujocoSimulator(Simulator):
     def __init__(self, hand: HandModel, options: dict[str, Any] | None = None):
         super().__init__(hand, options)
         self._opts = _options(options)
+        _set_log_file(self._opts["log_file"])
         try:
             self._xml = _hand_xml(hand.name)
         except FileNotFoundError as exc:

@@ -6,6 +6,7 @@ import dataclasses
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 import trimesh
@@ -278,11 +279,14 @@ def test_obstacle_does_not_hold_the_object_up(hand, box):
         np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)
 
 
+_DIVERGING = {"kp": 1e6, "kv": 0.0, "armature": 0.0, "damping": 0.0, "integrator": "euler"}
+
+
 def test_a_diverging_simulation_is_reported_unstable(hand, box, tmp_path, monkeypatch):
-    """MuJoCo's automatic reset is off: a blown-up step shows as unstable, never as held."""
-    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
-    opts = {"kp": 1e6, "kv": 0.0, "armature": 0.0, "damping": 0.0, "integrator": "euler"}
-    with create_simulator("mujoco", hand, opts) as sim:
+    """MuJoCo's automatic reset is off: a blown-up step shows as unstable, never as held; and
+    MuJoCo's warning leaves no MUJOCO_LOG.TXT in the working folder (MuJoCo >= 4)."""
+    monkeypatch.chdir(tmp_path)
+    with create_simulator("mujoco", hand, _DIVERGING) as sim:
         sim.load_object(box)
         out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
         cfg = HoldConfig(timestep=0.05)
@@ -290,6 +294,28 @@ def test_a_diverging_simulation_is_reported_unstable(hand, box, tmp_path, monkey
             assert not res.held and "unstable" in res.reason
         np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)
         assert not sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0)).failed  # usable afterwards
+    if hasattr(mujoco, "MjLogConfig"):
+        assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not hasattr(mujoco, "MjLogConfig"), reason="MuJoCo 3 has no log setting")
+def test_log_file_keeps_mujocos_warnings(hand, box, tmp_path, monkeypatch):
+    """``log_file`` appends MuJoCo's warnings to the file named; null (the default) to none."""
+    monkeypatch.chdir(tmp_path)
+    log = tmp_path / "logs" / "mujoco.txt"
+    log.parent.mkdir()
+    try:
+        with create_simulator("mujoco", hand, {**_DIVERGING, "log_file": str(log)}) as sim:
+            sim.load_object(box)
+            out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
+            assert not sim.hold(out, np.full(3, 1e4), HoldConfig(timestep=0.05)).held
+        assert "unstable" in log.read_text()
+    finally:
+        create_simulator("mujoco", hand).close()  # back to the default: no log file
+    assert mujoco.MjLogConfig.get().logto_file is False
+    for bad in ("", 3):
+        with pytest.raises(ConfigError, match="sim.log_file must be a file path or null"):
+            create_simulator("mujoco", hand, {"log_file": bad})
 
 
 def test_the_shipped_config_holds_the_defaults():
@@ -358,8 +384,8 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
 
 
 def test_hold_many_falls_back_to_hold_on_a_diverging_rollout(hand, box, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
-    opts = {"kp": 1e6, "kv": 0.0, "armature": 0.0, "damping": 0.0, "integrator": "euler"}
+    monkeypatch.chdir(tmp_path)  # MuJoCo 3 appends its warnings to ./MUJOCO_LOG.TXT
+    opts = dict(_DIVERGING)
     with create_simulator("mujoco", hand, opts) as sim:
         sim.load_object(box)
         out = sim.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0))
@@ -435,7 +461,7 @@ def test_hold_many_judges_a_step_that_warned_as_hold_does(hand, tmp_path, monkey
     even where its state is finite; hold_many's rollouts record that step as any other, so
     they must see the warning from the step after it, the test's last step included. The
     hand is where it was afterwards, whichever way each grasp was judged."""
-    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
+    monkeypatch.chdir(tmp_path)  # MuJoCo 3 appends its warnings to ./MUJOCO_LOG.TXT
     box = build_object(ObjectSpec(name="box", shape="box", extents=[0.05, 0.05, 0.1], material="wood", weight=0.2),
                        hand)
     X_WH = np.array([[-0.3406579299511778, 0.762980855102635, 0.5493745439208394, -0.02828825054516149],

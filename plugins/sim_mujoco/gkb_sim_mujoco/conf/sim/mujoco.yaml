@@ -41,3 +41,8 @@ hand_gravcomp: true        # the hand's links do not sag under gravity (a worm d
 torsional_friction: 0.005  # m: torsional friction (condim 4) = a contact patch of about 5 mm
 solref: [0.008, 1.0]       # contact time constant (s, >= 2 timesteps) and damping ratio
 solimp: [0.9, 0.95, 0.001, 0.5, 2.0]  # contact impedance (MuJoCo's default)
+
+# -- MuJoCo's log ---------------------------------------------------------------------------
+log_file: null             # where MuJoCo appends its warnings (a setting of the whole process,
+                           # MuJoCo >= 4): null writes none, not MUJOCO_LOG.TXT in the working
+                           # folder; MuJoCo still prints them and a hold result says "unstable"
