@@ -702,7 +702,7 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
     """
     from gkb.cluster import condense_grasps
     from gkb.gkbtypes import absorb
-    from gkb.train import ClusterConfig, to_box_frame, train_object
+    from gkb.train import ClusterConfig, _plain, to_box_frame, train_object
 
     cluster = cluster or ClusterConfig()
     feats = features_of(obj)
@@ -748,10 +748,17 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
             # the object's good grasps, from its box frame to the type's (updated) box
             new = [replace(least(b, u.weight_mean), X_OH=transfer_grasp(b.X_OH, obj.obb.extents, u.shape_mean))
                    for b in (to_box_frame(g, obj) for g in result.good_grasps)]
-            merged = list(current.pregrasps) + new
-            idx, _ = condense_grasps(merged, float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
+            # the type's grasps, from its old mean box to the updated one (a pregrasp is read
+            # against the type's mean box: kept as it was, its palm would drift with every join)
+            old = [replace(g, X_OH=transfer_grasp(g.X_OH, current.shape_mean, u.shape_mean))
+                   for g in current.pregrasps]
+            merged = old + new
+            # grasps imported without joints cluster with the others on pose and spread alone
+            bare = any(g.joints is None for g in merged)
+            idx, _ = condense_grasps([replace(g, joints=None) for g in merged] if bare else merged,
+                                     float(np.linalg.norm(u.shape_mean)), hand=hand, ks=list(cluster.ks),
                                      tol=float(cluster.tol), target=(int(cluster.target[0]), int(cluster.target[1])),
-                                     seed=int(cluster.seed), method=cluster.method)
+                                     seed=int(cluster.seed), method=cluster.method, weights=_plain(cluster.weights))
             u.pregrasps = [merged[int(i)] for i in idx]
             u.stats = dict(u.stats)
             u.stats["absorbed"] = list(u.stats.get("absorbed", [])) + [obj.name]

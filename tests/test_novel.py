@@ -283,10 +283,22 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
         taught = [v for vals in st.force_table().cells().values() for v in vals]
         assert any(v == pytest.approx(f_used / GraspSettings().force_safety) for v in taught), (f_used, taught)
         assert not any(v == pytest.approx(f_used) for v in taught)
-        before = {tuple(np.round(g.X_OH.ravel(), 9)) for g in types[0].pregrasps}
+        # the type's own grasps were carried from its old mean box to the new one: each keeps
+        # its palm's gap to the type's box (the box the next object's candidates are read in)
+        carried = {tuple(np.round(transfer_grasp(g.X_OH, types[0].shape_mean, t.shape_mean).ravel(), 9)): g
+                   for g in types[0].pregrasps}
+        kept_old = 0
         for g in t.pregrasps:
-            if tuple(np.round(g.X_OH.ravel(), 9)) not in before:  # one of the block's grasps
+            was = carried.get(tuple(np.round(g.X_OH.ravel(), 9)))
+            if was is None:  # one of the block's grasps
                 assert np.max(g.forces) == pytest.approx(f_used * (t.weight_mean / 0.32) / GraspSettings().force_safety)
+                continue
+            kept_old += 1
+            p, a = g.X_OH[:3, 3], g.X_OH[:3, 2]
+            p0, a0 = was.X_OH[:3, 3], was.X_OH[:3, 2]
+            gap0, gap1 = _box_entry(p0, a0, 0.5 * types[0].shape_mean), _box_entry(p, a, 0.5 * t.shape_mean)
+            assert (gap0 is None) == (gap1 is None) and (gap0 is None or gap1 == pytest.approx(gap0, abs=1e-9))
+        assert kept_old > 0 and summary["kept_new_grasps"] == len(t.pregrasps) - kept_old
         # another process that read the base before this join joins the same object: both
         # joins are kept (it absorbs into the type as stored, not as it read it)
         again = learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
@@ -294,6 +306,68 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
         t = st.get_type(types[0].id)
         assert again["action"] == "joined" and again["n_objects"] == 3
         assert t.n_objects == 3 and t.stats["absorbed"] == ["block", "block"] and st.count_types() == 1
+
+
+@needs_mujoco
+def test_a_join_condenses_with_the_cluster_weights_and_grasps_imported_without_joints(kb, monkeypatch):
+    """Joining re-clusters the type's grasps as training clustered them (train.cluster.weights),
+    and a type whose grasps came without joints (task=import allows it) still takes the new
+    object's grasps: the set clusters on pose and spread."""
+    import gkb.cluster
+
+    from dataclasses import replace
+
+    seen = []
+    condense = gkb.cluster.condense_grasps
+
+    def spy(grasps, *a, **k):
+        seen.append((k.get("weights"), [g.joints is None for g in grasps]))
+        return condense(grasps, *a, **k)
+
+    monkeypatch.setattr(gkb.cluster, "condense_grasps", spy)
+    block = build_object(ObjectSpec(name="block", shape="box", extents=[0.075, 0.068, 0.066], weight=0.32,
+                                    material="wood"), HAND)
+    with GraspStore(kb) as st:
+        tid = st.types()[0].id
+
+        def bare(t):
+            t.pregrasps = [replace(g, joints=None) for g in t.pregrasps]
+            return t
+
+        st.modify_type(tid, bare)
+        types = st.types()
+        with create_simulator("mujoco", HAND) as sim:
+            sim.load_object(block)
+            r = grasp_novel(sim, block, types, settings=GraspSettings(), hold=HoldConfig(),
+                            force_table=st.force_table())
+        assert r.good
+        weights = {"approach": 3.0, "joints": 0.0}
+        summary = learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                        settings=GraspSettings(), search_cfg=QUICK, cluster=ClusterConfig(weights=weights))
+        assert summary["action"] == "joined", summary
+        assert seen and seen[-1][0] == weights and all(seen[-1][1])
+        t = st.get_type(tid)
+        assert t.n_objects == 2 and 1 <= len(t.pregrasps) <= 15
+        assert any(g.joints is None for g in t.pregrasps) or summary["kept_new_grasps"] == len(t.pregrasps)
+
+
+def test_types_founded_by_grasp_runs_draw_their_own_seed_samples():
+    """task=grasp grasp.learn=true seeds a type it founds from the run's seed, the base's size
+    and the object: two objects learned one after the other do not share their seed draws
+    (their deviations relative to their means), and a run repeated on the same base does."""
+    from gkb.tasks.grasp import _learning_rng
+
+    a = build_object(ObjectSpec(name="a", shape="box", extents=[0.06, 0.05, 0.12], weight=0.3, material="wood"), HAND)
+    b = build_object(ObjectSpec(name="b", shape="box", extents=[0.08, 0.07, 0.1], weight=0.5, material="wood"), HAND)
+
+    def relative(obj, n_types, seed=0):
+        t = ObjectType.from_training_object(obj, rng=_learning_rng(seed, [None] * n_types, obj))
+        return np.array([t.size_std / t.size_mean, t.weight_std / t.weight_mean])
+
+    assert not np.allclose(relative(a, 1), relative(b, 1))  # two objects, one base
+    assert not np.allclose(relative(a, 1), relative(a, 2))  # one object name, a base that grew
+    assert not np.allclose(relative(a, 1), relative(a, 1, seed=1))
+    np.testing.assert_array_equal(relative(a, 1), relative(a, 1))
 
 
 @needs_mujoco

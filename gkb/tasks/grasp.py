@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import time
+import zlib
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -127,6 +128,15 @@ def learning_lock_path(store: Path) -> Path:
     SQLite's own ``-wal`` and ``-shm`` files are)."""
     store = Path(store)
     return store.with_name(store.name + ".learn-lock")
+
+
+def _learning_rng(seed, types, obj) -> np.random.Generator:
+    """The random draws of a type this run may found: its search's and its distributions'
+    seed samples (the paper's ten). Seeded by the run's seed, the number of types in the base
+    and the object's name, so two types founded one after the other draw differently (one
+    seed for all would give every such type the same deviations relative to its means), and a
+    run repeated on the same base draws the same."""
+    return np.random.default_rng([int(seed), 2000 + len(types), zlib.crc32(str(obj.name).encode())])
 
 
 @contextmanager
@@ -266,7 +276,7 @@ def run_grasp(cfg: DictConfig) -> dict:
                                 settings=settings, weight_known=bool(task.weight_known),
                                 material_known=bool(task.material_known), search_cfg=search_cfg, hold_cfg=hold_cfg,
                                 cluster=getattr(train_cfg, "cluster", None) or ClusterConfig(),
-                                ranges=getattr(train_cfg, "ranges", None), rng=int(cfg.seed),
+                                ranges=getattr(train_cfg, "ranges", None), rng=_learning_rng(cfg.seed, types, obj),
                                 run={"task": "grasp", "backend": name, "hand": hand.name,
                                      "config": run_config(cfg, name, options, "grasp")})
         n_types = store.count_types()
