@@ -15,7 +15,9 @@ centimetres (a box pushed across the palm), which the result reports
 then gravity plus a force of ``disturbance`` times the object's weight along +x, -x, +y, -y,
 +z, -z of the world (as DexGraspBench does). The grasp holds when the object's centre of mass moves less than ``max_displacement`` and the
 object turns less than ``max_rotation_deg`` in every phase. A simulation that produces
-non-finite poses or throws the object far is reported as unstable, never as held.
+non-finite poses or throws the object far is reported as unstable, never as held. A grasp
+whose closed hand starts deeper than ``max_start_penetration`` in the object or an obstacle
+(an outcome of another object, or made by hand) fails at the start (failed phase ``start``).
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ class HoldConfig:
     unstable_distance: float = 0.5  # m: farther than this in one phase is a blown-up simulation
     max_settle_displacement: float | None = None  # m the object may move while it settles (None: not judged)
     max_settle_rotation_deg: float | None = None  # deg it may turn while it settles (None: not judged)
+    max_start_penetration: float = 0.002  # m: a closed hand deeper in the object or an obstacle fails at the start
 
     def validate(self) -> None:
         """A ConfigError naming the first bad setting (every hold test checks its settings)."""
@@ -75,6 +78,7 @@ class HoldConfig:
         number("max_rotation_deg", 0.0, True)
         number("squeeze", 0.0, False)
         number("unstable_distance", 0.0, True)
+        number("max_start_penetration", 0.0, True)
         for k in ("max_settle_displacement", "max_settle_rotation_deg"):
             if getattr(self, k) is not None:
                 number(k, 0.0, True)
@@ -358,12 +362,33 @@ def check_outcome(sim, outcome) -> None:
         raise BackendError(f"{sim.name}: a hold test needs an object: call load_object first")
 
 
+def penetrating_start(sim, outcome: GraspOutcome, cfg: HoldConfig) -> HoldResult | None:
+    """The failed result of a grasp whose closed hand lies deeper than
+    ``cfg.max_start_penetration`` in the object or an obstacle (None: it does not). An
+    executed grasp's closed hand touches the object within a millimetre; deeper, the outcome
+    is of another object or pose, or made by hand, and the engine would push the object out of
+    the hand (or throw it) and might call that held. Leaves the hand at the grasp."""
+    limit = float(cfg.max_start_penetration)
+    links = sim.hand.link_names
+    sim.set_hand(outcome.X_WH, outcome.joints)
+    d = np.asarray(sim.link_distances(links, distmax=limit), dtype=float)
+    k = int(np.argmin(d))
+    if not d[k] < -limit:
+        return None
+    return HoldResult(False, float("nan"), float("nan"), failed_phase="start",
+                      reason=f"the closed hand starts in penetration ({-d[k] * 1e3:.1f} mm at {links[k]}; "
+                             f"hold.max_start_penetration is {limit * 1e3:g} mm)")
+
+
 def hold_test(sim, outcome: GraspOutcome, forces, config: HoldConfig | None = None) -> HoldResult:
     """Run the hold test of an executed grasp on ``sim`` (see the module docstring)."""
     cfg = hold_config(config)
     check_outcome(sim, outcome)
     if outcome.failed:
         return HoldResult(False, float("nan"), float("nan"), failed_phase="execute", reason=outcome.reason)
+    stuck = penetrating_start(sim, outcome, cfg)
+    if stuck is not None:
+        return stuck
     obj = sim.obj
     weight_N = obj.weight * G
     com_O = np.asarray(obj.com, dtype=float)

@@ -25,6 +25,7 @@ The world's gravity is along -z of W.
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -60,7 +61,42 @@ def check_load(obj, X_WO) -> np.ndarray:
     if not isinstance(obj, GraspObject):
         raise ConfigError(f"load_object: the object must be a gkb.objects.GraspObject (gkb.catalog.build_object "
                           f"makes one), got {type(obj).__name__}")
+    what = f"load_object: object '{obj.name}'"
+    w = obj.weight
+    if isinstance(w, bool) or not isinstance(w, (int, float, np.integer, np.floating)) or not (math.isfinite(w) and w > 0):
+        raise ConfigError(f"{what}: its weight must be a finite number > 0 kg, got {w!r}")
+    try:
+        com = np.asarray(obj.com, dtype=np.float64)
+    except (TypeError, ValueError):
+        com = None
+    if com is None or com.shape != (3,) or not np.all(np.isfinite(com)):
+        raise ConfigError(f"{what}: its centre of mass must be 3 finite numbers, got {obj.com!r}")
+    if isinstance(obj.pieces, (str, bytes)) or not isinstance(obj.pieces, (list, tuple)):
+        raise ConfigError(f"{what}: its pieces must be a list of convex meshes (gkb.decompose.decompose makes "
+                          f"them), got {type(obj.pieces).__name__}")
+    for k, piece in enumerate(obj.pieces):
+        problem = _piece_problem(piece)
+        if problem:
+            raise ConfigError(f"{what}: convex piece {k} {problem}")
     return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
+
+
+def _piece_problem(piece) -> str | None:
+    """What makes ``piece`` no convex piece an engine can load (None: nothing): not a mesh,
+    fewer than 4 vertices or faces, non-finite vertices, or flat (no volume)."""
+    try:
+        v = np.asarray(piece.vertices, dtype=np.float64)
+        f = np.asarray(piece.faces)
+    except (AttributeError, TypeError, ValueError):
+        return f"is not a mesh (got {type(piece).__name__})"
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or len(f) < 4:
+        return f"is degenerate ({len(v)} vertices, {len(f)} faces; a solid has at least 4 of each)"
+    if not np.all(np.isfinite(v)):
+        return "has non-finite vertices"
+    sv = np.linalg.svd(v - v.mean(axis=0), compute_uv=False)
+    if not sv[0] > 0 or sv[2] <= 1e-9 * sv[0]:
+        return f"is flat (its {len(v)} vertices lie in a plane or a line): it has no volume"
+    return None
 
 
 class Simulator(abc.ABC):

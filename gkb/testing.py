@@ -20,11 +20,13 @@ compiled code only when it returns; pytest-timeout, when installed, is left in c
 
 from __future__ import annotations
 
+import copy
 import signal
 import threading
 
 import numpy as np
 import pytest
+import trimesh
 
 from gkb.catalog import ObjectSpec, build_object
 from gkb.hands import get_hand
@@ -384,6 +386,46 @@ class BackendContract:
         assert out.failed and "penetration" in out.reason
         assert not sim.hold(out, np.full(3, 10.0)).held
 
+    def test_a_hold_whose_hand_starts_in_the_object_fails(self, sim, box):
+        """A closed grasp moved 15 mm sideways into the box (an outcome of another object or pose) is
+        not held: it fails at the start, the engine never pushes the object out of the hand;
+        the simulator then grasps as before."""
+        import dataclasses
+
+        out = self._grasp_box(sim)
+        assert not out.failed, out.reason
+        X = np.array(out.X_WH, dtype=float)
+        X[1, 3] += 0.015  # sideways, across the fingers' closing: the thumb's proximal link 14 mm inside
+        res = sim.hold(dataclasses.replace(out, X_WH=X), np.full(3, 10.0))
+        assert not res.held and res.failed_phase == "start" and "penetration" in res.reason, res
+        np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)
+        again = self._grasp_box(sim)
+        np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
+        assert sim.hold(again, np.full(3, 10.0)).held
+
+    def test_calls_it_cannot_answer_are_backend_errors(self, sim, hand):
+        """An unknown link and the dynamics without an object are BackendErrors naming the
+        problem, not an engine's or Python's own error."""
+        from gkb.errors import BackendError
+        from gkb.plugins import create_simulator
+
+        with pytest.raises(BackendError, match="unknown hand link 'no_such_link'"):
+            sim.link_distances(["palm", "no_such_link"], 0.05)
+        with create_simulator(self.backend, hand, self.options) as empty:
+            with pytest.raises(BackendError, match="load_object"):
+                empty.dynamics_begin(hand.open_configuration(0.0), np.ones(hand.n_joints), 0.004)
+
+    def test_a_blown_up_hold_is_unstable_and_the_simulator_goes_on(self, sim):
+        """A push of 1e12 times the object's weight throws it to infinity: the hold test reports
+        an unstable simulation (never a crash, never held) and the next grasp is as before."""
+        out = self._grasp_box(sim)
+        res = sim.hold(out, np.full(3, 10.0), HoldConfig(disturbance=1e12))
+        assert not res.held and ("unstable" in res.reason or "thrown" in res.reason), res
+        np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)
+        again = self._grasp_box(sim)
+        np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
+        assert sim.hold(again, np.full(3, 10.0)).held
+
     def test_bad_input_is_a_config_error_and_changes_nothing(self, sim, hand, box):
         """A hand pose, spread, finger forces, object or object pose that is no such thing is
         refused with a ConfigError naming it, before the engine sees it; so are hold
@@ -412,7 +454,29 @@ class BackendContract:
                 sim.hold(good, F, HoldConfig(**setting))
         nan_pose = np.eye(4)
         nan_pose[0, 3] = np.nan
-        for obj, X_WO, named in ((box, nan_pose, "X_WO"), (box, 2.0 * np.eye(4), "X_WO"), ("box", None, "GraspObject")):
+        far = np.eye(4)
+        far[0, 3] = 1e9  # a wrong unit, say: ODE (DART's detector) aborts the process there
+        with pytest.raises(ConfigError, match="X_WH .* from the world origin"):
+            sim.execute(far @ X, 0.0, F)
+
+        def broken(**change):
+            obj = copy.copy(box)
+            for k, v in change.items():
+                setattr(obj, k, v)
+            return obj
+
+        flat = trimesh.Trimesh([[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0], [0, 0.05, 0], [0.025, 0.025, 0]],
+                               [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]], process=False)  # a square, no volume
+        for obj, X_WO, named in ((box, nan_pose, "X_WO"), (box, 2.0 * np.eye(4), "X_WO"), ("box", None, "GraspObject"),
+                                 (box, far, "X_WO .* from the world origin"),
+                                 (broken(weight=-1.0), None, "weight"), (broken(weight=0.0), None, "weight"),
+                                 (broken(weight=float("nan")), None, "weight"),
+                                 (broken(com=np.full(3, np.nan)), None, "centre of mass"),
+                                 (broken(pieces=None), None, "pieces"),
+                                 (broken(pieces=[flat]), None, "convex piece 0 is flat"),
+                                 (broken(pieces=[box.pieces[0], trimesh.Trimesh([[0, 0, 0], [0.05, 0, 0]], [[0, 1, 1]],
+                                                                                process=False)]),
+                                  None, "convex piece 1 is degenerate")):
             with pytest.raises(ConfigError, match=named):
                 sim.load_object(obj, X_WO)
         again = self._grasp_box(sim)

@@ -63,12 +63,17 @@ def is_rigid(X, tol: float = 1e-6) -> bool:
             and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=tol) and float(np.linalg.det(R)) > 0.0)
 
 
+MAX_DISTANCE = 1.0e4  # m: how far from the world origin a pose may be (a grasp scene is metres across)
+
+
 def check_pose(X, what: str) -> np.ndarray:
     """``X`` as a float 4x4 array when it is a rigid transform (:func:`is_rigid`, within 1e-5,
-    so poses read from text with a few digits pass); else a ConfigError naming ``what``."""
-    if not is_rigid(X, tol=1e-5):
-        from gkb.errors import ConfigError
+    so poses read from text with a few digits pass) at most :data:`MAX_DISTANCE` from the
+    world origin; else a ConfigError naming ``what``. (Farther, the engines' arithmetic breaks
+    down: ODE, DART's contact detector, aborts the process at 1e9 m.)"""
+    from gkb.errors import ConfigError
 
+    if not is_rigid(X, tol=1e-5):
         try:
             a = np.asarray(X, dtype=np.float64)
             got = f"shape {a.shape}" if a.shape != (4, 4) else ("non-finite values" if not np.all(np.isfinite(a))
@@ -77,7 +82,12 @@ def check_pose(X, what: str) -> np.ndarray:
             got = f"{type(X).__name__}"
         raise ConfigError(f"{what} must be a finite rigid 4x4 transform (a rotation and a translation), "
                           f"got {got}")
-    return np.array(X, dtype=np.float64)
+    X = np.array(X, dtype=np.float64)
+    far = float(np.linalg.norm(X[:3, 3]))
+    if far > MAX_DISTANCE:
+        raise ConfigError(f"{what} is {far:.3g} m from the world origin: gkb simulates within {MAX_DISTANCE:g} m "
+                          "(are its units metres?)")
+    return X
 
 
 def inv(X: np.ndarray) -> np.ndarray:

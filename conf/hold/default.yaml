@@ -13,3 +13,4 @@ sample_every: 5          # steps between pose checks
 unstable_distance: 0.5   # m: farther in one phase is a blown-up simulation
 max_settle_displacement: null  # m the object may move while it settles (null: reported, not judged)
 max_settle_rotation_deg: null  # deg it may turn while it settles (null: reported, not judged)
+max_start_penetration: 0.002  # m: a closed hand deeper in the object or an obstacle fails at the start

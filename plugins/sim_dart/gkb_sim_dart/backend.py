@@ -40,11 +40,12 @@ import dartpy as dart
 import numpy as np
 
 from gkb.decompose import box_pose, cylinder_pose
-from gkb.errors import BackendError, ConfigError
+from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load
+from gkb.transforms import MAX_DISTANCE
 
 from gkb_sim_dart import convex
 
@@ -147,6 +148,7 @@ class DartSimulator(Simulator):
         self.object_body = None
         self._obstacle_skels: list = []
         self._in_dynamics = False
+        self._blown_up = False
         self.set_hand(self.X_WH, self.q)
 
     # -- engine setup ----------------------------------------------------------------------
@@ -184,19 +186,19 @@ class DartSimulator(Simulator):
         path = hand_asset(hand.name, "urdf")
         skel = loader.parseSkeleton(str(path))
         if skel is None:
-            raise BackendError(f"DART could not load the hand URDF {path}")
+            raise BackendError(f"dart: cannot load the hand URDF {path}")
         skel.setName(f"hand_{hand.name}")
         self.hand_skel = skel
         self.hand_root = skel.getRootJoint()
         self._dofs = [skel.getDof(n).getIndexInSkeleton() for n in hand.joint_names]
         if sorted(self._dofs) != list(range(skel.getNumDofs())):
-            raise BackendError("the hand URDF's joints do not match the hand description")
+            raise BackendError("dart: the hand URDF's joints do not match the hand description")
         self._identity_dofs = self._dofs == list(range(skel.getNumDofs()))
         for i in range(skel.getNumJoints()):
             skel.getJoint(i).setLimitEnforcement(True)  # URDF limits are not enforced otherwise
         self._bodies = {hand.link_names[i]: skel.getBodyNode(hand.link_names[i]) for i in range(len(hand.link_names))}
         if any(b is None for b in self._bodies.values()):
-            raise BackendError("the hand URDF's links do not match the hand description")
+            raise BackendError("dart: the hand URDF's links do not match the hand description")
         for b in self._bodies.values():
             for k in range(b.getNumShapeNodes()):
                 sn = b.getShapeNode(k)
@@ -230,7 +232,7 @@ class DartSimulator(Simulator):
 
     def _check_open(self) -> None:
         if self._closed:
-            raise BackendError("the DART simulator was closed")
+            raise BackendError("dart: the simulator is closed")
 
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
@@ -314,7 +316,7 @@ class DartSimulator(Simulator):
         loader.setOptions(o)
         skel = loader.parseSkeleton(path)
         if skel is None:
-            raise BackendError(f"DART could not load {path}")
+            raise BackendError(f"dart: cannot load {path}")
         return skel
 
     @staticmethod
@@ -328,25 +330,32 @@ class DartSimulator(Simulator):
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._check_open()
         X_WO = check_load(obj, X_WO)
-        if not obj.pieces:
-            raise BackendError(f"object '{obj.name}' has no convex pieces: build it with gkb.catalog.build_object")
+        pieces = list(obj.pieces)
+        if not pieces:
+            from gkb.decompose import is_convex  # noqa: PLC0415
+
+            if not is_convex(obj.mesh):
+                raise BackendError(f"dart: object '{obj.name}' has no convex pieces: decompose it first "
+                                   "(gkb.catalog.build_object does)")
+            pieces = [obj.mesh.convex_hull]
+        com = np.asarray(obj.com, dtype=np.float64)
+        # the new object is built before the old one leaves: a failed load keeps the old one
+        try:
+            I = _inertia_about(pieces, com, float(obj.weight), obj.mesh)
+            path = self._write_urdf("object", pieces, float(obj.weight), com, I)
+            skel = self._load_skeleton(path, "FLOATING")
+        except BackendError:
+            raise
+        except Exception as exc:
+            raise BackendError(f"dart: cannot load object '{obj.name}': {one_line(exc)}") from exc
+        body = skel.getBodyNode(0)
+        if body.getNumShapeNodes() != len(pieces):
+            raise BackendError(f"dart: loaded {body.getNumShapeNodes()} of the {len(pieces)} pieces of '{obj.name}'")
         if self.object_skel is not None:
             self._object_meets_obstacles(self._obstacle_skels, False)
             self.world.removeSkeleton(self.object_skel)
             self.object_skel = self.object_body = None
         self.targets.remove_kind(OBJECT)
-        com = np.asarray(obj.com, dtype=np.float64)
-        I = _inertia_about(obj.pieces, com, float(obj.weight), obj.mesh)
-        try:
-            path = self._write_urdf("object", obj.pieces, float(obj.weight), com, I)
-            skel = self._load_skeleton(path, "FLOATING")
-        except BackendError:
-            raise
-        except Exception as exc:
-            raise BackendError(f"DART cannot load object '{obj.name}': {exc}") from exc
-        body = skel.getBodyNode(0)
-        if body.getNumShapeNodes() != len(obj.pieces):
-            raise BackendError(f"DART loaded {body.getNumShapeNodes()} of the {len(obj.pieces)} pieces of '{obj.name}'")
         skel.setName("object")
         self._set_shape_friction(body, obj.friction)
         self._set_hand_friction(obj.friction)
@@ -357,7 +366,7 @@ class DartSimulator(Simulator):
         self.obj = obj
         self._com_key = tuple(float(v) for v in obj.com)  # the centre of mass the URDF's inertial frame has
         X = X_WO
-        for i, piece in enumerate(obj.pieces):
+        for i, piece in enumerate(pieces):
             v = np.asarray(piece.vertices, dtype=np.float64)
             if self.opt["kinematic_pieces"] == "simplified" and box_pose(piece) is None:
                 v = np.asarray(self._dynamics_hull(piece).vertices)
@@ -373,7 +382,7 @@ class DartSimulator(Simulator):
         elif obstacle.pieces:
             pieces = list(obstacle.pieces)
         else:
-            raise BackendError(f"obstacle '{obstacle.name}' has neither extents nor pieces")
+            raise BackendError(f"dart: obstacle '{obstacle.name}' has neither extents nor pieces")
         path = self._write_urdf(f"obstacle{len(self._obstacle_skels)}", pieces, None)
         skel = self._load_skeleton(path, "FIXED")
         skel.setName(f"obstacle_{obstacle.name}_{len(self._obstacle_skels)}")
@@ -450,7 +459,7 @@ class DartSimulator(Simulator):
         for i, l in enumerate(links):
             body = self._bodies.get(l)
             if body is None:
-                raise BackendError(f"unknown hand link '{l}'")
+                raise BackendError(f"dart: unknown hand link '{l}'")
             X = body.getWorldTransform().matrix()
             for b in self._boxes_of[l]:
                 idx.append(b)
@@ -497,7 +506,7 @@ class DartSimulator(Simulator):
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         self._check_open()
         if self.object_skel is None:
-            raise BackendError("dynamics_begin needs an object: call load_object first")
+            raise BackendError("dart: dynamics_begin needs an object: call load_object first")
         self.world.setTimeStep(float(timestep))
         self.world.setGravity(np.zeros(3))
         self.world.setTime(0.0)
@@ -525,12 +534,13 @@ class DartSimulator(Simulator):
         skel.resetCommands()
         self._gain = float(self.opt["servo_gain"])
         self._force = np.zeros(3)
+        self._blown_up = False
         self._in_dynamics = True
 
     def dynamics_step(self, steps: int, force_W: np.ndarray, gravity: bool) -> None:
         self._check_open()
         if not self._in_dynamics:
-            raise BackendError("dynamics_step outside dynamics_begin/dynamics_end")
+            raise BackendError("dart: dynamics_step outside dynamics_begin/dynamics_end")
         self.world.setGravity(np.array([0.0, 0.0, -G]) if gravity else np.zeros(3))
         f = np.asarray(force_W, dtype=np.float64).reshape(3)
         body, skel, world = self.object_body, self.hand_skel, self.world
@@ -540,8 +550,11 @@ class DartSimulator(Simulator):
         ident = self._identity_dofs
         dofs = self._dofs
         lo, hi = -vmax, vmax
-        getq, setc, step = skel.getPositions, skel.setCommands, world.step
+        getq, setc, step, where = skel.getPositions, skel.setCommands, world.step, body.getCOM
+        far = MAX_DISTANCE
         for _ in range(int(steps)):
+            if self._blown_up:
+                return
             q = getq()
             if not ident:
                 q = q[dofs]
@@ -550,11 +563,18 @@ class DartSimulator(Simulator):
             if push:  # world frame force at the centre of mass (the offset is in the body frame)
                 body.setExtForce(f, com, False, True)
             step()  # clears the commands and the external force after the step
+            # a blown-up step: stop before ODE meets the object (ODE aborts the process on
+            # bounds beyond ~1e9 m or non-finite ones); the poses read non-finite from here on
+            x, y, z = where()
+            if not (-far < x < far and -far < y < far and -far < z < far):
+                self._blown_up = True
 
     def object_pose(self) -> np.ndarray:
         self._check_open()
         if self.object_body is None:
             return self.X_WO.copy()
+        if self._in_dynamics and self._blown_up:
+            return np.full((4, 4), np.nan)
         return self.object_body.getWorldTransform().matrix()
 
     def object_com_pose(self, com_O: np.ndarray):
@@ -562,6 +582,8 @@ class DartSimulator(Simulator):
         free joint (a rotation vector, turned into a quaternion here): two cheap reads instead
         of the body's 4x4 world transform."""
         body = self.object_body
+        if self._in_dynamics and self._blown_up:
+            return None
         if not self._in_dynamics or body is None or tuple(map(float, com_O)) != self._com_key:
             return super().object_com_pose(com_O)
         x, y, z = (float(v) for v in body.getCOM())

@@ -47,10 +47,11 @@ import mujoco
 import numpy as np
 
 from gkb.decompose import box_pose, cylinder_pose
-from gkb.errors import BackendError, ConfigError
+from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact, GraspOutcome, HoldResult
 from gkb.hand import HandModel
-from gkb.hold import G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test
+from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
+                      penetrating_start)
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load
 
@@ -376,7 +377,7 @@ class MujocoSimulator(Simulator):
         try:
             spec = mujoco.MjSpec.from_string(self._xml)
         except Exception as exc:
-            raise BackendError(f"mujoco: cannot parse the MJCF of hand '{hand.name}': {exc}") from None
+            raise BackendError(f"mujoco: cannot parse the MJCF of hand '{hand.name}': {one_line(exc)}") from None
         spec.option.integrator = _INTEGRATORS[o["integrator"]]
         spec.option.cone = _CONES[o["cone"]]
         spec.option.impratio = o["impratio"]
@@ -477,7 +478,7 @@ class MujocoSimulator(Simulator):
             m = spec.compile()
         except Exception as exc:
             what = f"object '{obj.name}'" if obj is not None else f"hand '{hand.name}'"
-            raise BackendError(f"mujoco: cannot compile the model of {what}: {exc}") from None
+            raise BackendError(f"mujoco: cannot compile the model of {what}: {one_line(exc)}") from None
         m.actuator_gainprm[:, 0] = o["kp"]
         m.actuator_biasprm[:, 1] = -o["kp"]
         m.actuator_biasprm[:, 2] = -o["kv"]
@@ -819,6 +820,8 @@ class MujocoSimulator(Simulator):
         timestep = float(timestep)
         if not (timestep > 0 and math.isfinite(timestep)):
             raise ConfigError(f"mujoco: the timestep must be > 0 s, not {timestep!r}")
+        if self.obj is None:
+            raise BackendError("mujoco: dynamics_begin needs an object: call load_object first")
         n = self.hand.n_joints
         q_target = np.broadcast_to(np.asarray(q_target, dtype=float), (n,))
         limits = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n,))
@@ -907,6 +910,9 @@ class MujocoSimulator(Simulator):
         check_outcome(self, outcome)
         if outcome.failed:
             return hold_test(self, outcome, forces, cfg)
+        stuck = penetrating_start(self, outcome, cfg)
+        if stuck is not None:
+            return stuck
         m, d = self._m, self._d
         obj = self.obj
         weight_N = obj.weight * G
@@ -978,7 +984,9 @@ class MujocoSimulator(Simulator):
         samples up to its failure (the steps after it are simulated and ignored). A rollout
         that stopped on a MuJoCo warning (its time stalls; an unstable step among them) and
         any grasp :meth:`hold` would not simulate (failed execution, no object) are run by
-        :meth:`hold` instead, so their verdicts are the sequential ones by construction.
+        :meth:`hold` instead, so their verdicts are the sequential ones by construction; a
+        grasp whose hand starts in penetration fails at the start as in :meth:`hold`. The hand
+        is where it was before the call.
         """
         cfg = hold_config(config)
         self._model()
@@ -994,14 +1002,17 @@ class MujocoSimulator(Simulator):
         for o in outcomes:
             check_outcome(self, o)
         results: list[HoldResult | None] = [None] * len(outcomes)
-        batch = [i for i, o in enumerate(outcomes) if not o.failed]
+        X_WH0, q0 = self.X_WH.copy(), np.array(self.q, dtype=float)
         for i, o in enumerate(outcomes):
             if o.failed:
                 results[i] = self.hold(o, forces_list[i], cfg)
+            else:
+                results[i] = penetrating_start(self, o, cfg)  # None: to the rollouts
+        batch = [i for i, r in enumerate(results) if r is None]
+        self.set_hand(X_WH0, q0)  # penetrating_start placed the hand at each grasp
         if not batch:
             return results  # type: ignore[return-value]
         threads = int(min(threads, len(batch)))  # more threads than rollouts would idle
-        X_WH0, q0 = self.X_WH.copy(), np.array(self.q, dtype=float)
         timestep = float(cfg.timestep)
         m = self._m
         n_b = len(batch)

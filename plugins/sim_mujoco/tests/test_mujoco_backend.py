@@ -360,13 +360,21 @@ def test_hold_many_gives_the_sequential_verdicts(hand, box, mug):
         with create_simulator("mujoco", hand) as sim:
             sim.load_object(obj)
             cases = _grasp_set(sim, kind)
+            if kind == "box":  # and a grasp moved 15 mm sideways into the box: it fails at the start
+                o, f = cases[0]
+                X = np.array(o.X_WH)
+                X[1, 3] += 0.015
+                cases.insert(1, (dataclasses.replace(o, X_WH=X), f))
+                assert sim.hold(*cases[1]).failed_phase == "start"
             outs, forces = [o for o, _ in cases], [f for _, f in cases]
             held: list[bool] = []
             for cfg in cfgs:
                 ref = [sim.hold(o, f, cfg) for o, f in cases]
                 held = held or [r.held for r in ref]  # under the default config
                 for threads in (1, 2):
+                    sim.set_hand(make_pose(p=(0.0, 0.0, -0.4)), hand.open_configuration(0.0))
                     got = sim.hold_many(outs, forces, cfg, threads=threads)
+                    np.testing.assert_array_equal(sim.X_WH, make_pose(p=(0.0, 0.0, -0.4)))  # the hand as it was
                     assert len(got) == len(ref)
                     for g, r in zip(got, ref):
                         np.testing.assert_equal(dataclasses.asdict(g), dataclasses.asdict(r))  # NaN == NaN here

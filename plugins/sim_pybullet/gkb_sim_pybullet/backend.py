@@ -821,8 +821,10 @@ class PybulletSimulator(Simulator):
         cache = self._raw_cache
         frames = None
         closest = p.getClosestPoints
-        for k, name in enumerate(links):
-            li = w.link_idx[name]
+        idx = [w.link_idx.get(name) for name in links]
+        if None in idx:
+            raise BackendError(f"pybullet: unknown hand link '{links[idx.index(None)]}'")
+        for k, li in enumerate(idx):
             best = far
             for body, m in bodies:
                 full = dq - m + pad
@@ -849,7 +851,7 @@ class PybulletSimulator(Simulator):
                     d = raw
                 else:
                     if frames is None:
-                        frames = self._box_frames([w.link_idx[n] for n in links])
+                        frames = self._box_frames(idx)
                     corr = [self._corrected(pt, m, frames, li) for pt in pts]
                     d = min(c[0] for c in corr)
                     if d < _EXACT_BAND and li in w.box_shape and any(c[1] > 1e-12 for c in corr):

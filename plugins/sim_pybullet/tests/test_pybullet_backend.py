@@ -274,7 +274,9 @@ def test_many_instances_free_their_clients(hand, box):
 
 
 # -- bad input -----------------------------------------------------------------------------
-def test_unloadable_object_is_a_backend_error(hand, box):
+def test_a_flat_piece_is_refused_before_the_engine(hand, box):
+    """A piece with no volume (pybullet would refuse it too) is a one-line ConfigError of the
+    core's load check, and the simulator stays usable."""
     import copy
 
     import trimesh
@@ -283,7 +285,7 @@ def test_unloadable_object_is_a_backend_error(hand, box):
     flat.pieces = [trimesh.Trimesh(vertices=[[0, 0, 0], [1e-2, 0, 0], [0, 1e-2, 0], [1e-2, 1e-2, 0]],
                                    faces=[[0, 1, 2], [1, 3, 2], [0, 2, 1], [1, 2, 3]], process=False)]
     with create_simulator("pybullet", hand) as sim:
-        with pytest.raises(BackendError) as err:
+        with pytest.raises(ConfigError) as err:
             sim.load_object(flat)
         assert "\n" not in str(err.value) and "flat" in str(err.value)
         sim.load_object(box)  # still usable
