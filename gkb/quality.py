@@ -735,6 +735,11 @@ def _numba_expand():
                 kernel = numba.njit(nogil=True)(_expand_loops)
             probe = np.vstack([np.eye(_DIM), -np.ones((1, _DIM))])  # a simplex around 0
             kernel(probe, 1e-12, 1e-10, 1.0, False)  # compile now, inside the try
+            from gkb.errors import SIGINT_SEEN
+
+            if SIGINT_SEEN[0]:  # Ctrl-C in the compile that llvmlite's callbacks swallowed: raise it here
+                _ACCEL["tried"] = False
+                raise KeyboardInterrupt
         except Exception as exc:  # a numba that cannot compile this: stay with numpy
             from gkb.errors import is_interrupt
 

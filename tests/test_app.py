@@ -152,12 +152,18 @@ def test_ctrl_c_ends_a_run_with_one_line(tmp_path, sig, code, line):
     import signal
     import time
 
-    # Ctrl-C as a terminal sends it, whatever this test runs under (a shell's background job
-    # ignores SIGINT, and a child inherits that)
+    def defaults():
+        # the signals as a terminal or a scheduler delivers them, whatever this test runs under:
+        # a child inherits an ignored or a blocked signal (a shell's background job ignores
+        # SIGINT; joblib's resource tracker, started by an earlier test in this process, blocks
+        # SIGINT and SIGTERM while it spawns), and gkb keeps an ignored one ignored
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+
     p = subprocess.Popen([sys.executable, "-m", "gkb", "task=train", "train.only=[type4_glass_box]",
                           "store.path=kb.sqlite", "train.progress=none"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=defaults)
     time.sleep(4.0)  # in the search by now (or still starting: either way the same end)
     p.send_signal(getattr(signal, sig))
     out, err = p.communicate(timeout=120)

@@ -405,3 +405,29 @@ def test_ctrl_c_while_numba_compiles_is_an_interrupt_not_numbas_failure(monkeypa
         with pytest.raises(KeyboardInterrupt):
             quality._numba_expand()
     assert quality._ACCEL["tried"] is False  # the next call compiles again
+
+
+def test_ctrl_c_that_the_compiler_swallowed_still_ends_the_run(monkeypatch):
+    """llvmlite calls back into Python while numba compiles; a KeyboardInterrupt raised in such
+    a callback is printed as ignored and lost, and the compile ends normally. gkb's handler
+    has noted the signal: the first epsilon call raises it, so Ctrl-C (or SIGTERM) during the
+    compile ends the run instead of letting it finish."""
+    import numba
+
+    from gkb import errors, quality
+
+    def swallowing(fn=None, **kw):
+        def compile(f):
+            def kernel(*a):
+                errors.SIGINT_SEEN[0] = True  # the handler ran; its exception went nowhere
+                return f(*a)
+            return kernel
+        return compile(fn) if fn is not None else compile
+
+    monkeypatch.setitem(quality._ACCEL, "tried", False)
+    monkeypatch.setitem(quality._ACCEL, "expand", None)
+    monkeypatch.setattr(numba, "njit", swallowing)
+    monkeypatch.setattr(errors, "SIGINT_SEEN", [False])
+    with pytest.raises(KeyboardInterrupt):
+        quality._numba_expand()
+    assert quality._ACCEL["tried"] is False
