@@ -143,7 +143,7 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
         source = objects.mug_mesh_path()
     else:
         if not spec.mesh:
-            raise ConfigError(f"object '{spec.name}': shape 'mesh' needs object.mesh=PATH")
+            raise ConfigError(f"object{f' {spec.name!r}' if spec.name else ''}: shape 'mesh' needs object.mesh=PATH")
         try:
             source = resolve_path(str(spec.mesh))
         except FileNotFoundError as exc:

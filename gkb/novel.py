@@ -241,6 +241,26 @@ def candidates_for(t: ObjectType, obj, symmetric: bool = True, tol: float = 0.1)
 WIDTH_FACTOR = 2.0
 
 
+#: the scales of meshes drawn in other units, for the hints of :func:`graspable_problem`
+_UNITS = ((1.0, "metres"), (0.001, "mm"), (0.01, "cm"), (0.0254, "inches"))
+
+
+def _fits(e: np.ndarray, m: np.ndarray, min_length: float) -> bool:
+    return bool(e[1] <= WIDTH_FACTOR * m[1] + 1e-9 and e[0] >= min_length)
+
+
+def _units_hint(e: np.ndarray, scale: float, m: np.ndarray, min_length: float) -> str:
+    """'a mesh in other units? ...': the object.scale values (of a mesh drawn in metres, mm,
+    cm or inches) at which an object of extents ``e`` at ``scale`` would fit the hand."""
+    drawn = e / scale  # its extents in the file's own units
+    fit = [f"object.scale={f:g} if it is in {unit}" for f, unit in _UNITS
+           if f != scale and _fits(drawn * f, m, min_length)]
+    now = f"object.scale is {scale:g} now" if scale != 1.0 else "object.scale is 1 (metres) now"
+    if not fit:
+        return f"a mesh in other units? {now}"
+    return f"a mesh in other units? {', or '.join(fit)} ({now})"
+
+
 def graspable_problem(obj, hand, min_length: float = 0.015) -> tuple[str, str] | None:
     """``("error" | "warning", message)`` when the hand cannot grasp ``obj`` or only a part of
     it (see :func:`check_graspable`), None when it fits."""
@@ -248,17 +268,15 @@ def graspable_problem(obj, hand, min_length: float = 0.015) -> tuple[str, str] |
     m = np.sort(np.asarray(hand.max_graspable_extents))[::-1]
     dims = f"{1e3 * e[0]:.0f} x {1e3 * e[1]:.0f} x {1e3 * e[2]:.0f} mm"
     scale = float((getattr(obj.mesh, "metadata", None) or {}).get("scale", 1.0))
-    now = f" (it is {scale:g} now)" if scale != 1.0 else ""
     if e[1] > WIDTH_FACTOR * m[1] + 1e-9:
         return "error", (
             f"object '{obj.name}': {dims} is larger than the {hand.name} hand can grasp (its middle side is more than "
-            f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); a mesh in other units? "
-            f"object.scale={0.001 * scale:g} for mm, {0.01 * scale:g} for cm{now}")
+            f"{WIDTH_FACTOR:g} x the {1e3 * m[1]:.0f} mm the open hand encloses); "
+            f"{_units_hint(e, scale, m, min_length)}")
     if e[0] < min_length:
         return "error", (
             f"object '{obj.name}': its longest side is {1e3 * e[0]:.1f} mm, shorter than the {1e3 * min_length:.0f} mm "
-            f"the {hand.name} hand can hold (grasp.min_length); a mesh in other units? check object.scale "
-            f"(1 for a mesh in metres{f'; it is {scale:g} now' if scale != 1.0 else ''})")
+            f"the {hand.name} hand can hold (grasp.min_length); {_units_hint(e, scale, m, min_length)}")
     if e[1] > m[1] + 1e-9:
         return "warning", (f"object '{obj.name}': {dims} is wider than the {1e3 * m[1]:.0f} mm the open {hand.name} "
                            "hand encloses: only grasps of a part of it (a handle, a rim, an edge) can hold")

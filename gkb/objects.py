@@ -103,8 +103,16 @@ class OBB:
         return bool(np.all(np.abs(p_B) <= self.extents / 2.0 + tol))
 
 
+#: a mesh of more vertices than this gets its box from :data:`_OBB_POINTS` of them (trimesh's
+#: minimum box, on the convex hull, takes ~30 s on a mesh of 85,000 vertices)
+_OBB_VERTEX_LIMIT = 10000
+_OBB_POINTS = 2000
+
+
 def compute_obb(mesh: trimesh.Trimesh) -> OBB:
     """The minimum-volume oriented bounding box of ``mesh`` (trimesh's, on its convex hull).
+    A mesh of more than 10,000 vertices gets the minimum box of 2000 of them, spread over the
+    mesh, grown to hold every vertex: near the minimum, in about a second instead of tens.
 
     The box's axes are reordered so that the extents are sorted descending (length, width,
     height), and the height axis is flipped if needed so the rotation is proper.
@@ -113,9 +121,19 @@ def compute_obb(mesh: trimesh.Trimesh) -> OBB:
         MeshError: the mesh is flat or has too few vertices for a box with volume.
     """
     try:
-        box = mesh.bounding_box_oriented
-        T = np.asarray(box.primitive.transform, dtype=np.float64)
-        ext = np.asarray(box.primitive.extents, dtype=np.float64)
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        if len(v) <= _OBB_VERTEX_LIMIT:
+            box = mesh.bounding_box_oriented
+            T = np.asarray(box.primitive.transform, dtype=np.float64)
+            ext = np.asarray(box.primitive.extents, dtype=np.float64)
+        else:  # fitted to a spread subset of the vertices, then grown to hold them all
+            sub = v[np.linspace(0, len(v) - 1, _OBB_POINTS).astype(int)]
+            to_box, _ = trimesh.bounds.oriented_bounds(sub)
+            P = trimesh.transform_points(v, to_box)
+            lo, hi = P.min(axis=0), P.max(axis=0)
+            centre = np.eye(4)
+            centre[:3, 3] = -0.5 * (lo + hi)
+            T, ext = np.linalg.inv(centre @ to_box), hi - lo
     except Exception as exc:  # qhull on flat input, or trimesh's 2-D path
         raise MeshError(f"cannot fit a bounding box to a flat or empty mesh: {exc}") from exc
     order = np.argsort(-ext, kind="stable")
@@ -533,12 +551,19 @@ def make_object(
     solid = None
     if weight is None or com is None:
         solid = _solid_for_mass(mesh)
-        if solid is None:
-            log.info("object '%s': mesh is not watertight: mass taken from its bounding box", name)
+        if solid is None and weight is not None:
+            log.info("object '%s': mesh is not watertight: centre of mass taken from its bounding box", name)
 
     if weight is None:
         volume = abs(float(solid.volume)) if solid is not None else obb.volume
         weight = mat.density * volume
+        # a weight from the density is a solid's: say so where the mesh does not enclose one
+        if solid is None:
+            log.warning("object '%s': its mesh is not watertight: its weight, %.3g kg, is its bounding box's "
+                        "full of %s; set object.weight", name, weight, mat.name)
+        elif not mesh.is_watertight:
+            log.warning("object '%s': its mesh is open (holes capped): its weight, %.3g kg, is the closed solid's "
+                        "of %s; set object.weight for a hollow or thin-walled object", name, weight, mat.name)
     elif isinstance(weight, bool) or not _positive_finite(weight):
         raise ConfigError(f"object '{name}': weight must be a finite number > 0 kg, not {weight!r}")
     weight = float(weight)

@@ -302,6 +302,11 @@ def test_validation_runs_the_command_lines_mesh_and_configs_on_the_search_path(t
     assert r.returncode == 0, r.stderr[-3000:]
     report = json.loads((tmp_path / "run2" / "crossval.json").read_text())
     assert {g.rsplit("-", 1)[0] for g in report["grasps"]} == {"stone", "box"}
+    # selected as the run's object (object=stone), its mesh is still taken from its folder
+    r = gkb("task=execute", "object=stone", f"hydra.searchpath=[file://{tmp_path / 'mine'}]", "hydra.run.dir=run3",
+            cwd=tmp_path / "mine")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((tmp_path / "mine" / "run3" / "result.json").read_text())["object"]["name"] == "stone"
 
 
 @pytest.mark.parametrize("args", [["-m", "+sim=pybullet,mujoco", "task=validate", "hydra.sweep.dir=sweep"],

@@ -174,6 +174,24 @@ def test_object_inside_an_obstacle_and_objects_the_hand_cannot_grasp_are_refused
     check_graspable(obj, HAND)
 
 
+def test_a_wrong_scale_is_told_the_scales_that_fit(tmp_path):
+    """The hint names the object.scale of each unit the mesh may be drawn in at which it fits
+    the hand, whatever scale was given (a 60 x 50 x 40 mm box drawn in mm)."""
+    mesh = tmp_path / "block_mm.stl"
+    trimesh.creation.box(extents=[60.0, 50.0, 40.0]).export(mesh)
+    msgs = {}
+    for scale in (0.01, 0.005, 1e-5):  # (at scale 1 the mesh is refused when read: 60 m long)
+        obj = build_object(ObjectSpec(name="block", shape="mesh", mesh=str(mesh), scale=scale), HAND, decompose=False)
+        with pytest.raises(ConfigError) as err:
+            check_graspable(obj, HAND)
+        msgs[scale] = str(err.value)
+    assert "object.scale=0.001 if it is in mm" in msgs[0.005] and "object.scale is 0.005 now" in msgs[0.005]
+    assert "object.scale=0.001 if it is in mm" in msgs[0.01] and "object.scale is 0.01 now" in msgs[0.01]
+    assert "object.scale=0.001 if it is in mm" in msgs[1e-5] and "shorter than" in msgs[1e-5]
+    for m in msgs.values():  # at 10x or 25x its size in mm it does not fit
+        assert "in cm" not in m and "in inches" not in m
+
+
 def test_objects_wider_than_the_hand_but_graspable_by_a_part_or_across_are_not_refused(caplog):
     import logging
 
@@ -188,7 +206,7 @@ def test_objects_wider_than_the_hand_but_graspable_by_a_part_or_across_are_not_r
         check_graspable(bottle, HAND)
     assert caplog.text == ""
     in_cm = build_object(ObjectSpec(name="box_cm", shape="box", extents=[0.6, 0.5, 0.5]), HAND, decompose=False)
-    with pytest.raises(ConfigError, match="box_cm.*more than 2 x the 94 mm.*0.01 for cm"):
+    with pytest.raises(ConfigError, match=r"box_cm.*more than 2 x the 94 mm.*a mesh in other units\? object.scale="):
         check_graspable(in_cm, HAND)
 
 

@@ -506,3 +506,27 @@ def test_a_wrong_scale_is_named_as_such(tmp_path, scale, words):
     trimesh.creation.box(extents=[0.146, 0.07, 0.01]).export(path)
     with pytest.raises(MeshError, match=re.escape(words)):
         load_mesh(path, scale=scale)
+
+
+def test_a_weight_from_the_density_of_an_open_mesh_is_said_to_be_a_guess(caplog):
+    """An open tube (no ends, no wall thickness) is weighed as the solid its capped holes
+    close: a warning says so and names object.weight; a closed mesh, or a weight given, says
+    nothing."""
+    import logging
+
+    import trimesh
+
+    from gkb.objects import make_object
+
+    tube = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32)
+    tube.update_faces(np.abs(tube.face_normals[:, 2]) < 0.5)  # the ends removed
+    tube.remove_unreferenced_vertices()
+    with caplog.at_level(logging.WARNING, logger="gkb.objects"):
+        obj = make_object(tube, name="tube", material="glass", max_volume=1.0)
+    assert "object 'tube': its mesh is open (holes capped)" in caplog.text and "object.weight" in caplog.text
+    assert obj.weight == pytest.approx(2500 * np.pi * 0.03 ** 2 * 0.1, rel=0.02)  # the solid's, as said
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="gkb.objects"):
+        make_object(tube, name="tube", material="glass", weight=0.2, max_volume=1.0)
+        make_object(trimesh.creation.box(extents=[0.05, 0.05, 0.1]), name="box", max_volume=1.0)
+    assert "weight" not in caplog.text

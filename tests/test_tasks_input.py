@@ -63,6 +63,26 @@ def test_a_spec_with_a_mesh_is_a_mesh_object(tmp_path, caplog):
     assert spec_from_mapping({"mesh": "assets://x.obj"}, base_dir=tmp_path).mesh == "assets://x.obj"
 
 
+def test_an_explicit_box_group_with_a_mesh_says_its_shape_is_ignored(tmp_path, caplog):
+    """object=box object.mesh=PATH grasps the mesh with the box group's name, weight and
+    material: said, as object=cylinder object.mesh=PATH is."""
+    from omegaconf import OmegaConf
+
+    from gkb.tasks.common import object_spec
+
+    can = _can(tmp_path / "can.stl")
+    cfg = OmegaConf.create({"object": {"name": "box", "shape": "box", "extents": [0.06, 0.06, 0.15],
+                                       "material": "wood", "weight": 0.3, "mesh": str(can)}})
+    with caplog.at_level(logging.WARNING, logger="gkb.catalog"):
+        spec = object_spec(cfg, overrides=["object=box", f"object.mesh={can}"])
+    assert spec.shape == "mesh" and spec.name == "box" and spec.weight == 0.3
+    assert "object 'box': shape 'box' ignored" in caplog.text and "the group's name, weight and material" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="gkb.catalog"):  # object.mesh alone: the mesh group, nothing to say
+        assert object_spec(cfg, overrides=[f"object.mesh={can}"]).name is None
+    assert "ignored" not in caplog.text
+
+
 def test_a_missing_mesh_names_the_full_path(tmp_path):
     from gkb.errors import MeshError
 

@@ -200,3 +200,13 @@ def test_a_heavy_object_gets_the_largest_force_and_a_warning(hand, caplog):
         cases = default_grasp_set([heavy], per_object=4, hand=hand)
     assert cases and all(c.force == 20.0 for c in cases)
     assert any("ingot (2 kg) would need 39.2 N a finger" in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_a_grasp_set_short_of_what_was_asked_says_so():
+    """An object with fewer candidates than task.per_object makes a smaller set: the report's
+    description of the set gives the grasps it has, not only the number asked for."""
+    from gkb.validation import _describe_set
+
+    short = _describe_set({"objects": ["box", "lego"], "per_object": 24, "seed": 0, "grasps": 36})
+    assert "24 grasps an object" in short and "36 grasps in all" in short
+    assert "in all" not in _describe_set({"objects": ["box", "lego"], "per_object": 24, "seed": 0, "grasps": 48})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from pathlib import Path
@@ -84,7 +85,37 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
             spec.update({k: given[k] for k in mine if k in given})  # the values as Hydra parsed them
             spec["mesh"] = given["mesh"]
             return spec_from_mapping(spec)
-    return spec_from_mapping(given)
+        if given.get("shape") == "box":  # gkb.catalog.mesh_rule says so of the other primitives
+            logging.getLogger("gkb.catalog").warning(
+                "object '%s': shape 'box' ignored: a spec with a mesh (%s) is a mesh object (the group's name, "
+                "weight and material still apply; without object=GROUP they do not)", given.get("name"), given["mesh"])
+    return spec_from_mapping(given, base_dir=_group_dir(given, overrides))
+
+
+def _group_dir(given: dict, overrides: list[str] | None):
+    """The folder of the object config the run selected (``object=NAME``, found on the config
+    search path) when the object's mesh path is the config's own and relative: such a path
+    is taken from the config's folder, as in ``task.objects`` and a training file; a path
+    given on the command line (``object.mesh=PATH``) from the working folder. None otherwise."""
+    mesh = given.get("mesh")
+    if not mesh or os.path.isabs(os.path.expanduser(str(mesh))) or "://" in str(mesh):
+        return None
+    overrides = _task_overrides() if overrides is None else overrides
+    if overrides is None or any(o.split("=", 1)[0].lstrip("+~") == "object.mesh" for o in overrides):
+        return None
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        choice = HydraConfig.get().runtime.choices.get("object")
+    except Exception:  # outside a Hydra run
+        return None
+    from gkb.tasks.validate import _config_dirs
+
+    for d in _config_dirs():
+        path = d / "object" / f"{choice}.yaml"
+        if path.is_file():
+            return path.parent
+    return None
 
 
 def _jsonable(x):

@@ -220,12 +220,15 @@ def summary_lines(r: dict) -> list[str]:
     if r.get("learned"):
         L = r["learned"]
         into = f" into {r['store']}" if r.get("store") and L["action"] not in ("none", "skipped") else ""
-        lines.append(f"  learned: {L['action']} ({L.get('type')}){into}" + (f": {L['reason']}" if L.get("reason") else ""))
+        named = f" ({L['type']})" if L.get("type") else ""
+        why = "; ".join(str(x) for x in (L.get("reason"), L.get("warning")) if x)
+        lines.append(f"  learned: {L['action']}{named}{into}" + (f": {why}" if why else ""))
     return lines
 
 
 def run_grasp(cfg: DictConfig) -> dict:
     from gkb.catalog import build_object
+    from gkb.decompose import decompose
     from gkb.hands import get_hand
     from gkb.hold import HoldConfig
     from gkb.novel import check_graspable, grasp_novel, learn
@@ -249,9 +252,10 @@ def run_grasp(cfg: DictConfig) -> dict:
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout), write=settings.learn) as store, ExitStack() as learning:
         # its size first: an object the hand cannot grasp is refused before CoACD runs on it
-        check_graspable(build_object(spec, hand, decompose=False), hand, settings.min_length)
+        obj = build_object(spec, hand, decompose=False)
+        check_graspable(obj, hand, settings.min_length)
         t0 = time.perf_counter()
-        obj = build_object(spec, hand, cache_dir=cfg.cache_dir)
+        obj.pieces = decompose(obj.mesh, cache_dir=cfg.cache_dir, name=obj.name)
         t_dec = time.perf_counter() - t0
         scene = build_scene(obj, OmegaConf.to_container(task.pose, resolve=True),
                             OmegaConf.to_container(task.obstacles, resolve=True), support=bool(task.support),
