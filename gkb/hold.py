@@ -367,7 +367,13 @@ def penetrating_start(sim, outcome: GraspOutcome, cfg: HoldConfig) -> HoldResult
     ``cfg.max_start_penetration`` in the object or an obstacle (None: it does not). An
     executed grasp's closed hand touches the object within a millimetre; deeper, the outcome
     is of another object or pose, or made by hand, and the engine would push the object out of
-    the hand (or throw it) and might call that held. Leaves the hand at the grasp."""
+    the hand (or throw it) and might call that held. A grasp this simulator executed in the
+    scene it has (:func:`gkb.sim.executed_here`) is not measured again; else the hand is left
+    at the grasp."""
+    from gkb.sim import executed_here
+
+    if executed_here(sim, outcome):
+        return None
     limit = float(cfg.max_start_penetration)
     links = sim.hand.link_names
     sim.set_hand(outcome.X_WH, outcome.joints)

@@ -239,13 +239,48 @@ class Simulator(abc.ABC):
         and their quality. The default closes kinematically (:func:`gkb.closing.close_hand`)."""
         from gkb.closing import close_hand
 
-        return close_hand(self, X_WH, spread, forces, settings)
+        out = close_hand(self, X_WH, spread, forces, settings)
+        if not out.failed:
+            remember_outcome(self, out)
+        return out
 
     def hold(self, outcome: GraspOutcome, forces: np.ndarray, config: "HoldConfig | None" = None) -> HoldResult:
         """The hold test of an executed grasp (:func:`gkb.hold.hold_test`)."""
         from gkb.hold import HoldConfig, hold_test
 
         return hold_test(self, outcome, forces, config or HoldConfig())
+
+
+#: how many of its latest executed grasps a simulator remembers (:func:`executed_here`)
+_REMEMBERED = 512
+
+
+def _scene(sim) -> tuple:
+    """What an executed grasp's closed hand was checked against: the object, its pose, the obstacles."""
+    return id(sim.obj), np.asarray(sim.X_WO, dtype=float).tobytes(), tuple(id(o) for o in sim.obstacles)
+
+
+def _grasp_bytes(outcome) -> tuple[bytes, bytes]:
+    return (np.asarray(outcome.X_WH, dtype=float).tobytes(), np.asarray(outcome.joints, dtype=float).tobytes())
+
+
+def remember_outcome(sim, outcome) -> None:
+    """Note that ``sim`` executed ``outcome`` in its current scene (see :func:`executed_here`)."""
+    import weakref
+
+    book = sim.__dict__.setdefault("_executed", {})
+    if len(book) >= _REMEMBERED:
+        book.pop(next(iter(book)))
+    book[id(outcome)] = (weakref.ref(outcome), _scene(sim), _grasp_bytes(outcome))
+
+
+def executed_here(sim, outcome) -> bool:
+    """Whether ``outcome`` is one of ``sim``'s latest executed grasps, unchanged, in the scene it
+    was executed in (same object, pose and obstacles): its closed hand was then checked to
+    start free and stopped at contact, so a hold test need not measure it again."""
+    rec = getattr(sim, "_executed", {}).get(id(outcome))
+    return (rec is not None and rec[0]() is outcome and rec[1] == _scene(sim)
+            and rec[2] == _grasp_bytes(outcome))
 
 
 @dataclass

@@ -399,6 +399,9 @@ class BackendContract:
         res = sim.hold(dataclasses.replace(out, X_WH=X), np.full(3, 10.0))
         assert not res.held and res.failed_phase == "start" and "penetration" in res.reason, res
         np.testing.assert_allclose(sim.object_pose(), sim.X_WO, atol=1e-12)
+        out.X_WH[:] = X  # the executed grasp itself, changed in place after its execution
+        res = sim.hold(out, np.full(3, 10.0))
+        assert not res.held and res.failed_phase == "start", res
         again = self._grasp_box(sim)
         np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
         assert sim.hold(again, np.full(3, 10.0)).held
@@ -425,6 +428,13 @@ class BackendContract:
         again = self._grasp_box(sim)
         np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
         assert sim.hold(again, np.full(3, 10.0)).held
+        # an executed grasp held on another object: a box 40 mm wider round the same centre
+        sim.load_object(build_object(ObjectSpec(name="wider", shape="box", extents=[0.09, 0.09, 0.1],
+                                                material="wood", weight=0.3), sim.hand))
+        res = sim.hold(again, np.full(3, 10.0))
+        assert not res.held and res.failed_phase == "start", res
+        sim.load_object(box)
+        assert sim.hold(self._grasp_box(sim), np.full(3, 10.0)).held
 
     def test_bad_input_is_a_config_error_and_changes_nothing(self, sim, hand, box):
         """A hand pose, spread, finger forces, object or object pose that is no such thing is
