@@ -405,6 +405,13 @@ class BackendContract:
         again = self._grasp_box(sim)
         np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
         assert sim.hold(again, np.full(3, 10.0)).held
+        # an executed grasp held on another object: a box 40 mm wider round the same centre
+        sim.load_object(build_object(ObjectSpec(name="wider", shape="box", extents=[0.09, 0.09, 0.1],
+                                                material="wood", weight=0.3), sim.hand))
+        res = sim.hold(again, np.full(3, 10.0))
+        assert not res.held and res.failed_phase == "start", res
+        sim.load_object(box)
+        assert sim.hold(self._grasp_box(sim), np.full(3, 10.0)).held
 
     def test_calls_it_cannot_answer_are_backend_errors(self, sim, hand):
         """An unknown link and the dynamics without an object are BackendErrors naming the
@@ -428,13 +435,6 @@ class BackendContract:
         again = self._grasp_box(sim)
         np.testing.assert_allclose(again.joints, out.joints, atol=1e-9)
         assert sim.hold(again, np.full(3, 10.0)).held
-        # an executed grasp held on another object: a box 40 mm wider round the same centre
-        sim.load_object(build_object(ObjectSpec(name="wider", shape="box", extents=[0.09, 0.09, 0.1],
-                                                material="wood", weight=0.3), sim.hand))
-        res = sim.hold(again, np.full(3, 10.0))
-        assert not res.held and res.failed_phase == "start", res
-        sim.load_object(box)
-        assert sim.hold(self._grasp_box(sim), np.full(3, 10.0)).held
 
     def test_bad_input_is_a_config_error_and_changes_nothing(self, sim, hand, box):
         """A hand pose, spread, finger forces, object or object pose that is no such thing is

@@ -7,6 +7,8 @@ spelled with their order: ``quat_wxyz`` (MuJoCo) or ``quat_xyzw`` (pybullet).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -50,17 +52,27 @@ def make_pose(R=None, p=None) -> np.ndarray:
 
 def is_rigid(X, tol: float = 1e-6) -> bool:
     """Whether ``X`` is a finite rigid transform: a 4x4 matrix whose last row is (0, 0, 0, 1)
-    and whose rotation is orthonormal (within ``tol``) with determinant +1: no scale, shear
-    or mirror."""
+    (within 1e-9) and whose rotation is orthonormal (R^T R within ``tol`` of the identity,
+    entry by entry) with determinant +1: no scale, shear or mirror. (Plain floats: every
+    hold test and close checks its pose, and numpy's ``allclose`` on 3x3 costs ~50 us.)"""
     try:
         X = np.asarray(X, dtype=np.float64)
     except (TypeError, ValueError):
         return False
-    if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+    if X.shape != (4, 4):
         return False
-    R = X[:3, :3]
-    return (np.allclose(X[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9)
-            and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=tol) and float(np.linalg.det(R)) > 0.0)
+    rows = X.tolist()
+    if not all(math.isfinite(v) for row in rows for v in row):
+        return False
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+    if abs(last[0]) > 1e-9 or abs(last[1]) > 1e-9 or abs(last[2]) > 1e-9 or abs(last[3] - 1.0) > 1e-9:
+        return False
+    # R^T R: the columns' dot products
+    gram = (a * a + d * d + g * g - 1.0, b * b + e * e + h * h - 1.0, c * c + f * f + i * i - 1.0,
+            a * b + d * e + g * h, a * c + d * f + g * i, b * c + e * f + h * i)
+    if any(abs(x) > tol for x in gram):
+        return False
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
 MAX_DISTANCE = 1.0e4  # m: how far from the world origin a pose may be (a grasp scene is metres across)
