@@ -93,7 +93,7 @@ def build_scene(obj, pose, obstacles, *, support: bool, support_extents, hand, c
     return scene
 
 
-def open_base(path: Path, timeout: float = 60.0, *, write: bool = False):
+def open_base(path: Path, timeout: float = 60.0, *, write: bool = False, backend: str | None = None):
     """The store at ``path``, which must exist and hold at least one type.
 
     A store that is only read (``write=False``: grasping without learning) is opened
@@ -104,9 +104,15 @@ def open_base(path: Path, timeout: float = 60.0, *, write: bool = False):
     from gkb.store import GraspStore
 
     path = Path(path)
-    train = f"train first: gkb task=train store.path={path}"
+    train = f"train first: gkb{f' +sim={backend}' if backend else ''} task=train store.path={path}"
     if not path.exists():
-        raise ConfigError(f"store '{path}' does not exist: {train}")
+        # the main job's bases of other backends beside it (gkb.mujoco.sqlite) may be what was meant
+        suffix = path.suffix or ".sqlite"
+        others = sorted(q.name for q in path.parent.glob(f"{path.stem}.*{suffix}")
+                        if q.is_file() and "." not in q.name[len(path.stem) + 1:-len(suffix)]) \
+            if path.parent.is_dir() else []
+        beside = f" (beside it: {', '.join(others)}; store.path=PATH uses one)" if others else ""
+        raise ConfigError(f"store '{path}' does not exist{beside}: {train}")
     if path.is_file() and path.stat().st_size == 0:
         raise ConfigError(f"store '{path}' is an empty file (no object types): {train}")
     store = GraspStore(path, create=False, readonly=True, timeout=timeout)  # checked without writing
@@ -250,7 +256,8 @@ def run_grasp(cfg: DictConfig) -> dict:
     per_sim = per_sim_path(path, name)
     if not path.exists() and per_sim.exists():
         path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
-    with open_base(path, float(cfg.store.timeout), write=settings.learn) as store, ExitStack() as learning:
+    with open_base(path, float(cfg.store.timeout), write=settings.learn, backend=name) as store, \
+            ExitStack() as learning:
         # its size first: an object the hand cannot grasp is refused before CoACD runs on it
         obj = build_object(spec, hand, decompose=False)
         check_graspable(obj, hand, settings.min_length)
