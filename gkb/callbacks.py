@@ -62,16 +62,46 @@ def record_job_error(exc: BaseException) -> Path | None:
                                                       "error": str(exc), "exit_code": code})
 
 
-def _this_sweeps(sweep_dir: Path, name: str, started: float | None) -> tuple[list[Path], list[Path]]:
+#: the files of a job that the end of a sweep reads
+_JOB_FILES = (JOB_ERROR, "validate.json")
+
+
+def _signature(path: Path) -> tuple:
+    st = path.stat()
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def _job_files(sweep_dir: Path) -> dict[str, tuple]:
+    """Every job file in ``sweep_dir`` as it is now (its inode, time and size): what a sweep
+    that starts finds there of earlier sweeps into the same directory."""
+    out = {}
+    for name in _JOB_FILES:
+        for path in sweep_dir.glob(f"**/{name}"):
+            try:
+                out[str(path)] = _signature(path)
+            except OSError:
+                continue
+    return out
+
+
+def _this_sweeps(sweep_dir: Path, name: str, started: float | None,
+                 before: dict[str, tuple] | None = None) -> tuple[list[Path], list[Path]]:
     """The files ``name`` in the jobs' directories of ``sweep_dir``: those this sweep wrote,
-    and those written before it started (with a margin for coarse file times): an earlier
-    sweep's into the same directory."""
+    and those an earlier sweep into the same directory left. With ``before`` (the files as
+    the sweep found them at its start, :func:`_job_files`) a file is this sweep's when it is
+    new or was rewritten since; without, when it is no older than the sweep's start (less a
+    margin for coarse file times: an earlier sweep's file written within it counts)."""
     fresh, stale = [], []
     for path in sorted(sweep_dir.glob(f"**/{name}")):
-        if started is not None and path.stat().st_mtime < started - 2.0:
-            stale.append(path)
+        try:
+            sig = _signature(path)
+        except OSError:
+            continue
+        if before is not None:
+            old = before.get(str(path)) == sig
         else:
-            fresh.append(path)
+            old = started is not None and sig[1] / 1e9 < started - 2.0
+        (stale if old else fresh).append(path)
     return fresh, stale
 
 
@@ -87,9 +117,14 @@ class CrossvalCallback(Callback):
 
     def __init__(self) -> None:
         self._started: float | None = None
+        self._before: dict[str, tuple] | None = None
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._started = time.time()
+        try:  # what earlier sweeps left in the directory: not this sweep's, whatever its file times
+            self._before = _job_files(Path(config.hydra.sweep.dir))
+        except Exception:  # an unresolvable sweep dir: the file times decide
+            self._before = None
         if (config.get("task") or {}).get("name") != "validate":
             return
         from gkb.errors import ConfigError
@@ -115,7 +150,7 @@ class CrossvalCallback(Callback):
         except OSError:
             started = self._started
         errors = []
-        for path in _this_sweeps(sweep_dir, JOB_ERROR, started)[0]:
+        for path in _this_sweeps(sweep_dir, JOB_ERROR, started, self._before)[0]:
             try:
                 e = json.loads(path.read_text())
             except (OSError, ValueError):
@@ -137,7 +172,7 @@ class CrossvalCallback(Callback):
         from gkb.validation import compare, format_table, write_report
 
         runs = []
-        found, stale = _this_sweeps(sweep_dir, "validate.json", started)
+        found, stale = _this_sweeps(sweep_dir, "validate.json", started, self._before)
         for path in found:
             run = json.loads(path.read_text())
             run["path"] = str(path.parent.relative_to(sweep_dir))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
 import logging
 import math
 import time
@@ -571,10 +572,11 @@ def run_grasp_set(sim_name: str, hand: HandModel, objects, cases: list[GraspCase
             "time_s": time.perf_counter() - t0}
 
 
-def grasp_set_fingerprint(objects, cases: list[GraspCase], hand: HandModel) -> str:
+def grasp_set_fingerprint(objects, cases: list[GraspCase], hand: HandModel, hold: dict | None = None) -> str:
     """A digest of a grasp set as the backends run it: the hand, each object's geometry,
-    weight, centre of mass and material, and each grasp's id, object, kind, start, spread and
-    force. Two runs with the same fingerprint ran the same grasps."""
+    weight, centre of mass and material, each grasp's id, object, kind, start, spread and
+    force, and the hold test's settings when given (``hold``: a verdict means what they
+    make it mean). Two runs with the same fingerprint ran the same grasps the same way."""
     h = hashlib.sha256()
 
     def put(*xs):
@@ -592,6 +594,8 @@ def grasp_set_fingerprint(objects, cases: list[GraspCase], hand: HandModel) -> s
             put(np.asarray(piece.vertices))
     for c in cases:
         put(c.id, c.object, c.kind, c.X_OH, c.spread, c.force)
+    if hold:
+        put(json.dumps(hold, sort_keys=True, default=str))
     return h.hexdigest()[:16]
 
 
@@ -653,6 +657,7 @@ def _set_settings(gs: dict | None) -> dict:
         return {}
     out = {_SET_KEYS[k]: gs[k] for k in _SET_KEYS if k in gs}
     out.update({f"task.set.{k}": v for k, v in (gs.get("set") or {}).items()})
+    out.update({f"hold.{k}": v for k, v in (gs.get("hold") or {}).items()})
     return out
 
 

@@ -94,6 +94,23 @@ def test_jobs_of_one_backend_on_different_seeds_are_two_runs_and_not_compared(tm
     assert assert_tables_well_formed(md) == 4  # pairs, held, per grasp of each set
 
 
+def test_runs_with_other_hold_settings_are_other_sets_and_not_paired(tmp_path):
+    """``gkb -m +sim=pybullet,mujoco task=validate hold.max_displacement=0.0005,0.01``: the
+    verdicts of one setting are compared with each other, not with the other setting's; the
+    report says the sets differ in that setting."""
+    def run(sim, job, limit, held):
+        r = record(sim, held, job=job, overrides=[f"+sim={sim}", f"hold.max_displacement={limit}"])
+        r["grasp_set"] = {**grasp_set(), "fingerprint": f"fp-{limit}", "hold": {"max_displacement": limit}}
+        return r
+
+    report, md = sweep(tmp_path, [run("pybullet", 0, 0.0005, [False] * 4), run("mujoco", 1, 0.0005, [False] * 4),
+                                  run("pybullet", 2, 0.01, [True] * 4), run("mujoco", 3, 0.01, [True] * 4)])
+    assert len(report["grasp_sets"]) == 2 and all(s["compared"] for s in report["grasp_sets"])
+    assert all(len(s["pairs"]) == 1 for s in report["grasp_sets"])
+    assert all(p["agreement"] == 1.0 for p in report["pairs"].values())
+    assert report["grasp_set_differences"] == {"hold.max_displacement": [0.0005, 0.01]}
+
+
 def test_two_jobs_of_one_backend_on_one_set_are_compared_by_job(tmp_path):
     """``gkb -m +sim=mujoco,mujoco task=validate``: the same overrides, the same set."""
     ov = ["+sim=mujoco", "task=validate"]
@@ -153,6 +170,28 @@ def test_an_earlier_sweeps_job_in_the_sweep_dir_is_left_out(tmp_path):
     assert report["backends"] == ["pybullet", "mujoco"] and list(report["pairs"]) == ["mujoco-pybullet"]
 
 
+def test_a_sweep_run_again_at_once_into_its_directory_leaves_the_earlier_jobs_out(tmp_path):
+    """An earlier sweep's job files written a moment before this sweep started (a script
+    running two sweeps back to back: within any margin of file times) are left out, its
+    error.json too: what the sweep found at its start is not its own."""
+    cb = CrossvalCallback()
+    cfg = OmegaConf.create({"task": {"name": "validate"}, "hydra": {"sweep": {"dir": str(tmp_path)}}})
+    (tmp_path / "multirun.yaml").write_text("{}")
+    for job, sim in ((0, "pybullet"), (1, "mujoco"), (2, "dart")):  # the earlier sweep's three jobs
+        (tmp_path / str(job)).mkdir()
+        (tmp_path / str(job) / "validate.json").write_text(json.dumps(record(sim, [False] * 4, job=job,
+                                                                             overrides=[f"+sim={sim}"])))
+    (tmp_path / "2" / "error.json").write_text(json.dumps({"job": 2, "overrides": ["+sim=dart"], "error": "old",
+                                                           "exit_code": 2}))
+    cb.on_multirun_start(OmegaConf.create({"task": {"name": "other"}, "hydra": {"sweep": {"dir": str(tmp_path)}}}))
+    for job, sim in ((0, "dart"), (1, "pybullet")):  # this sweep's two jobs, in the same job folders
+        (tmp_path / str(job) / "validate.json").write_text(json.dumps(record(sim, [True] * 4, job=job,
+                                                                             overrides=[f"+sim={sim}"])))
+    cb.on_multirun_end(cfg)  # no SystemExit: the earlier sweep's error is not this one's
+    report = json.loads((tmp_path / "crossval.json").read_text())
+    assert sorted(report["backends"]) == ["dart", "pybullet"] and list(report["pairs"]) == ["dart-pybullet"]
+
+
 def test_the_tables_are_well_formed_without_grasps_or_runs(tmp_path):
     """No grasps (no kinds of grasp), a backend that did not run: still one column count."""
     empty = record("mujoco", [], job=0, overrides=["+sim=mujoco"], grasps=[])
@@ -184,6 +223,10 @@ def test_the_fingerprint_is_the_set(hand):
     assert a == grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=0, hand=hand), hand)
     assert a != grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=1, hand=hand), hand)
     assert a != grasp_set_fingerprint(objects, default_grasp_set(objects, 3, seed=0, hand=hand), hand)
+    held_so = grasp_set_fingerprint(objects, default_grasp_set(objects, 2, seed=0, hand=hand), hand,
+                                    {"max_displacement": 0.01})
+    assert held_so != a and held_so != grasp_set_fingerprint(
+        objects, default_grasp_set(objects, 2, seed=0, hand=hand), hand, {"max_displacement": 0.0005})
 
 
 # ----------------------------------------------------------------------------------------
@@ -391,3 +434,11 @@ def test_a_job_that_failed_is_named_in_the_report_and_fails_the_sweep(tmp_path):
     md = (tmp_path / "crossval.md").read_text()
     assert "not run: dart: failed: task.objects" in md
     assert_tables_well_formed(md)
+
+
+def test_crossval_runs_the_chosen_backend_with_its_options(tmp_path):
+    """task=crossval with +sim=NAME sim.KEY=VALUE: that backend runs with its options (a bad one
+    is refused as in task=validate), the other backends with their defaults."""
+    r = gkb("+sim=mujoco", "sim.iterations=-5", "task=crossval", "task.sims=[mujoco]", "task.per_object=1",
+            "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "sim.iterations must be an integer >= 1")

@@ -155,7 +155,8 @@ def grasp_set_from(cfg: DictConfig, hand):
     settings = set_settings(cfg)
     cases = default_grasp_set(objects, int(cfg.task.per_object), int(cfg.task.seed), float(cfg.task.clearance),
                               hand=hand, config=settings)
-    record = {"fingerprint": grasp_set_fingerprint(objects, cases, hand), "hand": hand.name,
+    hold = OmegaConf.to_container(cfg.hold, resolve=True)
+    record = {"fingerprint": grasp_set_fingerprint(objects, cases, hand, hold), "hand": hand.name, "hold": hold,
               "objects": [o.name for o in objects], "per_object": int(cfg.task.per_object), "seed": int(cfg.task.seed),
               "clearance": float(cfg.task.clearance), "set": _plain(cfg.task.get("set")) or {}, "grasps": len(cases)}
     return objects, cases, record
@@ -209,7 +210,10 @@ def run_crossval(cfg: DictConfig) -> dict:
     objects, cases, record = grasp_set_from(cfg, hand)
     sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
     hold = HoldConfig(**OmegaConf.to_container(cfg.hold))
-    runs = [{"hand": hand.name, "grasp_set": record, **run_grasp_set(s, hand, objects, cases, hold)} for s in sims]
+    # the backend chosen with +sim=NAME runs with its sim.* options, the others with their defaults
+    chosen, options = sim_choice(cfg) if cfg.get("sim") is not None else (None, {})
+    runs = [{"hand": hand.name, "grasp_set": record,
+             **run_grasp_set(s, hand, objects, cases, hold, options if s == chosen else None)} for s in sims]
     report = compare(runs, hand)
     js, md = write_report(report, output_dir())
     print(format_table(report))
