@@ -848,7 +848,8 @@ def _short(fp) -> str:
 
 def _warnings(report: dict) -> list[str]:
     """What makes the figures below mean less than they seem: grasps a backend could not
-    simulate, grasp sets without grasps, grasps on which the hand touched nothing."""
+    simulate, grasp sets without grasps, grasps left out of a pair for a different start,
+    grasps on which the hand touched nothing."""
     out = []
     for name, h in (report.get("held") or {}).items():
         if h.get("not_simulated"):
@@ -863,6 +864,9 @@ def _warnings(report: dict) -> list[str]:
             out.append(f"WARNING: {name} ran a grasp set of no grasps: nothing was tested (are the objects "
                        "within the hand's reach, task.clearance small enough?)")
     for key, p in (report.get("pairs") or {}).items():
+        if p.get("different_start"):
+            out.append(f"note: {key}: {p['different_start']} grasps started from another free start in one backend "
+                       "than in the other (the open hand's clearance differed): left out of the pair")
         if p.get("touching_nothing"):
             rest = p.get("agreement_touching")
             out.append(f"note: {key}: in {p['touching_nothing']} of the {p['grasps']} grasps compared the hand "

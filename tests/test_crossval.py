@@ -442,3 +442,14 @@ def test_crossval_runs_the_chosen_backend_with_its_options(tmp_path):
     r = gkb("+sim=mujoco", "sim.iterations=-5", "task=crossval", "task.sims=[mujoco]", "task.per_object=1",
             "hydra.run.dir=run", cwd=tmp_path)
     one_line_error(r, "sim.iterations must be an integer >= 1")
+
+
+def test_grasps_that_started_elsewhere_in_one_backend_are_named_not_dropped_silently(tmp_path):
+    """A grasp whose free start differs between two backends is left out of their pair, and
+    the report's notes say how many (the table's grasp count alone would not tell why)."""
+    moved = record("mujoco", [True] * 4, job=1, overrides=["+sim=mujoco"])
+    moved["grasps"][0]["start"] = np.eye(4).tolist()
+    moved["grasps"][0]["start"][0][3] = 0.01  # 10 mm further back
+    report, md = sweep(tmp_path, [record("pybullet", [True] * 4, job=0, overrides=["+sim=pybullet"]), moved])
+    assert report["pairs"]["mujoco-pybullet"]["different_start"] == 1
+    assert "note: mujoco-pybullet: 1 grasps started from another free start" in md
