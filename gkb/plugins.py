@@ -259,6 +259,11 @@ def available_backends() -> list[str]:
     return [n for n, b in backends().items() if b.probe()]
 
 
+#: the backends gkb's own plugin packages provide (gkb-sim-NAME): a name of these that no
+#: plugin registers is a backend not installed here, any other such name a mistake
+OWN_BACKENDS = ("mujoco", "pybullet", "dart")
+
+
 def get_backend(name: str) -> BackendInfo:
     """The backend called ``name``, available here, or a one-line error saying why not."""
     table = backends()

@@ -453,3 +453,11 @@ def test_grasps_that_started_elsewhere_in_one_backend_are_named_not_dropped_sile
     report, md = sweep(tmp_path, [record("pybullet", [True] * 4, job=0, overrides=["+sim=pybullet"]), moved])
     assert report["pairs"]["mujoco-pybullet"]["different_start"] == 1
     assert "note: mujoco-pybullet: 1 grasps started from another free start" in md
+
+
+def test_a_misspelt_backend_in_task_sims_is_a_one_line_error(tmp_path):
+    """task.sims=[mujoco,mujuco]: a name no plugin registers (and none of gkb's own backends,
+    which the report names as not installed where they are not) ends the run before it runs."""
+    r = gkb("task=crossval", "task.sims=[mujoco,mujuco]", "task.per_object=1", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, "task.sims: unknown backend 'mujuco'")
+    assert not (tmp_path / "run" / "crossval.json").exists()

@@ -848,3 +848,17 @@ def test_two_imports_creating_one_store_keep_both(tmp_path, monkeypatch):
     with GraspStore(target, readonly=True) as s:
         assert s.count_types() == 5
     assert not list(tmp_path.glob(".kb.sqlite.import-*"))
+
+
+def test_show_and_export_read_the_main_jobs_base_of_the_backend(tmp_path):
+    """After the main job (gkb.mujoco.sqlite beside store.path), task=show and task=export read
+    that base, as task=grasp does; with only another backend's base there, the error names it."""
+    GraspStore(tmp_path / "gkb.mujoco.sqlite").close()
+    r = gkb("task=show", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "run" / "show.json").read_text())["store"] == str(tmp_path / "gkb.mujoco.sqlite")
+    r = gkb("task=export", "path=kb.json", "hydra.run.dir=run2", cwd=tmp_path)
+    assert r.returncode == 0 and (tmp_path / "kb.json").exists(), r.stderr
+    (tmp_path / "gkb.mujoco.sqlite").rename(tmp_path / "gkb.pybullet.sqlite")
+    one_line_error(gkb("task=show", "hydra.run.dir=run3", cwd=tmp_path),
+                   "does not exist (beside it: gkb.pybullet.sqlite; store.path=PATH reads one)")

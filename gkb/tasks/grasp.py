@@ -106,11 +106,10 @@ def open_base(path: Path, timeout: float = 60.0, *, write: bool = False, backend
     path = Path(path)
     train = f"train first: gkb{f' +sim={backend}' if backend else ''} task=train store.path={path}"
     if not path.exists():
+        from gkb.tasks.train import stores_beside
+
         # the main job's bases of other backends beside it (gkb.mujoco.sqlite) may be what was meant
-        suffix = path.suffix or ".sqlite"
-        others = sorted(q.name for q in path.parent.glob(f"{path.stem}.*{suffix}")
-                        if q.is_file() and "." not in q.name[len(path.stem) + 1:-len(suffix)]) \
-            if path.parent.is_dir() else []
+        others = stores_beside(path)
         beside = f" (beside it: {', '.join(others)}; store.path=PATH uses one)" if others else ""
         raise ConfigError(f"store '{path}' does not exist{beside}: {train}")
     if path.is_file() and path.stat().st_size == 0:

@@ -61,6 +61,28 @@ def per_sim_path(path: Path, backend: str) -> Path:
     return path.with_name(f"{path.stem}.{backend}{path.suffix or '.sqlite'}")
 
 
+def stores_beside(path: Path) -> list[str]:
+    """The names of the backends' stores beside ``path`` (gkb.mujoco.sqlite beside gkb.sqlite)."""
+    suffix = path.suffix or ".sqlite"
+    if not path.parent.is_dir():
+        return []
+    return sorted(q.name for q in path.parent.glob(f"{path.stem}.*{suffix}")
+                  if q.is_file() and "." not in q.name[len(path.stem) + 1:-len(suffix)])
+
+
+def readable_store(cfg: DictConfig) -> Path:
+    """``store.path``, or, where no store is there, the main job's base of the run's backend
+    beside it (gkb.mujoco.sqlite), as task=grasp reads it."""
+    from gkb.tasks.common import sim_choice
+
+    path = store_path(cfg)
+    if not path.exists():
+        per = per_sim_path(path, sim_choice(cfg)[0])
+        if per.exists():
+            return per
+    return path
+
+
 def _jobs_side_by_side() -> bool:
     """In a sweep whose launcher runs several jobs at once (not Hydra's basic launcher, which
     runs them one after the other, nor joblib with one worker): ``train.share=auto`` is on."""
@@ -208,7 +230,13 @@ def format_train(doc: dict, path) -> str:
 def _open_readonly(cfg: DictConfig):
     from gkb.store import GraspStore
 
-    return GraspStore(store_path(cfg), create=False, readonly=True, timeout=float(cfg.store.timeout))
+    path = readable_store(cfg)
+    if not path.exists():
+        others = stores_beside(path)
+        if others:
+            raise ConfigError(f"gkb store '{path}' does not exist (beside it: {', '.join(others)}; "
+                              "store.path=PATH reads one)")
+    return GraspStore(path, create=False, readonly=True, timeout=float(cfg.store.timeout))
 
 
 def _g(kg) -> str:

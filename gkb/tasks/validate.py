@@ -204,11 +204,17 @@ def _in_sweep() -> bool:
 
 
 def run_crossval(cfg: DictConfig) -> dict:
-    from gkb.plugins import backends
+    from gkb.plugins import OWN_BACKENDS, backends, get_backend
 
     hand = get_hand(cfg.hand.name)
     objects, cases, record = grasp_set_from(cfg, hand)
     sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
+    for s in sims:  # a name no plugin registers, and none of gkb's own backends, is a mistake
+        if str(s) not in backends() and str(s) not in OWN_BACKENDS:
+            try:
+                get_backend(str(s))
+            except BackendError as exc:
+                raise ConfigError(f"task.sims: {exc}") from None
     hold = HoldConfig(**OmegaConf.to_container(cfg.hold))
     # the backend chosen with +sim=NAME runs with its sim.* options, the others with their defaults
     chosen, options = sim_choice(cfg) if cfg.get("sim") is not None else (None, {})
