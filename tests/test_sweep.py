@@ -66,8 +66,7 @@ def test_a_run_that_validated_nothing_is_a_one_line_error(tmp_path):
     sweep the same job is named in the report instead (above)."""
     r = gkb("task=crossval", "task.sims=[mujoko]", "task.objects=[box]", "task.per_object=2",
             "hydra.run.dir=run", cwd=tmp_path)
-    one_line_error(r, "crossval: no backend ran the grasp set: mujoko: unknown backend 'mujoko' "
-                      "(did you mean 'mujoco'?)")
+    one_line_error(r, "task.sims: unknown backend 'mujoko' (did you mean 'mujoco'?)")
     r = gkb("default_sim=nosuch", "task=validate", "task.objects=[box]", "task.per_object=2",
             "hydra.run.dir=run2", cwd=tmp_path)
     one_line_error(r, "validate: nosuch not run: unknown backend 'nosuch'")
