@@ -42,7 +42,8 @@ _SIMPLER = ("give a simpler mesh (fewer faces, closed), or one made of closed co
             "without CoACD")
 
 #: what a child that hit its address-space cap says (C++, Python, OpenMP's thread stacks)
-_OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed")
+_OUT_OF_MEMORY = ("bad_alloc", "MemoryError", "Cannot allocate memory", "Thread creation failed",
+                  "pthread_create has failed")
 
 
 def _env_positive(name: str, unit: str) -> float | None:

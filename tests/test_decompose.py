@@ -526,6 +526,22 @@ def test_cylinder_pose_rejects_what_is_not_a_fine_right_cylinder():
 # CoACD in a capped child process
 
 
+def test_a_thread_the_memory_cap_kept_from_starting_is_out_of_memory(monkeypatch):
+    """Under a tight cap the child may fail first on a thread's stack (C++'s pthread_create),
+    not on an allocation: that is the cap too, and the error says to allow more memory."""
+    import subprocess
+
+    from gkb import coacd_worker
+
+    died = subprocess.CompletedProcess([], -6, b"", b"terminate called after throwing an instance of "
+                                       b"'std::system_error'\n  what():  pthread_create has failed: Resource "
+                                       b"temporarily unavailable\n")
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: died)
+    with pytest.raises(DecompositionError, match="CoACD ran out of memory on torus") as err:
+        coacd_worker.run(np.zeros((4, 3)), np.zeros((4, 3), dtype=int), {}, "torus", budget=1 << 20)
+    _what_to_do_is_what_a_user_can_do(str(err.value), "decompose.memory_gib")
+
+
 def test_coacd_runs_out_of_memory_as_an_error_not_a_crash(small_object):
     pytest.importorskip("coacd")
     from gkb import coacd_worker
