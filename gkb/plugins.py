@@ -270,7 +270,9 @@ def get_backend(name: str) -> BackendInfo:
     if name not in table:
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
         broken = [b for b in _reg.broken if b.name == name]
+        blocked = {n.strip() for n in os.environ.get(DISABLE_ENV, "").split(",") if n.strip()}
         why = (f" (plugin '{name}' is broken: {broken[0].reason})" if broken else
+               f" (plugin '{name}' is disabled by {DISABLE_ENV}={os.environ.get(DISABLE_ENV)})" if name in blocked else
                "; a backend's package must be installed (pip install), which registers its gkb.backends "
                "entry point" if not did_you_mean(name, table) else "")
         raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}{why}")

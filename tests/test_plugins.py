@@ -192,6 +192,17 @@ def test_plugins_can_be_blocked_by_name(monkeypatch):
     assert "dummy" not in plugins.backends()
 
 
+def test_a_blocked_plugins_backend_asked_for_says_it_is_blocked(monkeypatch):
+    """gkb's own plugins are named as their backends: +sim=dart with GKB_DISABLE_PLUGINS=dart
+    says the variable blocks it, not that dart is not installed."""
+    dart = _plugin(BackendSpec("dart", load=lambda: _Dummy))
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: [_EP("dart", obj=dart)])
+    monkeypatch.setenv(plugins.DISABLE_ENV, "dart")
+    plugins.reload_plugins()
+    with pytest.raises(BackendError, match=r"plugin 'dart' is disabled by GKB_DISABLE_PLUGINS=dart"):
+        plugins.get_backend("dart")
+
+
 def test_every_hook_is_prefixed_and_documented():
     from gkb import hookspecs
 
