@@ -115,6 +115,9 @@ def config_error_line(exc: BaseException) -> str:
         line += (" " if line.endswith(".") else "; ") + text if line else text
     if key and key not in line:
         line += f" ({key})"
+    if line.startswith("Could not override 'sim."):  # sim.KEY=VALUE without a backend chosen
+        line += ("; a backend's options follow its choice: +sim=NAME sim.KEY=VALUE (or +sim.KEY=VALUE for the "
+                 "default backend's)")
     return line or type(exc).__name__
 
 

@@ -201,3 +201,8 @@ def test_joblibs_tracker_warnings_are_silenced_for_the_processes_a_run_starts(mo
     app._quiet_joblib_tracker()
     app._quiet_joblib_tracker()  # once only
     assert os.environ["PYTHONWARNINGS"] == f"error::DeprecationWarning,{app._TRACKER_WARNINGS}"
+
+
+def test_a_backend_option_without_its_backend_says_how_to_give_it(tmp_path):
+    one_line_error(gkb("task=info", "sim.multiccd=false", cwd=tmp_path),
+                   "a backend's options follow its choice: +sim=NAME sim.KEY=VALUE")
