@@ -404,6 +404,13 @@ class Progress:
     def object_start(self, index: int, total: int, obj) -> None:
         """Object ``index`` (0-based) of ``total`` starts training."""
 
+    def object_skipped(self, index: int, total: int, result: "TrainResult", obj=None) -> None:
+        """Object ``index`` is not trained (``result.skipped``: the store has its type). By
+        default reported as an object that starts and ends at once."""
+        if obj is not None:
+            self.object_start(index, total, obj)
+        self.object_end(result)
+
     def search(self, done: int, total: int, elapsed: float) -> None:
         """``done`` of the object's ``total`` approaches searched, ``elapsed`` s into its search."""
 
@@ -433,6 +440,9 @@ class LogProgress(Progress):
         if elapsed >= self._next:
             self._next = elapsed + self.every_s
             self.log.info("%s %s: %d/%d approaches searched, %.0f s", self._tag, self._name, done, total, elapsed)
+
+    def object_skipped(self, index: int, total: int, result: "TrainResult", obj=None) -> None:
+        self.log.info("[%d/%d] %s", index + 1, total, result.warning)  # not "training" it first
 
     def object_end(self, result: "TrainResult") -> None:
         if result.type is not None or result.skipped:  # a missing type is logged as a warning already
@@ -731,7 +741,6 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
         board = _open_board(store.path, backend, sim_options, hand, sim) if share else None
         try:
             for n, (i, obj) in enumerate(zip(chosen, built)):
-                progress.object_start(n, len(built), obj)
                 if settings.existing == "skip" and obj.name in _stored_names(store):
                     res = TrainResult(name=obj.name, features=features_of(obj), type=None, n_good=0, executed=0,
                                       hold_tests=0, approaches=0, search_s=0.0, condense_s=0.0, train_s=0.0,
@@ -739,8 +748,9 @@ def train_set(specs_or_settings, *, backend: str, hand, store_path, search_cfg=N
                                       warning=f"{obj.name}: the store has a type of this name already: not trained "
                                               "(train.existing=add trains it again)")
                     results.append(res)
-                    progress.object_end(res)
+                    progress.object_skipped(n, len(built), res, obj)
                     continue
+                progress.object_start(n, len(built), obj)
                 rng = np.random.default_rng([int(settings.seed), int(i)])
                 runner = None
                 if board is not None:

@@ -5,6 +5,7 @@ failure mid-training, the CLI round trip and a sweep into one store."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import signal
 import sqlite3
@@ -254,9 +255,23 @@ def test_train_a_type_into_a_store_and_read_it_back(tmp_path, hand):
         assert run["source"] == str(path) and run["config"] == {"note": "test"}
         assert s.summary_rows()[0]["n_good_grasps"] == r.n_good
     # trained again: skipped by name (train.existing=skip), or added as a second type
+    from gkb.train import LogProgress
+
+    seen = []
+
+    class Lines(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    lines = logging.getLogger("gkb.test.progress")
+    lines.addHandler(Lines())
+    lines.setLevel(logging.INFO)
     again = train_set(TrainConfig(file=str(path)), backend="mujoco", hand=hand, store_path=store,
-                      search_cfg=quick_search())
+                      search_cfg=quick_search(), progress=LogProgress(logger=lines))
     assert again.results[0].skipped and again.run_id is None
+    # one line for the skipped object, no "training" line before it
+    assert seen == ["[1/1] block: the store has a type of this name already: not trained "
+                    "(train.existing=add trains it again)"], seen
     more = train_set(TrainConfig(file=str(path), existing="add"), backend="mujoco", hand=hand, store_path=store,
                      search_cfg=quick_search())
     assert more.results[0].type_id == 2 and more.run_id == 2
