@@ -81,6 +81,23 @@ def check_load(obj, X_WO) -> np.ndarray:
     return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
 
 
+def dynamics_pieces(obj, backend: str) -> list:
+    """The convex pieces an engine loads for ``obj``: its pieces, or, for an object not
+    decomposed whose mesh is convex, that mesh's hull; a BackendError naming ``backend`` for
+    an undecomposed object that is not convex (its hull would fill its cavities)."""
+    from gkb.errors import BackendError
+
+    pieces = list(obj.pieces)
+    if pieces:
+        return pieces
+    from gkb.decompose import is_convex
+
+    if not is_convex(obj.mesh):
+        raise BackendError(f"{backend}: object '{obj.name}' has no convex pieces: decompose it first "
+                           "(gkb.catalog.build_object does)")
+    return [obj.mesh.convex_hull]
+
+
 def _piece_problem(piece) -> str | None:
     """What makes ``piece`` no convex piece an engine can load (None: nothing): not a mesh,
     fewer than 4 vertices or faces, non-finite vertices, or flat (no volume)."""

@@ -424,6 +424,14 @@ class BackendContract:
         with create_simulator(self.backend, hand, self.options) as empty:
             with pytest.raises(BackendError, match="load_object"):
                 empty.dynamics_begin(hand.open_configuration(0.0), np.ones(hand.n_joints), 0.004)
+            # not decomposed: a convex mesh loads as its hull, a concave one is refused
+            box = build_object(BOX, hand, decompose=False)
+            empty.load_object(box)
+            assert empty.execute(side_pose(0.025, 0.02), 0.0, np.full(3, 10.0)).contacts
+            mug = build_object(ObjectSpec(name="mug", shape="mug", material="ceramic", weight=0.25), hand,
+                               decompose=False)
+            with pytest.raises(BackendError, match=f"{self.backend}: object 'mug' has no convex pieces"):
+                empty.load_object(mug)
 
     def test_a_blown_up_hold_is_unstable_and_the_simulator_goes_on(self, sim):
         """A push of 1e12 times the object's weight throws it to infinity: the hold test reports

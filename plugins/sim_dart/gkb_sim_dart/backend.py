@@ -44,7 +44,7 @@ from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load
+from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
 from gkb.transforms import MAX_DISTANCE
 
 from gkb_sim_dart import convex
@@ -330,14 +330,7 @@ class DartSimulator(Simulator):
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._check_open()
         X_WO = check_load(obj, X_WO)
-        pieces = list(obj.pieces)
-        if not pieces:
-            from gkb.decompose import is_convex  # noqa: PLC0415
-
-            if not is_convex(obj.mesh):
-                raise BackendError(f"dart: object '{obj.name}' has no convex pieces: decompose it first "
-                                   "(gkb.catalog.build_object does)")
-            pieces = [obj.mesh.convex_hull]
+        pieces = dynamics_pieces(obj, "dart")
         com = np.asarray(obj.com, dtype=np.float64)
         # the new object is built before the old one leaves: a failed load keeps the old one
         try:

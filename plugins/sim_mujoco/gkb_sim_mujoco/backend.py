@@ -53,7 +53,7 @@ from gkb.hand import HandModel
 from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
                       penetrating_start)
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load
+from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
 
 
 
@@ -407,14 +407,7 @@ class MujocoSimulator(Simulator):
         planes: list[tuple[np.ndarray, np.ndarray]] = []
         obj = self.obj
         if obj is not None:
-            pieces = list(obj.pieces)
-            if not pieces:
-                from gkb.decompose import is_convex
-
-                if not is_convex(obj.mesh):
-                    raise BackendError(f"mujoco: object '{obj.name}' has no convex pieces: decompose it first "
-                                       "(gkb.catalog.build_object does)")
-                pieces = [obj.mesh.convex_hull]
+            pieces = dynamics_pieces(obj, "mujoco")
             # the body frame B is O moved to the centre of mass: a free body whose frame lies far
             # from its mass (a mesh drawn metres from its origin) couples the free joint's
             # rotation and translation so strongly that the step loses accuracy (a box 1 m from

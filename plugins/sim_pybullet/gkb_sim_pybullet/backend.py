@@ -96,7 +96,7 @@ from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load
+from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
 from gkb.transforms import quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
@@ -680,7 +680,7 @@ class PybulletSimulator(Simulator):
         self._loads += 1
         w = self._world()
         what = f"object '{obj.name}'"
-        pieces = list(obj.pieces) or [obj.mesh.convex_hull]  # not decomposed: its hull
+        pieces = dynamics_pieces(obj, "pybullet")  # not decomposed and convex: its hull
         data = _piece_data(pieces, what)
         weight = float(obj.weight)
         com = np.asarray(obj.com, dtype=float).reshape(3)
