@@ -52,18 +52,23 @@ def test_a_two_backend_validate_sweep_writes_the_crossval_report(tmp_path, two, 
     assert starts[0] == starts[1]
 
 
-def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path, two):
-    r = gkb("task=crossval", f"task.sims=[{two[0]},no_such_engine]", "task.objects=[box]", "task.per_object=2",
+def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path, two, monkeypatch):
+    """One of gkb's own backends that is not installed here (dart, its plugin blocked as if
+    never installed) is named in the report, not dropped; a name that is no backend at all is
+    a mistake (test_a_misspelt_backend_in_task_sims_is_a_one_line_error)."""
+    monkeypatch.setenv("GKB_DISABLE_PLUGINS", "dart")
+    other = next(b for b in two if b != "dart")
+    r = gkb("task=crossval", f"task.sims=[{other},dart]", "task.objects=[box]", "task.per_object=2",
             "hydra.run.dir=run", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     report = json.loads((tmp_path / "run" / "crossval.json").read_text())
-    assert "no_such_engine" in report["unavailable"] and "unknown backend" in report["unavailable"]["no_such_engine"]
-    assert "no_such_engine" in r.stdout
+    assert "dart" in report["unavailable"] and "unknown backend" in report["unavailable"]["dart"]
+    assert "disabled by GKB_DISABLE_PLUGINS" in report["unavailable"]["dart"]
+    assert "dart" in r.stdout
 
 
 def test_a_run_that_validated_nothing_is_a_one_line_error(tmp_path):
-    """Only an unknown backend asked for (a typo): nothing ran, exit 2, with a hint; in a
-    sweep the same job is named in the report instead (above)."""
+    """Only an unknown backend asked for (a typo): nothing ran, exit 2, with a hint."""
     r = gkb("task=crossval", "task.sims=[mujoko]", "task.objects=[box]", "task.per_object=2",
             "hydra.run.dir=run", cwd=tmp_path)
     one_line_error(r, "task.sims: unknown backend 'mujoko' (did you mean 'mujoco'?)")
