@@ -92,6 +92,35 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
     return spec_from_mapping(given, base_dir=_group_dir(given, overrides))
 
 
+def config_dirs() -> list:
+    """Where object configs are looked for: gkb's ``conf/``, then every directory of the run's
+    config search path (``hydra.searchpath`` included)."""
+    import importlib.resources
+
+    from gkb.resources import conf_dir
+
+    dirs = [conf_dir()]
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        sources = list(HydraConfig.get().runtime.config_sources)
+    except Exception:  # outside a Hydra run
+        sources = []
+    for src in sources:
+        try:
+            if src.schema == "file":
+                dirs.append(Path(src.path))
+            elif src.schema == "pkg":
+                dirs.append(Path(str(importlib.resources.files(src.path))))
+        except Exception:  # a source that is not a folder on disk (a zip, a structured config)
+            continue
+    out = []
+    for d in dirs:
+        if d not in out:
+            out.append(d)
+    return out
+
+
 def _group_dir(given: dict, overrides: list[str] | None):
     """The folder of the object config the run selected (``object=NAME``, found on the config
     search path) when the object's mesh path is the config's own and relative: such a path
@@ -109,9 +138,7 @@ def _group_dir(given: dict, overrides: list[str] | None):
         choice = HydraConfig.get().runtime.choices.get("object")
     except Exception:  # outside a Hydra run
         return None
-    from gkb.tasks.validate import _config_dirs
-
-    for d in _config_dirs():
+    for d in config_dirs():
         path = d / "object" / f"{choice}.yaml"
         if path.is_file():
             return path.parent

@@ -11,8 +11,7 @@ from gkb.catalog import spec_from_mapping
 from gkb.errors import BackendError, ConfigError
 from gkb.hands import get_hand
 from gkb.hold import HoldConfig
-from gkb.resources import conf_dir
-from gkb.tasks.common import output_dir, sim_choice, write_json
+from gkb.tasks.common import config_dirs, output_dir, sim_choice, write_json
 from gkb.validation import (
     GraspSetConfig,
     build_objects,
@@ -44,33 +43,6 @@ def set_settings(cfg: DictConfig) -> GraspSetConfig:
     return GraspSetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in given.items()})
 
 
-def _config_dirs() -> list:
-    """Where object configs are looked for: gkb's ``conf/``, then every directory of the run's
-    config search path (``hydra.searchpath`` included)."""
-    import importlib.resources
-
-    dirs = [conf_dir()]
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        sources = list(HydraConfig.get().runtime.config_sources)
-    except Exception:  # outside a Hydra run
-        sources = []
-    for src in sources:
-        try:
-            if src.schema == "file":
-                dirs.append(Path(src.path))
-            elif src.schema == "pkg":
-                dirs.append(Path(str(importlib.resources.files(src.path))))
-        except Exception:  # a source that is not a folder on disk (a zip, a structured config)
-            continue
-    out = []
-    for d in dirs:
-        if d not in out:
-            out.append(d)
-    return out
-
-
 def _object_entries(cfg: DictConfig) -> list:
     """``task.objects``, or the command line's object alone when the command line selects one
     (``object=NAME`` or ``object.*=...``, e.g. ``object.mesh=PATH``) and no ``task.objects``."""
@@ -86,7 +58,7 @@ def _object_entries(cfg: DictConfig) -> list:
 def _object_spec(cfg: DictConfig, entry, dirs: list):
     """The ObjectSpec of one entry of ``task.objects``: ``object`` (the object the config
     selects, as ``task=execute`` takes it), the name of an object config in one of ``dirs``'
-    ``object/`` (:func:`_config_dirs`), the path of a mesh file, or a mapping of object
+    ``object/`` (:func:`gkb.tasks.common.config_dirs`), the path of a mesh file, or a mapping of object
     settings (``{mesh: PATH, scale: 0.001, material: wood}``; ``conf/object/mesh.yaml``'s
     defaults for the rest)."""
     import trimesh
@@ -121,7 +93,7 @@ def check_task(cfg: DictConfig) -> list:
     twice = sorted({o for o in names if names.count(o) > 1})
     if twice:
         raise ConfigError(f"task.objects lists {', '.join(twice)} more than once")
-    dirs = _config_dirs()
+    dirs = config_dirs()
     specs = [_object_spec(cfg, o, dirs) for o in objects]
     named = [s.name or (Path(s.mesh).stem if s.mesh else s.shape) for s in specs]
     twice = sorted({n for n in named if named.count(n) > 1})

@@ -53,7 +53,7 @@ from gkb.hand import HandModel
 from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
                       penetrating_start)
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces, executed_here
 
 
 
@@ -426,10 +426,7 @@ class MujocoSimulator(Simulator):
             _set_damping(fj, 0.0)
             mu = float(obj.friction)
             for k, piece in enumerate(pieces):
-                v = np.asarray(piece.vertices, float)
-                if len(v) < 4 or not np.all(np.isfinite(v)):
-                    raise BackendError(f"mujoco: object '{obj.name}': convex piece {k} is degenerate "
-                                       f"({len(v)} vertices)")
+                v = np.asarray(piece.vertices, float)  # a solid of finite vertices (gkb.sim.check_load)
                 common = dict(condim=4, priority=1, friction=[mu, o["torsional_friction"], 1e-4],
                               solref=o["solref"], solimp=o["solimp"], density=0.0, group=1)
                 box = box_pose(piece) if o["primitive_boxes"] else None
@@ -996,13 +993,15 @@ class MujocoSimulator(Simulator):
             check_outcome(self, o)
         results: list[HoldResult | None] = [None] * len(outcomes)
         X_WH0, q0 = self.X_WH.copy(), np.array(self.q, dtype=float)
+        moved = False  # the hand placed at a grasp to measure its start
         for i, o in enumerate(outcomes):
             if o.failed:
                 results[i] = self.hold(o, forces_list[i], cfg)
-            else:
-                results[i] = penetrating_start(self, o, cfg)  # None: to the rollouts
-        batch = [i for i, r in enumerate(results) if r is None]
-        self.set_hand(X_WH0, q0)  # penetrating_start placed the hand at each grasp
+            elif not executed_here(self, o):
+                results[i], moved = penetrating_start(self, o, cfg), True  # None: to the rollouts
+        batch = [i for i, (o, r) in enumerate(zip(outcomes, results)) if r is None and not o.failed]
+        if moved:
+            self.set_hand(X_WH0, q0)
         if not batch:
             return results  # type: ignore[return-value]
         threads = int(min(threads, len(batch)))  # more threads than rollouts would idle

@@ -682,10 +682,8 @@ class PybulletSimulator(Simulator):
         what = f"object '{obj.name}'"
         pieces = dynamics_pieces(obj, "pybullet")  # not decomposed and convex: its hull
         data = _piece_data(pieces, what)
-        weight = float(obj.weight)
+        weight = float(obj.weight)  # finite and > 0, the com finite (gkb.sim.check_load)
         com = np.asarray(obj.com, dtype=float).reshape(3)
-        if not (math.isfinite(weight) and weight > 0.0) or not np.all(np.isfinite(com)):
-            raise BackendError(f"pybullet cannot load {what}: weight {weight!r} kg, com {com.tolist()}")
         mu = float(obj.friction)
         if not (math.isfinite(mu) and mu >= 0.0):
             raise BackendError(f"pybullet cannot load {what}: friction {mu!r}")
