@@ -164,12 +164,17 @@ def _list_of(kind: type, what: str) -> Callable[[Any], list]:
     return check
 
 
+def _blocked() -> set[str]:
+    """The plugins :data:`DISABLE_ENV` names (comma-separated): not loaded."""
+    return {n.strip() for n in os.environ.get(DISABLE_ENV, "").split(",") if n.strip()}
+
+
 def plugin_manager() -> pluggy.PluginManager:
     """The process-wide plugin manager, with every installed plugin loaded."""
     if _reg.pm is None:
         pm = pluggy.PluginManager("gkb")
         pm.add_hookspecs(hookspecs)
-        blocked = {n.strip() for n in os.environ.get(DISABLE_ENV, "").split(",") if n.strip()}
+        blocked = _blocked()
         for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
             if ep.name in blocked or pm.get_plugin(ep.name) is not None:
                 continue
@@ -270,9 +275,8 @@ def get_backend(name: str) -> BackendInfo:
     if name not in table:
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
         broken = [b for b in _reg.broken if b.name == name]
-        blocked = {n.strip() for n in os.environ.get(DISABLE_ENV, "").split(",") if n.strip()}
         why = (f" (plugin '{name}' is broken: {broken[0].reason})" if broken else
-               f" (plugin '{name}' is disabled by {DISABLE_ENV}={os.environ.get(DISABLE_ENV)})" if name in blocked else
+               f" (plugin '{name}' is disabled by {DISABLE_ENV}={os.environ.get(DISABLE_ENV)})" if name in _blocked() else
                "; a backend's package must be installed (pip install), which registers its gkb.backends "
                "entry point" if not did_you_mean(name, table) else "")
         raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}{why}")

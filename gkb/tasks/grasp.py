@@ -241,7 +241,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     from gkb.quality import warm_up
     from gkb.search import SearchConfig
     from gkb.tasks.common import output_dir, run_config, sim_choice, write_json
-    from gkb.tasks.train import per_sim_path, store_path
+    from gkb.tasks.train import readable_store
     from gkb.train import ClusterConfig
 
     task = cfg.task
@@ -251,10 +251,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     search_cfg = SearchConfig(**OmegaConf.to_container(cfg.search, resolve=True))
     hold_cfg = HoldConfig(**OmegaConf.to_container(cfg.hold, resolve=True))
     spec = object_spec(cfg)
-    path = store_path(cfg)
-    per_sim = per_sim_path(path, name)
-    if not path.exists() and per_sim.exists():
-        path = per_sim  # the main job's base for this backend (gkb.mujoco.sqlite)
+    path = readable_store(cfg)  # store.path, else the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout), write=settings.learn, backend=name) as store, \
             ExitStack() as learning:
         # its size first: an object the hand cannot grasp is refused before CoACD runs on it
