@@ -395,6 +395,17 @@ def test_two_jobs_of_one_backend_on_one_set_agree(tmp_path):
     assert_tables_well_formed((tmp_path / "sweep" / "crossval.md").read_text())
 
 
+def test_a_sweep_over_a_backend_option_records_each_jobs_options(tmp_path):
+    r = gkb("-m", "+sim=mujoco", "sim.damping=0.04,0.06", "task=validate", "task.objects=[box]",
+            "task.per_object=1", "hydra.sweep.dir=sweep", cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    jobs = [json.loads((tmp_path / "sweep" / str(i) / "validate.json").read_text()) for i in range(2)]
+    assert [j["sim_options"]["damping"] for j in jobs] == [0.04, 0.06]
+    assert all("name" not in j["sim_options"] and j["sim_options"]["kp"] > 0 for j in jobs)
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    assert report["backends"] == ["mujoco (sim.damping=0.04)", "mujoco (sim.damping=0.06)"]
+
+
 def test_the_sweeps_start_is_read_on_the_file_systems_clock(tmp_path):
     """A file server's clock behind this machine's: the sweep's jobs wrote validate.json
     'before' the callback's own start time, but after Hydra's multirun.yaml of this sweep,

@@ -1,11 +1,12 @@
 # Cross-simulator validation, one backend per job of a sweep:
 #   gkb -m +sim=pybullet,dart,mujoco task=validate
-# Each job runs the grasp set and writes validate.json (with the set's fingerprint); at the end
-# of the sweep the crossval callback compares every pair of jobs that ran the same grasp set
-# into crossval.md / crossval.json. A job is named by its backend, and where several jobs ran
-# one backend, by the overrides that tell them apart: `gkb -m +sim=pybullet,mujoco
-# task=validate task.seed=0,1` compares "mujoco (task.seed=0)" with "pybullet (task.seed=0)"
-# and the seed 1 jobs with each other, never a seed 0 job with a seed 1 job.
+# Each job runs the grasp set and writes validate.json (with the set's fingerprint and the
+# backend's options); at the end of the sweep the crossval callback compares every pair of
+# jobs that ran the same grasp set into crossval.md / crossval.json. A job is named by its
+# backend, and where several jobs ran one backend, by the overrides that tell them apart:
+# `gkb -m +sim=pybullet,mujoco task=validate task.seed=0,1` compares "mujoco (task.seed=0)"
+# with "pybullet (task.seed=0)" and the seed 1 jobs with each other, never a seed 0 job with a
+# seed 1 job.
 #
 # The grasp set (gkb.validation.default_grasp_set) is computed from the objects' convex
 # pieces alone, the same for every backend: the search's approach lines (OBB faces and

@@ -151,7 +151,9 @@ def run_validate(cfg: DictConfig) -> dict:
     objects, cases, record = grasp_set_from(cfg, hand)
     run = run_grasp_set(name, hand, objects, cases, HoldConfig(**OmegaConf.to_container(cfg.hold)), options)
     job = _job()
-    write_json(output_dir() / "validate.json", {"hand": hand.name, **job, "grasp_set": record, **run})
+    # the backend's options too: two jobs of one backend may differ only in them
+    write_json(output_dir() / "validate.json", {"hand": hand.name, **job, "grasp_set": record,
+                                                "sim_options": options, **run})
     if _in_sweep():  # what tells this job's line from the others' (task.seed=1, say)
         own = [o for o in job["overrides"] if not o.lstrip("+~").startswith(("sim=", "task="))]
         name = f"{name} ({' '.join(own)})" if own else name
