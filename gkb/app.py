@@ -115,10 +115,20 @@ def config_error_line(exc: BaseException) -> str:
         line += (" " if line.endswith(".") else "; ") + text if line else text
     if key and key not in line:
         line += f" ({key})"
-    if line.startswith("Could not override 'sim."):  # sim.KEY=VALUE without a backend chosen
+    if line.startswith("Could not override 'sim.") and _sweeps_backends():
+        # Hydra composes a sweep's own config without the swept +sim=A,B: no sim node yet
+        line += "; in a sweep over backends (+sim=A,B) give a backend's options as ++sim.KEY=VALUE"
+    elif line.startswith("Could not override 'sim."):  # sim.KEY=VALUE without a backend chosen
         line += ("; a backend's options follow its choice: +sim=NAME sim.KEY=VALUE (or +sim.KEY=VALUE for the "
                  "default backend's)")
     return line or type(exc).__name__
+
+
+def _sweeps_backends() -> bool:
+    """Whether the command line is a sweep (-m) over several backends (+sim=A,B or a range)."""
+    args = sys.argv[1:]
+    multirun = any(a in ("-m", "--multirun") for a in args)
+    return multirun and any(a.lstrip("+").startswith("sim=") and ("," in a or "(" in a) for a in args)
 
 
 def _backend_names() -> set[str]:

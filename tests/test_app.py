@@ -206,3 +206,8 @@ def test_joblibs_tracker_warnings_are_silenced_for_the_processes_a_run_starts(mo
 def test_a_backend_option_without_its_backend_says_how_to_give_it(tmp_path):
     one_line_error(gkb("task=info", "sim.multiccd=false", cwd=tmp_path),
                    "a backend's options follow its choice: +sim=NAME sim.KEY=VALUE")
+    # a sweep over backends composes its own config without one: ++sim.KEY=VALUE reaches every job
+    one_line_error(gkb("-m", "+sim=mujoco,mujoco", "sim.multiccd=false", "task=info", cwd=tmp_path),
+                   "in a sweep over backends (+sim=A,B) give a backend's options as ++sim.KEY=VALUE")
+    r = gkb("-m", "+sim=mujoco,mujoco", "++sim.multiccd=false", "task=info", "hydra.sweep.dir=s", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
