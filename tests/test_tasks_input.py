@@ -163,6 +163,18 @@ def test_novel_mesh_entries_are_meshes_relative_to_the_set_file(tmp_path, store)
     assert n["object"]["name"] == "block" and n["object"]["source"] == str(mesh)
     assert sorted(n["object"]["obb_extents"]) == pytest.approx([0.066, 0.068, 0.075], abs=1e-3)
     assert n["type"]["name"] == "fig3_wood_cube"
+    assert "trained with other settings" not in r.stdout  # the base's settings, the backend's defaults
+
+
+@needs_mujoco
+def test_a_base_trained_with_other_settings_is_used_and_said_so(tmp_path, store):
+    novel = _novel_set(tmp_path, [{"name": "brick", "shape": "box", "extents": [0.07, 0.065, 0.06], "weight": 0.3,
+                                   "material": "wood"}])
+    r = _main(tmp_path, novel, "+sim=mujoco", "sim.kp=25", "hold.max_rotation_deg=12", "task.from_scratch=false")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (f"the base {store} was trained with other settings (sim.kp, hold.max_rotation_deg); its types are "
+            "used as they are") in r.stdout
+    assert "object type(s) into" not in r.stdout  # used, not trained again
 
 
 BAD_SETS = {

@@ -195,9 +195,15 @@ def run_main(cfg: DictConfig) -> dict:
     specs = [sp for sp in specs if only is None or sp.name in only]
     train_objs = build_training_objects(specs, hand, cache_dir=cfg.cache_dir)
     have = set()
+    settings_now = run_config(cfg, backend, options)
     if base.exists() and (not base.is_file() or base.stat().st_size > 0):  # only read here: never created
         with GraspStore(base, create=False, readonly=True, timeout=float(cfg.store.timeout)) as st:
             have = {t.name for t in st.types()}
+            other = _trained_otherwise(st.runs(), settings_now) if have else []
+        if other:
+            log.warning("the base %s was trained with other settings (%s); its types are used as they are "
+                        "(delete it, or give another store.path, to train them with this run's)", base,
+                        ", ".join(other))
     missing = [o.name for o in train_objs if o.name not in have]
     trained_now = []
     if missing:
@@ -206,7 +212,8 @@ def run_main(cfg: DictConfig) -> dict:
         res = train_set(train_settings, backend=backend, hand=hand, store_path=base, search_cfg=search_cfg,
                         hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
                         progress=make_progress(train_settings.progress, train_settings.log_every_s),
-                        run_config={"task": "main"}, store_timeout=float(cfg.store.timeout), cwd=_cwd())
+                        run_config={"task": "main", **settings_now}, store_timeout=float(cfg.store.timeout),
+                        cwd=_cwd())
         trained_now = [r.name for r in res.results if r.type_id is not None]
     kb = out_dir / "gkb.sqlite" if task.learn_into == "run" else base
     if kb != base:
@@ -302,6 +309,32 @@ def run_main(cfg: DictConfig) -> dict:
     print(md)
     print(f"\nreport: {out_dir / 'report.md'}")
     return report
+
+
+#: what a base's training ran with that changes its types (the rest, e.g. progress, does not)
+_TRAINED_WITH = ("sim", "search", "hold")
+
+
+def _trained_otherwise(runs: list[dict], now: dict) -> list[str]:
+    """The settings (``sim.kp``, ``search.epsilon_threshold``, ...) in which a training run
+    recorded in a base differs from this run's ``now`` (:func:`gkb.tasks.common.run_config`);
+    runs that recorded none (other tools, older gkb) are not compared, nor a backend option
+    only one side names (a run without ``+sim=NAME`` records none: the backend's defaults)."""
+    import json
+
+    now = json.loads(json.dumps(now, default=str))  # as the store keeps a run's config
+    out: list[str] = []
+    for r in runs:
+        cfg = r.get("config") or {}
+        if r.get("task") != "train" or not all(isinstance(cfg.get(g), dict) for g in _TRAINED_WITH):
+            continue
+        for g in _TRAINED_WITH:
+            mine = now.get(g, {})
+            keys = set(cfg[g]) & set(mine) if g == "sim" else set(cfg[g]) | set(mine)
+            for key in sorted(keys):
+                if cfg[g].get(key) != mine.get(key) and f"{g}.{key}" not in out:
+                    out.append(f"{g}.{key}")
+    return out
 
 
 def _new_type_grasp(t, obj, new_sim, hold_cfg, out_dir: Path, backend: str, pictures: bool) -> dict:
