@@ -335,7 +335,7 @@ def _expand_numpy(W, tol, flat, closure_only):
             a, d = _planes(Wc, new)
         except np.linalg.LinAlgError:  # j lies on a horizon ridge's flat
             return _FAIL, None
-        if not d.min() > min_dist:
+        if h and not d.min() > min_dist:  # no ridge seen once: no new facet (as the loops)
             return _FAIL, None
         B[:nf][vis] = np.inf
         if nf + h > cap:

@@ -262,6 +262,23 @@ def test_numpy_and_numba_paths_give_identical_results():
             assert quality._epsilon(W) == by_numpy
 
 
+def test_a_step_that_adds_no_facet_gives_both_paths_the_same_value(path):
+    """Six contacts of a closed hand on a box, four of them on one face: a step of the search
+    sees facets without a ridge seen once, so it adds none (the numpy path had raised)."""
+    points = np.array([[-0.0254, -0.0254, -0.059630197022949256], [-0.0254, -0.002409068234976805, -0.0084317389107503],
+                       [-0.0254, -0.0254, 0.05963019702294922], [-0.0254, -0.004219217817285738, 0.006621589328441355],
+                       [-0.0254, 0.0254, 0.012499999999999997], [-0.0254, 0.0254, 0.0]])
+    normals = np.array([[0.11199070552447796, 0.9937092541966838, -3.592307677170678e-13],
+                        [1.0, -2.561072147372807e-13, 2.0488577178982454e-12],
+                        [0.11199070552422065, 0.9937092541967129, 3.592307677168186e-13],
+                        [1.0, 2.048857717906641e-12, -2.048857717906641e-12],
+                        [0.19484889292621818, -0.980833272745897, 1.1362792799247091e-12],
+                        [0.9974414982549713, -0.07148746434780105, 1.1841220223889373e-13]])
+    eps = ferrari_canny(points, normals, np.full(6, 0.6), np.zeros(3), 0.09588289732793852)
+    W = contact_wrenches(points, normals, np.full(6, 0.6), np.zeros(3), 0.09588289732793852)
+    assert eps == pytest.approx(qhull_epsilon(W), rel=1e-9) and eps > 0.05
+
+
 def test_hull_fallback_agrees(monkeypatch):
     rng = np.random.default_rng(3)
     W = contact_wrenches(*random_grasp(rng, 6), np.zeros(3), 1.0)
