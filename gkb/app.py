@@ -80,6 +80,8 @@ def config_error_line(exc: BaseException) -> str:
         line = f"unknown {what} '{name}' ({group}={name}){did_you_mean(name, exc.options)}"
         if exc.options:
             line += f"; {'installed' if group == 'sim' else 'available'}: {', '.join(sorted(exc.options))}"
+        if group == "sim":  # its plugin, which puts the config on the search path, may be blocked
+            line += _plugin_trouble(name)
         return line
     lines = str(exc).splitlines()
     if isinstance(exc, OverrideParseException) and len(lines) >= 2 and lines[1].strip() == "^" and ": " in lines[0]:
@@ -129,6 +131,15 @@ def _sweeps_backends() -> bool:
     args = sys.argv[1:]
     multirun = any(a in ("-m", "--multirun") for a in args)
     return multirun and any(a.lstrip("+").startswith("sim=") and ("," in a or "(" in a) for a in args)
+
+
+def _plugin_trouble(name: str) -> str:
+    try:
+        from gkb.plugins import plugin_trouble
+
+        return plugin_trouble(name)
+    except Exception:
+        return ""
 
 
 def _backend_names() -> set[str]:

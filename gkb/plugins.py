@@ -175,8 +175,14 @@ def plugin_manager() -> pluggy.PluginManager:
         pm = pluggy.PluginManager("gkb")
         pm.add_hookspecs(hookspecs)
         blocked = _blocked()
-        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name in blocked or pm.get_plugin(ep.name) is not None:
+        eps = list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+        clashes = _name_clashes(eps)
+        for name, reason in clashes.items():
+            if name not in blocked:
+                _reg.broken.append(BrokenPlugin(name, reason))
+                log.warning("gkb plugin '%s' is broken: %s", name, reason)
+        for ep in eps:
+            if ep.name in blocked or ep.name in clashes or pm.get_plugin(ep.name) is not None:
                 continue
             try:
                 plugin = ep.load()
@@ -195,6 +201,21 @@ def plugin_manager() -> pluggy.PluginManager:
         pm.check_pending()
         _reg.pm = pm
     return _reg.pm
+
+
+def _name_clashes(eps) -> dict[str, str]:
+    """Plugin names that entry points of different modules claim (two packages declaring
+    ``mujoco = ...``, say), with the reason: neither is loaded, since neither may silently
+    stand in for the other. The same entry point found twice (one package seen on two paths)
+    is one plugin."""
+    claims: dict[str, dict[str, str]] = {}
+    for ep in eps:
+        dist = getattr(getattr(ep, "dist", None), "name", None) or "?"
+        claims.setdefault(ep.name, {}).setdefault(str(getattr(ep, "value", None) or id(ep)), dist)
+    return {name: (f"plugin name '{name}' is declared by {len(by)} packages "
+                   f"({', '.join(f'{d}: {v}' for v, d in sorted(by.items(), key=lambda kv: kv[1]))}); "
+                   "uninstall one of them")
+            for name, by in claims.items() if len(by) > 1}
 
 
 def _check_hooks(pm: pluggy.PluginManager, plugin: Any) -> None:
@@ -274,11 +295,8 @@ def get_backend(name: str) -> BackendInfo:
     table = backends()
     if name not in table:
         known = ", ".join(table) or "none (install gkb-sim-mujoco, gkb-sim-pybullet or gkb-sim-dart)"
-        broken = [b for b in _reg.broken if b.name == name]
-        why = (f" (plugin '{name}' is broken: {broken[0].reason})" if broken else
-               f" (plugin '{name}' is disabled by {DISABLE_ENV}={os.environ.get(DISABLE_ENV)})" if name in _blocked() else
-               "; a backend's package must be installed (pip install), which registers its gkb.backends "
-               "entry point" if not did_you_mean(name, table) else "")
+        why = plugin_trouble(name) or ("; a backend's package must be installed (pip install), which registers "
+                                       "its gkb.backends entry point" if not did_you_mean(name, table) else "")
         raise BackendError(f"unknown backend '{name}'{did_you_mean(name, table)}; installed: {known}{why}")
     info = table[name]
     if info.also_by:
@@ -287,6 +305,18 @@ def get_backend(name: str) -> BackendInfo:
         hint = f"; install it with: {info.spec.install_hint}" if info.spec.install_hint else ""
         raise BackendError(f"backend '{name}' is unavailable ({info.reason}){hint}")
     return info
+
+
+def plugin_trouble(name: str) -> str:
+    """Why the plugin called ``name`` (gkb's own are named as their backends) provides nothing:
+    " (plugin 'NAME' is broken: ...)" or " (... disabled by GKB_DISABLE_PLUGINS=...)"; else ""."""
+    plugin_manager()
+    broken = [b for b in _reg.broken if b.name == name]
+    if broken:
+        return f" (plugin '{name}' is broken: {broken[0].reason})"
+    if name in _blocked():
+        return f" (plugin '{name}' is disabled by {DISABLE_ENV}={os.environ.get(DISABLE_ENV)})"
+    return ""
 
 
 def create_simulator(name: str, hand: HandModel, options: dict[str, Any] | None = None) -> Simulator:

@@ -203,6 +203,16 @@ def test_joblibs_tracker_warnings_are_silenced_for_the_processes_a_run_starts(mo
     assert os.environ["PYTHONWARNINGS"] == f"error::DeprecationWarning,{app._TRACKER_WARNINGS}"
 
 
+def test_a_disabled_backend_chosen_with_plus_sim_says_it_is_disabled(tmp_path, monkeypatch):
+    """Its plugin puts sim/dart.yaml on Hydra's search path: blocked, Hydra finds no config,
+    and the line says the variable blocks it, not only that dart is unknown."""
+    monkeypatch.setenv("GKB_DISABLE_PLUGINS", "dart")
+    one_line_error(gkb("+sim=dart", "task=info", cwd=tmp_path),
+                   "unknown backend 'dart' (sim=dart); installed: ")
+    r = gkb("+sim=dart", "task=info", cwd=tmp_path)
+    assert "(plugin 'dart' is disabled by GKB_DISABLE_PLUGINS=dart)" in r.stderr
+
+
 def test_a_backend_option_without_its_backend_says_how_to_give_it(tmp_path):
     one_line_error(gkb("task=info", "sim.multiccd=false", cwd=tmp_path),
                    "a backend's options follow its choice: +sim=NAME sim.KEY=VALUE")

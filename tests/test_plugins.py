@@ -167,8 +167,9 @@ def test_an_unknown_backend_lists_the_installed_ones():
 
 
 class _EP:
-    def __init__(self, name, obj=None, exc=None):
+    def __init__(self, name, obj=None, exc=None, value=None, dist=None):
         self.name, self._obj, self._exc = name, obj, exc
+        self.value, self.dist = value or f"module_of_{name}", types.SimpleNamespace(name=dist or f"pkg-{name}")
 
     def load(self):
         if self._exc:
@@ -183,6 +184,26 @@ def test_a_plugin_that_raises_on_import_is_reported_and_the_others_load(monkeypa
     assert "dummy" in plugins.backends()
     broken = plugins.broken_plugins()
     assert [b.name for b in broken] == ["broken"] and "boom at import" in broken[0].reason
+
+
+def test_a_plugin_name_two_packages_declare_is_reported_and_neither_stands_in(monkeypatch):
+    """A third party's entry point named as gkb's own (``mujoco = theirs.plugin``) would have
+    silently replaced it (or been dropped): neither loads, and asking for the backend says why."""
+    ours = _plugin(BackendSpec("mujoco", load=lambda: _Dummy))
+    theirs = _plugin(BackendSpec("theirs", load=lambda: _Dummy))
+    other = _plugin(BackendSpec("dummy", load=lambda: _Dummy))
+    eps = [_EP("mujoco", obj=ours, value="gkb_sim_mujoco.plugin", dist="gkb-sim-mujoco"),
+           _EP("mujoco", obj=theirs, value="theirs.plugin", dist="theirs"),
+           _EP("mujoco", obj=ours, value="gkb_sim_mujoco.plugin", dist="gkb-sim-mujoco"),  # found on two paths
+           _EP("good", obj=other)]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: eps if group == plugins.ENTRY_POINT_GROUP else [])
+    assert set(plugins.backends()) == {"dummy"}
+    (b,) = plugins.broken_plugins()
+    assert b.name == "mujoco" and b.reason == ("plugin name 'mujoco' is declared by 2 packages (gkb-sim-mujoco: "
+                                               "gkb_sim_mujoco.plugin, theirs: theirs.plugin); uninstall one of them")
+    with pytest.raises(BackendError, match=r"unknown backend 'mujoco'.*\(plugin 'mujoco' is broken: plugin name "
+                                           r"'mujoco' is declared by 2 packages"):
+        plugins.get_backend("mujoco")
 
 
 def test_plugins_can_be_blocked_by_name(monkeypatch):
