@@ -213,6 +213,16 @@ def test_a_disabled_backend_chosen_with_plus_sim_says_it_is_disabled(tmp_path, m
     assert "(plugin 'dart' is disabled by GKB_DISABLE_PLUGINS=dart)" in r.stderr
 
 
+def test_a_sim_config_that_names_no_backend_is_refused(tmp_path):
+    """+sim=X whose yaml lacks 'name: X' ran the default backend with X's options."""
+    (tmp_path / "conf" / "sim").mkdir(parents=True)
+    (tmp_path / "conf" / "sim" / "noname.yaml").write_text("iterations: 30\n")
+    one_line_error(gkb("+sim=noname", "task=info", f"hydra.searchpath=[file://{tmp_path / 'conf'}]", cwd=tmp_path),
+                   "sim/noname.yaml must say which backend it configures ('name: noname' for backend noname's)")
+    r = gkb("+sim.multiccd=false", "task=info", cwd=tmp_path)  # options of the default backend, no config chosen
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
 def test_a_backend_option_without_its_backend_says_how_to_give_it(tmp_path):
     one_line_error(gkb("task=info", "sim.multiccd=false", cwd=tmp_path),
                    "a backend's options follow its choice: +sim=NAME sim.KEY=VALUE")

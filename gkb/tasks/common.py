@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from gkb.errors import ConfigError
 from gkb.fileio import atomic_write
 
 
@@ -31,8 +32,25 @@ def sim_choice(cfg: DictConfig) -> tuple[str, dict[str, Any]]:
     if sim is None:
         return str(cfg.default_sim), {}
     options = OmegaConf.to_container(sim, resolve=True)
-    name = options.pop("name", None) or str(cfg.default_sim)
+    name = options.pop("name", None)
+    if name is None:
+        chosen = _sim_choice_made()
+        if chosen is not None:  # +sim=X whose config names no backend: not the default's options
+            raise ConfigError(f"sim/{chosen}.yaml must say which backend it configures ('name: {chosen}' for "
+                              f"backend {chosen}'s), it names none")
+        name = cfg.default_sim  # +sim.KEY=VALUE alone: options of the default backend
     return str(name), options
+
+
+def _sim_choice_made() -> str | None:
+    """The ``sim`` config Hydra was told to use (``+sim=X``), or None (none, or outside Hydra)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        choice = HydraConfig.get().runtime.choices.get("sim")
+    except Exception:
+        return None
+    return None if choice in (None, "") else str(choice)
 
 
 def run_config(cfg: DictConfig, backend: str, options: dict[str, Any], *groups: str) -> dict:
