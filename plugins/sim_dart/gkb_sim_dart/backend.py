@@ -186,19 +186,19 @@ class DartSimulator(Simulator):
         path = hand_asset(hand.name, "urdf")
         skel = loader.parseSkeleton(str(path))
         if skel is None:
-            raise BackendError(f"dart: cannot load the hand URDF {path}")
+            raise BackendError(f"{self.name}: cannot load the hand URDF {path}")
         skel.setName(f"hand_{hand.name}")
         self.hand_skel = skel
         self.hand_root = skel.getRootJoint()
         self._dofs = [skel.getDof(n).getIndexInSkeleton() for n in hand.joint_names]
         if sorted(self._dofs) != list(range(skel.getNumDofs())):
-            raise BackendError("dart: the hand URDF's joints do not match the hand description")
+            raise BackendError(f"{self.name}: the hand URDF's joints do not match the hand description")
         self._identity_dofs = self._dofs == list(range(skel.getNumDofs()))
         for i in range(skel.getNumJoints()):
             skel.getJoint(i).setLimitEnforcement(True)  # URDF limits are not enforced otherwise
         self._bodies = {hand.link_names[i]: skel.getBodyNode(hand.link_names[i]) for i in range(len(hand.link_names))}
         if any(b is None for b in self._bodies.values()):
-            raise BackendError("dart: the hand URDF's links do not match the hand description")
+            raise BackendError(f"{self.name}: the hand URDF's links do not match the hand description")
         for b in self._bodies.values():
             for k in range(b.getNumShapeNodes()):
                 sn = b.getShapeNode(k)
@@ -232,7 +232,7 @@ class DartSimulator(Simulator):
 
     def _check_open(self) -> None:
         if self._closed:
-            raise BackendError("dart: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
 
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
@@ -316,7 +316,7 @@ class DartSimulator(Simulator):
         loader.setOptions(o)
         skel = loader.parseSkeleton(path)
         if skel is None:
-            raise BackendError(f"dart: cannot load {path}")
+            raise BackendError(f"{self.name}: cannot load {path}")
         return skel
 
     @staticmethod
@@ -330,7 +330,7 @@ class DartSimulator(Simulator):
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._check_open()
         X_WO = check_load(obj, X_WO)
-        pieces = dynamics_pieces(obj, "dart")
+        pieces = dynamics_pieces(obj, self.name)
         com = np.asarray(obj.com, dtype=np.float64)
         # the new object is built before the old one leaves: a failed load keeps the old one
         try:
@@ -340,10 +340,10 @@ class DartSimulator(Simulator):
         except BackendError:
             raise
         except Exception as exc:
-            raise BackendError(f"dart: cannot load object '{obj.name}': {one_line(exc)}") from exc
+            raise BackendError(f"{self.name}: cannot load object '{obj.name}': {one_line(exc)}") from exc
         body = skel.getBodyNode(0)
         if body.getNumShapeNodes() != len(pieces):
-            raise BackendError(f"dart: loaded {body.getNumShapeNodes()} of the {len(pieces)} pieces of '{obj.name}'")
+            raise BackendError(f"{self.name}: loaded {body.getNumShapeNodes()} of the {len(pieces)} pieces of '{obj.name}'")
         if self.object_skel is not None:
             self._object_meets_obstacles(self._obstacle_skels, False)
             self.world.removeSkeleton(self.object_skel)
@@ -375,7 +375,7 @@ class DartSimulator(Simulator):
         elif obstacle.pieces:
             pieces = list(obstacle.pieces)
         else:
-            raise BackendError(f"dart: obstacle '{obstacle.name}' has neither extents nor pieces")
+            raise BackendError(f"{self.name}: obstacle '{obstacle.name}' has neither extents nor pieces")
         path = self._write_urdf(f"obstacle{len(self._obstacle_skels)}", pieces, None)
         skel = self._load_skeleton(path, "FIXED")
         skel.setName(f"obstacle_{obstacle.name}_{len(self._obstacle_skels)}")
@@ -452,7 +452,7 @@ class DartSimulator(Simulator):
         for i, l in enumerate(links):
             body = self._bodies.get(l)
             if body is None:
-                raise BackendError(f"dart: unknown hand link '{l}'")
+                raise BackendError(f"{self.name}: unknown hand link '{l}'")
             X = body.getWorldTransform().matrix()
             for b in self._boxes_of[l]:
                 idx.append(b)
@@ -499,7 +499,7 @@ class DartSimulator(Simulator):
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         self._check_open()
         if self.object_skel is None:
-            raise BackendError("dart: dynamics_begin needs an object: call load_object first")
+            raise BackendError(f"{self.name}: dynamics_begin needs an object: call load_object first")
         self.world.setTimeStep(float(timestep))
         self.world.setGravity(np.zeros(3))
         self.world.setTime(0.0)
@@ -533,7 +533,7 @@ class DartSimulator(Simulator):
     def dynamics_step(self, steps: int, force_W: np.ndarray, gravity: bool) -> None:
         self._check_open()
         if not self._in_dynamics:
-            raise BackendError("dart: dynamics_step outside dynamics_begin/dynamics_end")
+            raise BackendError(f"{self.name}: dynamics_step outside dynamics_begin/dynamics_end")
         self.world.setGravity(np.array([0.0, 0.0, -G]) if gravity else np.zeros(3))
         f = np.asarray(force_W, dtype=np.float64).reshape(3)
         body, skel, world = self.object_body, self.hand_skel, self.world

@@ -298,7 +298,7 @@ class _Plan:
             try:
                 geoms = sim._link_geoms[name]
             except KeyError:
-                raise BackendError(f"mujoco: unknown hand link '{name}'") from None
+                raise BackendError(f"{sim.name}: unknown hand link '{name}'") from None
             rows += geoms
             row_link += [k] * len(geoms)
         self.n_links = len(links)
@@ -339,7 +339,7 @@ class MujocoSimulator(Simulator):
         try:
             self._xml = _hand_xml(hand.name)
         except FileNotFoundError as exc:
-            raise BackendError(f"mujoco: {exc}") from None
+            raise BackendError(f"{self.name}: {exc}") from None
         self._m: mujoco.MjModel | None = None
         self._d: mujoco.MjData | None = None
         self._closed = False
@@ -364,20 +364,20 @@ class MujocoSimulator(Simulator):
 
     def _model(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
         if self._m is None:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         return self._m, self._d
 
     # -- building the model ----------------------------------------------------------------
     def _build(self) -> None:
         """(Re)compile the model from the hand, the object and the obstacles."""
         if self._closed:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         o = self._opts
         hand = self.hand
         try:
             spec = mujoco.MjSpec.from_string(self._xml)
         except Exception as exc:
-            raise BackendError(f"mujoco: cannot parse the MJCF of hand '{hand.name}': {one_line(exc)}") from None
+            raise BackendError(f"{self.name}: cannot parse the MJCF of hand '{hand.name}': {one_line(exc)}") from None
         spec.option.integrator = _INTEGRATORS[o["integrator"]]
         spec.option.cone = _CONES[o["cone"]]
         spec.option.impratio = o["impratio"]
@@ -393,7 +393,7 @@ class MujocoSimulator(Simulator):
         _set_multiccd(spec.option, o["multiccd"])
         base = spec.body(hand.base_link)
         if base is None:
-            raise BackendError(f"mujoco: the MJCF of hand '{hand.name}' has no body '{hand.base_link}'")
+            raise BackendError(f"{self.name}: the MJCF of hand '{hand.name}' has no body '{hand.base_link}'")
         base.mocap = True
         for j in spec.joints:
             j.armature = o["armature"]
@@ -407,7 +407,7 @@ class MujocoSimulator(Simulator):
         planes: list[tuple[np.ndarray, np.ndarray]] = []
         obj = self.obj
         if obj is not None:
-            pieces = dynamics_pieces(obj, "mujoco")
+            pieces = dynamics_pieces(obj, self.name)
             # the body frame B is O moved to the centre of mass: a free body whose frame lies far
             # from its mass (a mesh drawn metres from its origin) couples the free joint's
             # rotation and translation so strongly that the step loses accuracy (a box 1 m from
@@ -468,7 +468,7 @@ class MujocoSimulator(Simulator):
             m = spec.compile()
         except Exception as exc:
             what = f"object '{obj.name}'" if obj is not None else f"hand '{hand.name}'"
-            raise BackendError(f"mujoco: cannot compile the model of {what}: {one_line(exc)}") from None
+            raise BackendError(f"{self.name}: cannot compile the model of {what}: {one_line(exc)}") from None
         m.actuator_gainprm[:, 0] = o["kp"]
         m.actuator_biasprm[:, 1] = -o["kp"]
         m.actuator_biasprm[:, 2] = -o["kv"]
@@ -484,7 +484,7 @@ class MujocoSimulator(Simulator):
         for name in hand.link_names:
             bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
             if bid < 0:
-                raise BackendError(f"mujoco: the MJCF of hand '{hand.name}' has no body for link '{name}'")
+                raise BackendError(f"{self.name}: the MJCF of hand '{hand.name}' has no body for link '{name}'")
             geoms = [int(g) for g in np.flatnonzero(m.geom_bodyid == bid)]
             self._link_geoms[name] = geoms
             hand_geoms += [(g, name) for g in geoms]
@@ -494,12 +494,12 @@ class MujocoSimulator(Simulator):
         for jname in hand.joint_names:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname)
             if jid < 0:
-                raise BackendError(f"mujoco: the MJCF of hand '{hand.name}' has no joint '{jname}'")
+                raise BackendError(f"{self.name}: the MJCF of hand '{hand.name}' has no joint '{jname}'")
             qadr.append(int(m.jnt_qposadr[jid]))
             a = [i for i in range(m.nu) if m.actuator_trnid[i, 0] == jid
                  and m.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT]
             if len(a) != 1:
-                raise BackendError(f"mujoco: the MJCF of hand '{hand.name}' needs one actuator on joint '{jname}'")
+                raise BackendError(f"{self.name}: the MJCF of hand '{hand.name}' needs one actuator on joint '{jname}'")
             act.append(a[0])
         self._qadr = np.asarray(qadr, dtype=np.intp)
         self._act = np.asarray(act, dtype=np.intp)
@@ -595,7 +595,7 @@ class MujocoSimulator(Simulator):
     def add_obstacle(self, obstacle: Obstacle) -> None:
         self._model()
         if obstacle.extents is None and not obstacle.pieces:
-            raise BackendError(f"mujoco: obstacle '{obstacle.name}' has neither extents nor pieces")
+            raise BackendError(f"{self.name}: obstacle '{obstacle.name}' has neither extents nor pieces")
         self.obstacles.append(obstacle)
         try:
             self._build()
@@ -623,7 +623,7 @@ class MujocoSimulator(Simulator):
     def set_hand(self, X_WH: np.ndarray, q: np.ndarray) -> None:
         m = self._m
         if m is None:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         X = np.asarray(X_WH, dtype=float)
         xb = X.tobytes()
         if xb != self._X_bytes:  # the base moved (closing keeps it: skip the quaternion)
@@ -725,7 +725,7 @@ class MujocoSimulator(Simulator):
     def link_distances(self, links: Sequence[str], distmax: float, obstacles: bool = True) -> np.ndarray:
         m, d = self._m, self._d
         if m is None:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         plan = self._plans.get((tuple(links), obstacles))
         if plan is None:
             plan = self._plan(links, obstacles)
@@ -809,14 +809,14 @@ class MujocoSimulator(Simulator):
         m, d = self._model()
         timestep = float(timestep)
         if not (timestep > 0 and math.isfinite(timestep)):
-            raise ConfigError(f"mujoco: the timestep must be > 0 s, not {timestep!r}")
+            raise ConfigError(f"{self.name}: the timestep must be > 0 s, not {timestep!r}")
         if self.obj is None:
-            raise BackendError("mujoco: dynamics_begin needs an object: call load_object first")
+            raise BackendError(f"{self.name}: dynamics_begin needs an object: call load_object first")
         n = self.hand.n_joints
         q_target = np.broadcast_to(np.asarray(q_target, dtype=float), (n,))
         limits = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n,))
         if not (np.all(np.isfinite(q_target)) and np.all(np.isfinite(limits)) and np.all(limits >= 0)):
-            raise ConfigError("mujoco: joint targets must be finite and torque limits finite and >= 0")
+            raise ConfigError(f"{self.name}: joint targets must be finite and torque limits finite and >= 0")
         self._restore_kinematic(m, d)
         lo, hi = m.actuator_ctrlrange[self._act, 0], m.actuator_ctrlrange[self._act, 1]
         d.ctrl[self._act] = np.clip(q_target, lo, hi)
@@ -829,7 +829,7 @@ class MujocoSimulator(Simulator):
     def dynamics_step(self, steps: int, force_W: np.ndarray, gravity: bool) -> None:
         m, d = self._model()
         if not self._in_dynamics:
-            raise BackendError("mujoco: dynamics_step outside dynamics_begin/dynamics_end")
+            raise BackendError(f"{self.name}: dynamics_step outside dynamics_begin/dynamics_end")
         steps = int(steps)
         if steps <= 0:
             return
@@ -848,7 +848,7 @@ class MujocoSimulator(Simulator):
 
     def object_pose(self) -> np.ndarray:
         if self._m is None:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         if self.obj is None:
             return self.X_WO.copy()
         qp = self._obj_qpos
@@ -887,7 +887,7 @@ class MujocoSimulator(Simulator):
 
     def hand_joints(self) -> np.ndarray:
         if self._m is None:
-            raise BackendError("mujoco: the simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         return self._qpos[self._qadr].copy()
 
     # -- the hold test ---------------------------------------------------------------------
@@ -982,13 +982,13 @@ class MujocoSimulator(Simulator):
         self._model()
         outcomes = list(outcomes)
         if isinstance(forces_list, (str, bytes)) or not hasattr(forces_list, "__iter__"):
-            raise ConfigError(f"mujoco: hold_many takes a list of forces, one per grasp, not {forces_list!r}")
+            raise ConfigError(f"{self.name}: hold_many takes a list of forces, one per grasp, not {forces_list!r}")
         forces_list = list(forces_list)
         if len(forces_list) != len(outcomes):
-            raise ConfigError(f"mujoco: hold_many needs one set of forces per grasp ({len(outcomes)}), "
+            raise ConfigError(f"{self.name}: hold_many needs one set of forces per grasp ({len(outcomes)}), "
                               f"got {len(forces_list)}")
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ConfigError(f"mujoco: hold_many's threads must be a whole number >= 1, got {threads!r}")
+            raise ConfigError(f"{self.name}: hold_many's threads must be a whole number >= 1, got {threads!r}")
         for o in outcomes:
             check_outcome(self, o)
         results: list[HoldResult | None] = [None] * len(outcomes)
@@ -1046,7 +1046,7 @@ class MujocoSimulator(Simulator):
             target = np.broadcast_to(np.asarray(target, dtype=float), (nj,))
             limits = np.broadcast_to(np.asarray(limits, dtype=float), (nj,))
             if not (np.all(np.isfinite(target)) and np.all(np.isfinite(limits)) and np.all(limits >= 0)):
-                raise ConfigError("mujoco: joint targets must be finite and torque limits finite and >= 0")
+                raise ConfigError(f"{self.name}: joint targets must be finite and torque limits finite and >= 0")
             mr = models[r]
             mr.actuator_forcerange[:] = self._forcerange0
             mr.actuator_forcerange[self._act, 0] = -limits

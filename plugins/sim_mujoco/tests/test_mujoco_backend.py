@@ -512,3 +512,18 @@ def test_hold_many_refuses_what_it_cannot_run(hand, box):
             sim.hold_many([out], [np.full(3, 10.0)], {"settle_step": 3})
         res, = sim.hold_many([out], [np.full(3, 10.0)], {"settle_steps": 3})  # a mapping of settings works
         assert res.steps == sim.hold(out, np.full(3, 10.0), HoldConfig(settle_steps=3)).steps
+
+
+def test_a_subclass_under_another_name_speaks_as_itself(hand):
+    """A third-party backend built on this one (registered as its own name) passes the
+    contract kit's messages: they name the backend running, not 'mujoco'."""
+    from gkb_sim_mujoco.backend import MujocoSimulator
+
+    class Wrapped(MujocoSimulator):
+        name = "wrapped"
+
+    with Wrapped(hand) as sim:
+        with pytest.raises(BackendError, match=r"^wrapped: dynamics_begin needs an object"):
+            sim.dynamics_begin(np.zeros(hand.n_joints), np.ones(hand.n_joints), 0.004)
+        with pytest.raises(BackendError, match=r"^wrapped: unknown hand link 'nope'"):
+            sim.link_distances(["nope"], 0.05)

@@ -644,7 +644,7 @@ class PybulletSimulator(Simulator):
 
     def _world(self) -> _World:
         if self._kin is None:
-            raise BackendError("pybullet simulator is closed")
+            raise BackendError(f"{self.name}: the simulator is closed")
         return self._kin
 
     def _measure_hull_margin(self) -> float:
@@ -663,10 +663,10 @@ class PybulletSimulator(Simulator):
         p.removeBody(probe, physicsClientId=cid)  # (the box shape stays: pybullet will not free it)
         p.removeBody(body, physicsClientId=cid)
         if not pts:
-            raise BackendError("pybullet: the collision-margin probe found no distance")
+            raise BackendError(f"{self.name}: the collision-margin probe found no distance")
         margin = 0.03 - min(pt[8] for pt in pts)
         if not (-1e-6 <= margin <= 0.01):
-            raise BackendError(f"pybullet: implausible convex-mesh collision margin {margin:.3g} m")
+            raise BackendError(f"{self.name}: implausible convex-mesh collision margin {margin:.3g} m")
         return max(margin, 0.0)
 
     # -- scene -----------------------------------------------------------------------------
@@ -680,13 +680,13 @@ class PybulletSimulator(Simulator):
         self._loads += 1
         w = self._world()
         what = f"object '{obj.name}'"
-        pieces = dynamics_pieces(obj, "pybullet")  # not decomposed and convex: its hull
+        pieces = dynamics_pieces(obj, self.name)  # not decomposed and convex: its hull
         data = _piece_data(pieces, what)
         weight = float(obj.weight)  # finite and > 0, the com finite (gkb.sim.check_load)
         com = np.asarray(obj.com, dtype=float).reshape(3)
         mu = float(obj.friction)
         if not (math.isfinite(mu) and mu >= 0.0):
-            raise BackendError(f"pybullet cannot load {what}: friction {mu!r}")
+            raise BackendError(f"{self.name} cannot load {what}: friction {mu!r}")
         I_diag, R_OI = principal_axes(object_inertia(pieces, weight, com))
         body = _Body("object", data, weight, com, R_OI, I_diag, mu)
         self.obj = None
@@ -734,7 +734,7 @@ class PybulletSimulator(Simulator):
     def set_object_pose(self, X_WO: np.ndarray) -> None:
         w = self._world()
         if w.obj_id is None:
-            raise BackendError("pybullet: set_object_pose before load_object")
+            raise BackendError(f"{self.name}: set_object_pose before load_object")
         X_WO = np.asarray(X_WO, dtype=float)
         w.place_object(X_WO)
         self.X_WO = X_WO.copy()
@@ -821,7 +821,7 @@ class PybulletSimulator(Simulator):
         closest = p.getClosestPoints
         idx = [w.link_idx.get(name) for name in links]
         if None in idx:
-            raise BackendError(f"pybullet: unknown hand link '{links[idx.index(None)]}'")
+            raise BackendError(f"{self.name}: unknown hand link '{links[idx.index(None)]}'")
         for k, li in enumerate(idx):
             best = far
             for body, m in bodies:
@@ -906,13 +906,13 @@ class PybulletSimulator(Simulator):
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         self._world()
         if self._body is None:
-            raise BackendError("pybullet: dynamics_begin before load_object")
+            raise BackendError(f"{self.name}: dynamics_begin before load_object")
         try:
             dt = float(timestep)
         except (TypeError, ValueError):
             dt = math.nan
         if not (math.isfinite(dt) and dt > 0.0):
-            raise BackendError(f"pybullet: the timestep must be a number > 0 s, got {timestep!r}")
+            raise BackendError(f"{self.name}: the timestep must be a number > 0 s, got {timestep!r}")
         w = self._dyn
         cid = w.cid
         p.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=cid)
@@ -931,7 +931,7 @@ class PybulletSimulator(Simulator):
         limits = np.asarray(torque_limits, dtype=float).reshape(-1)
         n = len(w.joint_idx)
         if len(q_target) != n or len(limits) != n:
-            raise BackendError(f"pybullet: dynamics_begin needs {n} joint targets and torque limits")
+            raise BackendError(f"{self.name}: dynamics_begin needs {n} joint targets and torque limits")
         vmax = self.opts["max_joint_velocity"]
         kp, kd = float(self.opts["position_gain"]), float(self.opts["velocity_gain"])
         if vmax is None:
@@ -947,7 +947,7 @@ class PybulletSimulator(Simulator):
 
     def dynamics_step(self, steps: int, force_W: np.ndarray, gravity: bool) -> None:
         if not self._in_dynamics or self._dyn is None:
-            raise BackendError("pybullet: dynamics_step outside dynamics_begin/dynamics_end")
+            raise BackendError(f"{self.name}: dynamics_step outside dynamics_begin/dynamics_end")
         w = self._dyn
         cid = w.cid
         if bool(gravity) != self._gravity_on:
