@@ -158,7 +158,12 @@ class CrossvalCallback(Callback):
             e["path"] = str(path.parent.relative_to(sweep_dir))
             errors.append(e)
         if (config.get("task") or {}).get("name") == "validate":
-            self._crossval(sweep_dir, started, errors, str(config.get("default_sim")))
+            report = self._crossval(sweep_dir, started, errors, str(config.get("default_sim")))
+            if report is not None and not report["backends"] and not errors:  # every job: not run
+                sys.stderr.write("gkb: error: no job of the sweep ran the grasp set: " + "; ".join(
+                    f"{n}: {why}" for n, why in report["unavailable"].items()) + "\n")
+                sys.stderr.flush()
+                sys.exit(2)
         if errors:
             errors.sort(key=lambda e: (0, e["job"], e["path"]) if isinstance(e.get("job"), int) else (1, 0, e["path"]))
             what = "; ".join(f"job {e.get('job', e['path'])} ({' '.join(e.get('overrides') or [])}): {e.get('error')}"
@@ -168,7 +173,7 @@ class CrossvalCallback(Callback):
             sys.stderr.flush()
             sys.exit(max(int(e.get("exit_code") or 2) for e in errors))
 
-    def _crossval(self, sweep_dir: Path, started: float | None, errors: list[dict], default_sim: str) -> None:
+    def _crossval(self, sweep_dir: Path, started: float | None, errors: list[dict], default_sim: str) -> dict | None:
         from gkb.validation import compare, format_table, write_report
 
         runs = []
@@ -187,7 +192,7 @@ class CrossvalCallback(Callback):
             log.warning("crossval: ignoring %d validate.json of an earlier sweep in %s", len(stale), sweep_dir)
         if not runs:
             log.warning("crossval: no validate.json under %s", sweep_dir)
-            return
+            return None
 
         def order(run):
             job = run.get("job")
@@ -197,6 +202,7 @@ class CrossvalCallback(Callback):
         report = compare(runs)
         write_report(report, sweep_dir)
         print("\ncross-simulator validation\n" + format_table(report) + f"\nreport: {(sweep_dir / 'crossval.md').resolve()}")
+        return report
 
 
 def warm_worker(backend: str | None) -> int:

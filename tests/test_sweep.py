@@ -74,7 +74,31 @@ def test_a_run_that_validated_nothing_is_a_one_line_error(tmp_path):
     one_line_error(r, "task.sims: unknown backend 'mujoko' (did you mean 'mujoco'?)")
     r = gkb("default_sim=nosuch", "task=validate", "task.objects=[box]", "task.per_object=2",
             "hydra.run.dir=run2", cwd=tmp_path)
-    one_line_error(r, "validate: nosuch not run: unknown backend 'nosuch'")
+    one_line_error(r, "unknown backend 'nosuch'; installed: ")
+
+
+def test_a_sweep_with_a_misspelt_backend_fails_that_job(tmp_path):
+    """default_sim=NAME of no backend at all is that job's mistake (error.json, exit 2); the
+    report still has the jobs that ran."""
+    r = gkb("-m", "default_sim=mujoco,nosuch", "task=validate", "task.objects=[box]", "task.per_object=1",
+            "hydra.sweep.dir=sweep", cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "1 job of the sweep failed" in r.stderr and "job 1 (default_sim=nosuch " in r.stderr
+    assert "unknown backend 'nosuch'; installed: " in r.stderr
+    assert json.loads((tmp_path / "sweep" / "1" / "error.json").read_text())["exit_code"] == 2
+    report = json.loads((tmp_path / "sweep" / "crossval.json").read_text())
+    assert report["backends"] == ["mujoco"]
+
+
+def test_a_sweep_in_which_no_job_ran_the_grasp_set_fails(tmp_path, monkeypatch):
+    """Every backend one of gkb's own not installed here (blocked as if never installed):
+    each job says so and the sweep, having validated nothing, exits 2."""
+    monkeypatch.setenv("GKB_DISABLE_PLUGINS", "pybullet,dart")
+    r = gkb("-m", "default_sim=pybullet,dart", "task=validate", "task.objects=[box]", "task.per_object=1",
+            "hydra.sweep.dir=sweep", cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "gkb: error: no job of the sweep ran the grasp set: pybullet: unknown backend 'pybullet'" in r.stderr
+    assert (tmp_path / "sweep" / "crossval.md").exists()
 
 
 def test_an_engine_error_fails_the_grasp_not_the_run(two, monkeypatch):

@@ -146,8 +146,15 @@ def _job() -> dict:
 
 
 def run_validate(cfg: DictConfig) -> dict:
+    from gkb.plugins import OWN_BACKENDS, backends, get_backend
+
     hand = get_hand(cfg.hand.name)
     name, options = sim_choice(cfg)
+    if name not in backends() and name not in OWN_BACKENDS:  # a mistake, not a backend missing here
+        try:
+            get_backend(name)
+        except BackendError as exc:
+            raise ConfigError(str(exc)) from None
     objects, cases, record = grasp_set_from(cfg, hand)
     run = run_grasp_set(name, hand, objects, cases, HoldConfig(**OmegaConf.to_container(cfg.hold)), options)
     job = _job()
