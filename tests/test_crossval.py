@@ -395,6 +395,18 @@ def test_two_jobs_of_one_backend_on_one_set_agree(tmp_path):
     assert_tables_well_formed((tmp_path / "sweep" / "crossval.md").read_text())
 
 
+def test_a_sweep_finds_object_configs_on_the_search_path(tmp_path):
+    """The sweep's check before any job runs looks where the jobs do: hydra.searchpath too."""
+    (tmp_path / "myconf" / "object").mkdir(parents=True)
+    (tmp_path / "myconf" / "object" / "my_part.yaml").write_text(
+        "name: my_part\nshape: box\nextents: [0.05, 0.05, 0.12]\nweight: 0.2\nmaterial: wood\n")
+    r = gkb("-m", "+sim=mujoco", "task=validate", "task.objects=[my_part]", "task.per_object=1",
+            f"hydra.searchpath=[file://{tmp_path / 'myconf'}]", "hydra.sweep.dir=sweep", cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    job = json.loads((tmp_path / "sweep" / "0" / "validate.json").read_text())
+    assert job["grasp_set"]["objects"] == ["my_part"] and job["available"]
+
+
 def test_a_sweep_over_a_backend_option_records_each_jobs_options(tmp_path):
     r = gkb("-m", "+sim=mujoco", "sim.damping=0.04,0.06", "task=validate", "task.objects=[box]",
             "task.per_object=1", "hydra.sweep.dir=sweep", cwd=tmp_path, timeout=600)

@@ -110,18 +110,23 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
     return spec_from_mapping(given, base_dir=_group_dir(given, overrides))
 
 
-def config_dirs() -> list:
+def config_dirs(cfg: DictConfig | None = None) -> list:
     """Where object configs are looked for: gkb's ``conf/``, then every directory of the run's
-    config search path (``hydra.searchpath`` included)."""
+    config search path (``hydra.searchpath`` included): the job's, or that of ``cfg`` where it
+    has its ``hydra`` node (a sweep's own config, before any job runs)."""
     import importlib.resources
 
     from gkb.resources import conf_dir
 
     dirs = [conf_dir()]
     try:
-        from hydra.core.hydra_config import HydraConfig
+        hydra_node = cfg.get("hydra") if cfg is not None else None
+        if hydra_node is not None:
+            sources = list(hydra_node.runtime.config_sources)
+        else:
+            from hydra.core.hydra_config import HydraConfig
 
-        sources = list(HydraConfig.get().runtime.config_sources)
+            sources = list(HydraConfig.get().runtime.config_sources)
     except Exception:  # outside a Hydra run
         sources = []
     for src in sources:

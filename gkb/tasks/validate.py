@@ -93,7 +93,7 @@ def check_task(cfg: DictConfig) -> list:
     twice = sorted({o for o in names if names.count(o) > 1})
     if twice:
         raise ConfigError(f"task.objects lists {', '.join(twice)} more than once")
-    dirs = config_dirs()
+    dirs = config_dirs(cfg)
     specs = [_object_spec(cfg, o, dirs) for o in objects]
     named = [s.name or (Path(s.mesh).stem if s.mesh else s.shape) for s in specs]
     twice = sorted({n for n in named if named.count(n) > 1})
