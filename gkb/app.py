@@ -11,12 +11,13 @@ import logging
 import os
 import signal
 import sys
+from concurrent.futures import BrokenExecutor
 
 import hydra
 from omegaconf import DictConfig
 
 from gkb.config import register_schema
-from gkb.errors import SIGINT_SEEN, ConfigError, GkbError, did_you_mean, is_interrupt
+from gkb.errors import SIGINT_SEEN, ConfigError, GkbError, did_you_mean, is_interrupt, one_line
 from gkb.resources import conf_dir
 from gkb.searchpath import register as register_search_path
 
@@ -255,6 +256,11 @@ def _quiet_joblib_tracker() -> None:
 def _report(exc: BaseException, verbose: bool) -> None:
     """Ends the run on a gkb or config error with its one line and exit code; returns for
     anything else (the caller re-raises it, with its traceback)."""
+    if not _in_task[0] and not verbose:
+        line = _launch_error_line(exc)
+        if line is not None:
+            sys.stderr.write(f"gkb: error: {line}\n")
+            sys.exit(2 if isinstance(exc, ValueError) else 1)
     if isinstance(exc, (GkbError, *_config_errors())):  # a GkbError comes here when verbose
         if _in_task[0] and not isinstance(exc, GkbError):
             return  # raised by a task's code, not by the command line's config: a traceback
@@ -265,6 +271,19 @@ def _report(exc: BaseException, verbose: bool) -> None:
         else:
             sys.stderr.write(f"gkb: error: {exc if isinstance(exc, GkbError) else config_error_line(exc)}\n")
         sys.exit(exc.exit_code if isinstance(exc, GkbError) else ConfigError.exit_code)
+
+
+def _launch_error_line(exc: BaseException) -> str | None:
+    """The line for what Hydra's command line or a launcher raised outside any task: flags
+    Hydra cannot combine (``-m`` with ``--cfg``), a sweep's worker process that died (killed,
+    out of memory); None for anything else."""
+    if isinstance(exc, ValueError) and str(exc).startswith("Only one of --run, --multirun"):
+        return f"{exc} (--cfg job shows one run's config: drop -m)"
+    if isinstance(exc, BrokenExecutor):
+        why = one_line(exc)
+        return (f"a worker process of the sweep died and the sweep stopped ({why}); the jobs that "
+                "finished have their results in their directories")
+    return None
 
 
 if __name__ == "__main__":

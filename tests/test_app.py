@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from hydra import compose, initialize_config_dir
 
+from gkb import app
 from gkb.config import register_schema
 from gkb.plugins import available_backends
 from gkb.resources import conf_dir
@@ -211,6 +212,32 @@ def test_a_disabled_backend_chosen_with_plus_sim_says_it_is_disabled(tmp_path, m
                    "unknown backend 'dart' (sim=dart); installed: ")
     r = gkb("+sim=dart", "task=info", cwd=tmp_path)
     assert "(plugin 'dart' is disabled by GKB_DISABLE_PLUGINS=dart)" in r.stderr
+
+
+def test_flags_hydra_cannot_combine_are_a_one_line_error(tmp_path):
+    one_line_error(gkb("-m", "+sim=mujoco,pybullet", "task=validate", "--cfg", "job", cwd=tmp_path),
+                   "Only one of --run, --multirun, --cfg, --info and --shell_completion can be specified "
+                   "(--cfg job shows one run's config: drop -m)")
+
+
+def test_a_sweep_worker_that_died_ends_the_sweep_with_one_line(monkeypatch, capsys):
+    """joblib's executor raises when a worker is killed (kill -9, out of memory): one line, no
+    traceback, exit 1."""
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+
+    def dies():
+        raise TerminatedWorkerError("A worker process managed by the executor was unexpectedly terminated. "
+                                    "The exit codes of the workers are {SIGKILL(-9)}")
+
+    monkeypatch.setattr(app, "_hydra_main", dies)
+    monkeypatch.setattr(sys, "argv", ["gkb", "-m", "+sim=mujoco,pybullet", "hydra/launcher=joblib"])
+    with pytest.raises(SystemExit) as e:
+        app.main()
+    err = capsys.readouterr().err
+    assert e.value.code == 1 and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("gkb: error: a worker process of the sweep died and the sweep stopped (A worker process "
+                          "managed by the executor was unexpectedly terminated. The exit codes of the workers are "
+                          "{SIGKILL(-9)}); the jobs that finished have their results in their directories")
 
 
 def test_a_sim_config_that_names_no_backend_is_refused(tmp_path):
