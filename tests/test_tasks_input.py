@@ -167,6 +167,23 @@ def test_novel_mesh_entries_are_meshes_relative_to_the_set_file(tmp_path, store)
 
 
 @needs_mujoco
+def test_relative_mesh_paths_are_the_launch_directorys_when_jobs_run_in_their_own(tmp_path):
+    """hydra.job.chdir=true runs a job in its output directory; the command line's relative
+    paths (object.mesh, task.objects) still mean what they meant where gkb started, as
+    store.path does."""
+    (tmp_path / "my meshes").mkdir()
+    _can(tmp_path / "my meshes" / "can.stl")
+    r = gkb("task=execute", "object.mesh='my meshes/can.stl'", "object.scale=0.05", "object.weight=0.2",
+            "hydra.job.chdir=true", "hydra.run.dir=run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = gkb("-m", "+sim=mujoco", "task=validate", "task.objects=[{mesh: 'my meshes/can.stl', scale: 0.05}]",
+            "task.per_object=1", "hydra.job.chdir=true", "hydra.sweep.dir=sweep", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    job = json.loads((tmp_path / "sweep" / "0" / "validate.json").read_text())
+    assert job["grasp_set"]["objects"] == ["can"] and job["available"]
+
+
+@needs_mujoco
 def test_a_base_trained_with_other_settings_is_used_and_said_so(tmp_path, store):
     novel = _novel_set(tmp_path, [{"name": "brick", "shape": "box", "extents": [0.07, 0.065, 0.06], "weight": 0.3,
                                    "material": "wood"}])

@@ -82,6 +82,18 @@ def mesh_defaults() -> dict:
     return OmegaConf.to_container(OmegaConf.load(conf_dir() / "object" / "mesh.yaml"), resolve=False)
 
 
+def launch_dir() -> Path:
+    """The directory gkb was started in (Hydra's original working directory: a job may run in
+    its output directory, ``hydra.job.chdir=true``); relative paths given on the command line
+    are taken from it."""
+    try:
+        from hydra.utils import get_original_cwd
+
+        return Path(get_original_cwd())
+    except Exception:
+        return Path(os.getcwd())
+
+
 def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
     """The object of a run (``execute``, ``grasp``) as a :class:`gkb.catalog.ObjectSpec`.
 
@@ -102,12 +114,12 @@ def object_spec(cfg: DictConfig, overrides: list[str] | None = None):
             spec = mesh_defaults()
             spec.update({k: given[k] for k in mine if k in given})  # the values as Hydra parsed them
             spec["mesh"] = given["mesh"]
-            return spec_from_mapping(spec)
+            return spec_from_mapping(spec, base_dir=launch_dir())
         if given.get("shape") == "box":  # gkb.catalog.mesh_rule says so of the other primitives
             logging.getLogger("gkb.catalog").warning(
                 "object '%s': shape 'box' ignored: a spec with a mesh (%s) is a mesh object (the group's name, "
                 "weight and material still apply; without object=GROUP they do not)", given.get("name"), given["mesh"])
-    return spec_from_mapping(given, base_dir=_group_dir(given, overrides))
+    return spec_from_mapping(given, base_dir=_group_dir(given, overrides) or launch_dir())
 
 
 def config_dirs(cfg: DictConfig | None = None) -> list:

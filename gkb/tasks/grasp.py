@@ -28,6 +28,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from gkb.errors import ConfigError, GkbError
+from gkb.tasks.common import launch_dir
 from gkb.tasks.common import object_spec  # noqa: F401  (the object of the run; here for callers of gkb.tasks.grasp)
 
 log = logging.getLogger(__name__)
@@ -79,7 +80,9 @@ def build_scene(obj, pose, obstacles, *, support: bool, support_extents, hand, c
             obs.append(Obstacle(name, X, extents=e))
         elif o.get("mesh"):
             try:
-                mesh = load_mesh(resolve_path(str(o["mesh"])), scale=float(o.get("scale", 1.0)))
+                path = Path(resolve_path(str(o["mesh"])))  # relative: from where gkb started
+                mesh = load_mesh(str(path if path.is_absolute() else launch_dir() / path),
+                                 scale=float(o.get("scale", 1.0)))
             except GkbError as exc:  # the obstacle's own key, not the object's
                 raise type(exc)(f"{label}: {str(exc).replace('object.scale=', 'scale: ')}") from None
             obs.append(Obstacle(name, X, pieces=decompose(mesh, cache_dir=cache_dir, name=name)))

@@ -28,7 +28,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from gkb.errors import ConfigError
-from gkb.tasks.common import output_dir, sim_choice, write_json
+from gkb.tasks.common import launch_dir, output_dir, sim_choice, write_json
 from gkb.tasks.common import run_config as common_run_config
 from gkb.train import LogProgress, Progress, TrainResult
 
@@ -37,14 +37,7 @@ log = logging.getLogger(__name__)
 INCH = 0.0254
 
 
-def _cwd() -> Path:
-    """The directory gkb was started in (Hydra's original working directory)."""
-    try:
-        from hydra.utils import get_original_cwd
-
-        return Path(get_original_cwd())
-    except Exception:
-        return Path(os.getcwd())
+_cwd = launch_dir
 
 
 def _abs(path: str) -> Path:

@@ -63,18 +63,19 @@ def _object_spec(cfg: DictConfig, entry, dirs: list):
     defaults for the rest)."""
     import trimesh
 
-    from gkb.tasks.common import mesh_defaults, object_spec
+    from gkb.tasks.common import launch_dir, mesh_defaults, object_spec
 
+    here = launch_dir()  # a relative mesh path is the command line's: from where gkb started
     if isinstance(entry, dict):
-        return spec_from_mapping({**(mesh_defaults() if entry.get("mesh") else {}), **entry})
+        return spec_from_mapping({**(mesh_defaults() if entry.get("mesh") else {}), **entry}, base_dir=here)
     if entry == "object":
         return object_spec(cfg)
     for d in dirs:
         path = d / "object" / f"{entry}.yaml"
         if path.is_file():  # a relative mesh path is taken from the config's folder, as a training file's
             return spec_from_mapping(OmegaConf.to_container(OmegaConf.load(path), resolve=True), base_dir=path.parent)
-    if Path(entry).suffix.lower().lstrip(".") in trimesh.available_formats() or Path(entry).is_file():
-        return spec_from_mapping({**mesh_defaults(), "mesh": entry})
+    if Path(entry).suffix.lower().lstrip(".") in trimesh.available_formats() or (here / entry).is_file():
+        return spec_from_mapping({**mesh_defaults(), "mesh": entry}, base_dir=here)
     where = ", ".join(str(d / "object") for d in dirs if (d / "object").is_dir())
     raise ConfigError(f"task.objects: '{entry}' is no object config (looked in {where}) and no mesh file")
 
