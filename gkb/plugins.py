@@ -169,6 +169,11 @@ def _blocked() -> set[str]:
     return {n.strip() for n in os.environ.get(DISABLE_ENV, "").split(",") if n.strip()}
 
 
+def disabled_plugins() -> list[str]:
+    """The plugin names :data:`DISABLE_ENV` blocks, sorted (``gkb task=info`` lists them)."""
+    return sorted(_blocked())
+
+
 def plugin_manager() -> pluggy.PluginManager:
     """The process-wide plugin manager, with every installed plugin loaded."""
     if _reg.pm is None:

@@ -184,8 +184,11 @@ class BackendContract:
         from gkb.plugins import backends, get_backend
 
         assert self.backend, f"{type(self).__name__}.backend must name the backend under test"
-        assert self.backend in backends(), (f"backend '{self.backend}' is not registered through gkb_backends; "
-                                            f"registered: {', '.join(backends()) or 'none'}")
+        if self.backend not in backends():
+            try:
+                get_backend(self.backend)
+            except BackendError as exc:  # why: not installed, its plugin broken or disabled
+                pytest.fail(f"backend '{self.backend}' is not registered through gkb_backends: {exc}")
         info = get_backend(self.backend)
         assert issubclass(info.cls, Simulator)
         assert info.cls.name == self.backend, (f"{info.cls.__qualname__}.name is {info.cls.name!r}, not the "

@@ -212,6 +212,8 @@ def test_a_disabled_backend_chosen_with_plus_sim_says_it_is_disabled(tmp_path, m
                    "unknown backend 'dart' (sim=dart); installed: ")
     r = gkb("+sim=dart", "task=info", cwd=tmp_path)
     assert "(plugin 'dart' is disabled by GKB_DISABLE_PLUGINS=dart)" in r.stderr
+    r = gkb("task=info", cwd=tmp_path)  # and task=info says what is disabled, not only what is there
+    assert r.returncode == 0 and "  disabled by GKB_DISABLE_PLUGINS: dart\n" in r.stdout
 
 
 def test_flags_hydra_cannot_combine_are_a_one_line_error(tmp_path):

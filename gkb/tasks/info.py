@@ -6,7 +6,7 @@ from omegaconf import DictConfig
 
 from gkb.hands import get_hand, hand_names
 from gkb.materials import MATERIALS
-from gkb.plugins import backends, broken_plugins
+from gkb.plugins import DISABLE_ENV, backends, broken_plugins, disabled_plugins
 from gkb.resources import conf_dir
 from gkb.tasks.common import output_dir, sim_choice, write_json
 
@@ -26,6 +26,7 @@ def run(cfg: DictConfig) -> dict:
         "default_sim": default,
         "backends": rows,
         "broken_plugins": [{"name": p.name, "reason": p.reason} for p in broken_plugins()],
+        "disabled_plugins": disabled_plugins(),
         "hands": {n: get_hand(n).description for n in hand_names()},
         "materials": {n: {"friction": m.friction, "density": m.density} for n, m in MATERIALS.items()},
         "objects": objects,
@@ -46,6 +47,8 @@ def run(cfg: DictConfig) -> dict:
         out.append("  none installed: pip install ./plugins/sim_mujoco (or sim_pybullet, sim_dart)")
     for p in info["broken_plugins"]:
         out.append(f"  plugin '{p['name']}' is broken: {p['reason']}")
+    if info["disabled_plugins"]:
+        out.append(f"  disabled by {DISABLE_ENV}: {', '.join(info['disabled_plugins'])}")
     out.append("hands:")
     out += [f"  {n:<10} {d}" for n, d in info["hands"].items()]
     out.append("materials (friction against the finger pads, density kg/m^3):")
