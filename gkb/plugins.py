@@ -198,6 +198,7 @@ def plugin_manager() -> pluggy.PluginManager:
             try:
                 pm.register(plugin, name=ep.name)
                 _check_hooks(pm, plugin)
+                _check_implements_some(pm, plugin)
             except Exception as exc:  # hooks pluggy refuses, or hooks gkb does not have
                 if pm.is_registered(plugin):
                     pm.unregister(plugin)
@@ -229,6 +230,17 @@ def _check_hooks(pm: pluggy.PluginManager, plugin: Any) -> None:
     if unknown:
         known = ", ".join(n for n in dir(hookspecs) if n.startswith("gkb_"))
         raise BackendError(f"unknown hook {', '.join(unknown)} (gkb's hooks: {known})")
+
+
+def _check_implements_some(pm: pluggy.PluginManager, plugin: Any) -> None:
+    """An installed plugin implements at least one gkb hook: a ``gkb_backends`` function
+    without ``@hookimpl`` is not one, and would leave the plugin silently empty."""
+    if pm.get_hookcallers(plugin):
+        return
+    unmarked = sorted(n for n in dir(plugin) if n.startswith("gkb_") and callable(getattr(plugin, n, None)))
+    hint = (f": {', '.join(unmarked)} must be marked with @gkb.plugins.hookimpl" if unmarked else
+            " (gkb_backends, gkb_config_search_paths or gkb_hands, marked with @gkb.plugins.hookimpl)")
+    raise BackendError(f"it implements none of gkb's hooks{hint}")
 
 
 def reload_plugins() -> None:

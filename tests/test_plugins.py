@@ -206,6 +206,20 @@ def test_a_plugin_name_two_packages_declare_is_reported_and_neither_stands_in(mo
         plugins.get_backend("mujoco")
 
 
+def test_an_installed_plugin_without_a_marked_hook_is_reported(monkeypatch):
+    """gkb_backends without @hookimpl is no hook: the plugin would have provided nothing,
+    silently, and +sim=NAME said only that the backend must be installed."""
+    bare = types.SimpleNamespace(gkb_backends=lambda: [BackendSpec("nodeco", load=lambda: _Dummy)])
+    good = _plugin(BackendSpec("dummy", load=lambda: _Dummy))
+    eps = [_EP("nodeco", obj=bare), _EP("good", obj=good)]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: eps if group == plugins.ENTRY_POINT_GROUP else [])
+    assert set(plugins.backends()) == {"dummy"}
+    (b,) = plugins.broken_plugins()
+    assert b.name == "nodeco" and "gkb_backends must be marked with @gkb.plugins.hookimpl" in b.reason
+    with pytest.raises(BackendError, match=r"plugin 'nodeco' is broken: .*must be marked with @gkb.plugins.hookimpl"):
+        plugins.get_backend("nodeco")
+
+
 def test_plugins_can_be_blocked_by_name(monkeypatch):
     good = _plugin(BackendSpec("dummy", load=lambda: _Dummy))
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: [_EP("good", obj=good)])
