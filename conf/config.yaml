@@ -33,6 +33,33 @@ store:
 path: null
 
 hydra:
+  # gkb --help: gkb's tasks and usage, then the config groups Hydra lists
+  help:
+    app_name: gkb
+    template: |-
+      gkb: grasp planning with a grasping knowledge base that learns; headless, on MuJoCo,
+      pybullet and DART (the backends are plugins; gkb task=info lists them).
+
+      Usage: gkb [task=TASK] [+sim=BACKEND [sim.KEY=VALUE ...]] [KEY=VALUE ...]
+             gkb -m +sim=mujoco,pybullet,dart task=validate    (-m sweeps: one job a value)
+
+      Tasks (task=NAME):
+        main      the paper's experiments end to end (the default): train, grasp novel objects, report
+        train     train the training set into the store (store.path)
+        grasp     grasp an object (object.mesh=PATH ...) with the store's knowledge; grasp.learn=true learns
+        execute   execute and hold-test one grasp of the object
+        validate  the same grasp set in one backend; a sweep over backends writes crossval.md/json
+        crossval  every installed backend in one process, the same report
+        show      print the store as the paper's tables
+        export    write the store to path=FILE (JSON); import reads one in
+        info      the installed backends, hands, materials, objects and CoACD's settings
+
+      gkb --cfg job prints a run's whole config; any of its keys can be given as KEY=VALUE.
+      Errors are one line with exit code 2; hydra.verbose=true shows the traceback.
+
+      == Config groups ==
+      $APP_CONFIG_GROUPS
+
   # Hydra's directories to the microsecond: two runs started in the same second (two
   # backends side by side) must not share a directory
   run:

@@ -668,8 +668,8 @@ def _describe_set(gs: dict | None) -> str:
     asked, made = gs.get("per_object"), gs.get("grasps")
     short = (asked is not None and made is not None and objs and made < asked * len(objs))
     bits = [", ".join(map(str, objs)) if objs else None,
-            f"{asked} grasps an object" if asked is not None else None,
-            (f"{made} grasps in all (an object had fewer candidates)" if short else None),
+            f"{asked} grasp{'' if asked == 1 else 's'} an object" if asked is not None else None,
+            (f"{made} grasp{'' if made == 1 else 's'} in all (an object had fewer candidates)" if short else None),
             f"seed {gs['seed']}" if gs.get("seed") is not None else None]
     return "; ".join(b for b in bits if b) or "no settings recorded"
 

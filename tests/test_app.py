@@ -216,6 +216,15 @@ def test_a_disabled_backend_chosen_with_plus_sim_says_it_is_disabled(tmp_path, m
     assert r.returncode == 0 and "  disabled by GKB_DISABLE_PLUGINS: dart\n" in r.stdout
 
 
+def test_help_says_what_gkb_is_and_its_tasks(tmp_path):
+    r = gkb("--help", cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.startswith("gkb: grasp planning with a grasping knowledge base")
+    tasks = sorted(p.stem for p in (conf_dir() / "task").glob("*.yaml"))
+    listed = r.stdout.split("Tasks (task=NAME):", 1)[1].split("\n\n", 1)[0]
+    assert all(f"  {t} " in listed or f" {t} reads" in listed for t in tasks), listed
+    assert "== Config groups ==" in r.stdout and "powered by Hydra" not in r.stdout
+
+
 def test_flags_hydra_cannot_combine_are_a_one_line_error(tmp_path):
     one_line_error(gkb("-m", "+sim=mujoco,pybullet", "task=validate", "--cfg", "job", cwd=tmp_path),
                    "Only one of --run, --multirun, --cfg, --info and --shell_completion can be specified "
