@@ -140,6 +140,11 @@ class CrossvalCallback(Callback):
             sys.stderr.write(f"gkb: error: {exc}\n")
             sys.stderr.flush()
             sys.exit(exc.exit_code)
+        try:  # an earlier sweep's report would outlive this sweep were it interrupted
+            for name in ("crossval.md", "crossval.json"):
+                (Path(config.hydra.sweep.dir) / name).unlink(missing_ok=True)
+        except OSError:
+            pass
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)

@@ -192,6 +192,29 @@ def test_a_sweep_run_again_at_once_into_its_directory_leaves_the_earlier_jobs_ou
     assert sorted(report["backends"]) == ["dart", "pybullet"] and list(report["pairs"]) == ["dart-pybullet"]
 
 
+def test_a_sweep_that_starts_removes_the_earlier_sweeps_report(tmp_path):
+    """Interrupted, a sweep run again into its directory would leave the earlier sweep's
+    crossval.md beside its own jobs; a sweep whose config is refused keeps it."""
+    from hydra import compose, initialize_config_dir
+
+    from gkb.config import register_schema
+    from gkb.resources import conf_dir
+
+    register_schema()
+    for name in ("crossval.md", "crossval.json"):
+        (tmp_path / name).write_text("the earlier sweep's")
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base=None):
+        bad = compose("config", overrides=["task=validate", "task.per_object=0", f"hydra.sweep.dir={tmp_path}"],
+                      return_hydra_config=True)
+        good = compose("config", overrides=["task=validate", "task.objects=[box]", f"hydra.sweep.dir={tmp_path}"],
+                       return_hydra_config=True)
+    with pytest.raises(SystemExit):
+        CrossvalCallback().on_multirun_start(bad)
+    assert (tmp_path / "crossval.md").exists() and (tmp_path / "crossval.json").exists()
+    CrossvalCallback().on_multirun_start(good)
+    assert not (tmp_path / "crossval.md").exists() and not (tmp_path / "crossval.json").exists()
+
+
 def test_the_tables_are_well_formed_without_grasps_or_runs(tmp_path):
     """No grasps (no kinds of grasp), a backend that did not run: still one column count."""
     empty = record("mujoco", [], job=0, overrides=["+sim=mujoco"], grasps=[])
