@@ -65,6 +65,10 @@ def test_single_process_crossval_names_a_backend_that_is_not_installed(tmp_path,
     assert "dart" in report["unavailable"] and "unknown backend" in report["unavailable"]["dart"]
     assert "disabled by GKB_DISABLE_PLUGINS" in report["unavailable"]["dart"]
     assert "dart" in r.stdout
+    r = gkb("task=crossval", "task.objects=[box]", "task.per_object=1", "hydra.run.dir=run2", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]  # without task.sims: every backend, dart named as not run
+    report = json.loads((tmp_path / "run2" / "crossval.json").read_text())
+    assert "dart" in report["unavailable"] and "disabled by GKB_DISABLE_PLUGINS" in report["unavailable"]["dart"]
 
 
 def test_a_run_that_validated_nothing_is_a_one_line_error(tmp_path):

@@ -190,7 +190,8 @@ def run_crossval(cfg: DictConfig) -> dict:
 
     hand = get_hand(cfg.hand.name)
     objects, cases, record = grasp_set_from(cfg, hand)
-    sims = list(cfg.task.sims) if cfg.task.get("sims") else list(backends())
+    # every installed backend, and gkb's own that are not (named in the report as not run)
+    sims = list(cfg.task.sims) if cfg.task.get("sims") else [*backends(), *(b for b in OWN_BACKENDS if b not in backends())]
     for s in sims:  # a name no plugin registers, and none of gkb's own backends, is a mistake
         if str(s) not in backends() and str(s) not in OWN_BACKENDS:
             try:
