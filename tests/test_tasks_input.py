@@ -101,7 +101,8 @@ def test_execute_takes_object_mesh_alone_as_the_mesh(tmp_path):
     assert r.returncode == 0, r.stderr
     o = json.loads((tmp_path / "run" / "result.json").read_text())["object"]
     # the mesh group with the values given: not the default box (its name, material, extents)
-    assert o["name"] == "can" and o["source"] == "can.stl" and o["material"] == "plastic" and o["weight"] == 0.1
+    assert o["name"] == "can" and o["material"] == "plastic" and o["weight"] == 0.1
+    assert o["source"] == str(tmp_path / "can.stl")  # the command line's path, from where gkb started
     assert sorted(o["obb_extents"]) == pytest.approx([0.06, 0.06, 0.1], abs=2e-3)
     assert "gkb execute: can (plastic" in r.stdout
     # with a group chosen, its values stay and the mesh wins over its shape
@@ -109,7 +110,8 @@ def test_execute_takes_object_mesh_alone_as_the_mesh(tmp_path):
             "hydra.run.dir=run2", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     o = json.loads((tmp_path / "run2" / "result.json").read_text())["object"]
-    assert o["source"] == "can.stl" and o["material"] == "metal" and max(o["obb_extents"]) == pytest.approx(0.1, abs=2e-3)
+    assert o["source"] == str(tmp_path / "can.stl") and o["material"] == "metal"
+    assert max(o["obb_extents"]) == pytest.approx(0.1, abs=2e-3)
 
 
 # ----------------------------------------------------------------------------------------
