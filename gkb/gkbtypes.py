@@ -113,7 +113,18 @@ def grasp_to_dict(g: Grasp) -> dict:
     }
 
 
+def _only_numbers(value) -> bool:
+    """Whether ``value`` holds numbers alone (no text, no booleans), however nested."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    if isinstance(value, (list, tuple)):
+        return all(_only_numbers(v) for v in value)
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
 def _finite_array(value, shape, what: str) -> np.ndarray:
+    if not _only_numbers(value):
+        raise ValueError(f"{what} must be numbers, not {value!r}")
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -463,6 +474,9 @@ class ObjectType:
         pregrasps = d.get("pregrasps", [])
         if not isinstance(pregrasps, list):
             raise ValueError("pregrasps must be a list")
+        for k, g in enumerate(pregrasps):  # its quality orders a type's grasps: never a default
+            if isinstance(g, Mapping) and "epsilon" not in g:
+                raise ValueError(f"pregrasp {k} lacks 'epsilon'")
         for key in ("samples", "objects"):
             if not isinstance(d.get(key, []), list):
                 raise ValueError(f"{key} must be a list of rows")

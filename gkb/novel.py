@@ -760,7 +760,16 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
 
         def join(current: ObjectType) -> ObjectType:
             """The object absorbed into the type as the store holds it now (another process
-            may have changed it since ``types`` was read: its change is kept too)."""
+            may have changed it since ``types`` was read: its change is kept too). The type
+            the id names now must still be one the object joins: an import that replaced the
+            types meanwhile may have given the id to another."""
+            now = join_check(current, lwh, obj.size, weight, limits, material=material)
+            if current.name != t.name or not now.joins:
+                from gkb.store import StoreError
+
+                raise StoreError(f"gkb store '{store.path}': object type {t.id} changed while '{obj.name}' was "
+                                 f"grasped (it is '{current.name}' now, and the object "
+                                 f"{'joins' if now.joins else 'does not join'} it): nothing learned; run again")
             u = ObjectType.from_dict(current.to_dict())
             absorb(u, lwh, obj.size, weight)
             # the object's good grasps, from its box frame to the type's (updated) box

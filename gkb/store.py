@@ -290,12 +290,20 @@ def _nums(a) -> list:
     return [round(float(v), 6) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
 
 
+def _holds(have: list, want: list) -> bool:
+    """Whether the sorted values ``have`` hold the sorted values ``want``, repeats counted."""
+    from collections import Counter
+
+    return not (Counter(want) - Counter(have))
+
+
 def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None, hand=None) -> str | None:
     """What makes ``t`` a type training could not have made ("FIELD ...: PROBLEM"), or
     None: an empty name, a shape, size or weight (or a sample or object row) <= 0, a shape
     (or an object row) longer than the longest object training takes
-    (:data:`gkb.objects.MAX_LENGTH`), counts beyond an SQLite INTEGER, a pregrasp whose X_OH
-    is not a rigid transform or whose forces or volume are negative, and, given the hand's
+    (:data:`gkb.objects.MAX_LENGTH`), counts beyond an SQLite INTEGER, no object or no
+    pregrasp, a pregrasp whose X_OH is not a rigid transform or puts the palm more than twice
+    that length from the box, or whose forces, volume or epsilon are negative, and, given the hand's
     ``spread_limits``, a pregrasp spread outside them; given the ``hand``
     (:class:`gkb.hand.HandModel`), also its spread limits, and a pregrasp whose forces are not
     one a finger or exceed the fingers' force limit, or whose joints are not one a joint."""
@@ -310,6 +318,10 @@ def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None
     for key in ("n_objects", "n_good_grasps"):
         if not _integer(getattr(t, key)):
             return f"{key} must be an integer of at most {_INT_MAX}, not {getattr(t, key)!r}"
+    if t.n_objects < 1:
+        return f"n_objects must be >= 1 (a type is made from an object), not {t.n_objects}"
+    if not t.pregrasps:
+        return "pregrasps must not be empty (a type holds the good grasps found on its objects)"
     if not t.size_mean > 0:
         return f"size_mean must be > 0, not {t.size_mean!r}"
     if not (math.isnan(t.weight_mean) or t.weight_mean > 0):
@@ -329,6 +341,12 @@ def type_problem(t: ObjectType, spread_limits: tuple[float, float] | None = None
             return f"pregrasp {k} forces must be >= 0 N, not {_nums(forces)}"
         if not float(g.volume) >= 0:
             return f"pregrasp {k} volume must be >= 0, not {float(g.volume)!r}"
+        if not (math.isfinite(float(g.epsilon)) and float(g.epsilon) >= 0):
+            return f"pregrasp {k} epsilon must be >= 0, not {float(g.epsilon)!r}"
+        reach = float(np.linalg.norm(np.asarray(g.X_OH, dtype=np.float64)[:3, 3]))
+        if not reach <= 2.0 * MAX_LENGTH:
+            return (f"pregrasp {k} X_OH puts the palm {reach:.6g} m from the type's box (more than "
+                    f"{2.0 * MAX_LENGTH:g} m: no hand reaches an object from there)")
         if hand is not None:
             n, f_max = len(hand.fingers), max(float(f.force_limit) for f in hand.fingers)
             if len(forces) != n:
@@ -764,6 +782,23 @@ class GraspStore:
                     raise self._error(f"has no run {run_id}")
 
         self._sql(go)
+
+    def check_hand(self, hand) -> None:
+        """A :class:`StoreError` unless the store's types are the ``hand``'s
+        (:class:`gkb.hand.HandModel`): every run that made types ran it, and every type's
+        pregrasps fit it (a joint value a joint, a force a finger, within its spread and force
+        limits), as an import checks them."""
+        rows = self.con.execute(
+            "SELECT DISTINCT r.hand FROM runs r JOIN types t ON t.run_id = r.id WHERE r.hand != ?",
+            (str(hand.name),)).fetchall()
+        others = sorted(str(r[0]) for r in rows if r[0])
+        if others:
+            raise self._error(f"its types were trained with hand {', '.join(repr(o) for o in others)}, "
+                              f"not this run's '{hand.name}' (hand.name={others[0]})")
+        for t in self.types():
+            problem = type_problem(t, hand=hand)
+            if problem:
+                raise self._error(f"object type '{t.name}' does not fit hand '{hand.name}': {problem}")
 
     def runs(self) -> list[dict]:
         """Every run, oldest first."""
@@ -1318,6 +1353,9 @@ class GraspStore:
                         take = not report.skipped or bool(keep)
                         if take and report.skipped:
                             report.force_overlap = True
+                        if not types and take:  # a table alone: imported already if the store holds it all
+                            have = {k: sorted(v) for k, v in current.cells().items()}
+                            take = not all(_holds(have.get(k, []), sorted(v)) for k, v in ft.cells().items())
                         for (m, b), forces in ft.cells().items():
                             if not take:
                                 break

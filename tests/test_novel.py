@@ -327,6 +327,32 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
 
 
 @needs_mujoco
+def test_a_join_into_a_type_that_changed_meanwhile_learns_nothing(kb):
+    """The types were read, the object grasped, and meanwhile another process (an import with
+    task.replace=true) gave the type's id to another type: the object does not join that one."""
+    from gkb.store import StoreError
+
+    block = build_object(ObjectSpec(name="block", shape="box", extents=[0.075, 0.068, 0.066], weight=0.32,
+                                    material="wood"), HAND)
+    with GraspStore(kb) as st:
+        types = st.types()
+        with create_simulator("mujoco", HAND) as sim:
+            sim.load_object(block)
+            r = grasp_novel(sim, block, types, settings=GraspSettings(), hold=HoldConfig(),
+                            force_table=st.force_table())
+        assert r.good
+        other = ObjectType.from_dict(types[0].to_dict())
+        other.name, other.material = "steel can", "metal"
+        st.replace_type(other)
+        before = st.get_type(types[0].id).to_dict()
+        with pytest.raises(StoreError, match=f"object type {types[0].id} changed while 'block' was grasped "
+                                             r"\(it is 'steel can' now, and the object does not join it\)"):
+            learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                  settings=GraspSettings(), search_cfg=QUICK)
+        assert st.get_type(types[0].id).to_dict() == before and st.count_types() == 1
+
+
+@needs_mujoco
 def test_a_join_condenses_with_the_cluster_weights_and_grasps_imported_without_joints(kb, monkeypatch):
     """Joining re-clusters the type's grasps as training clustered them (train.cluster.weights),
     and a type whose grasps came without joints (task=import allows it) still takes the new

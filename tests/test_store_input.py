@@ -182,6 +182,17 @@ def test_export_to_a_folder_on_the_command_line(tmp_path):
     assert files(tmp_path) == before and not list((tmp_path / "out").iterdir())
 
 
+@pytest.mark.parametrize("suffix", ["-wal", "-shm", "-journal", ".learn-lock"])
+def test_export_to_one_of_the_stores_own_files_is_refused(tmp_path, suffix):
+    """SQLite deletes or overwrites its -wal, -shm and -journal files (a JSON written to -wal
+    was lost at the next open; a -journal made every task fail as if read-only)."""
+    small_store(tmp_path / "gkb.sqlite")
+    before = files(tmp_path)
+    r = gkb("task=export", f"path=gkb.sqlite{suffix}", "hydra.run.dir=run", cwd=tmp_path)
+    one_line_error(r, f"path '{tmp_path / ('gkb.sqlite' + suffix)}' is one of the store's own files")
+    assert files(tmp_path) == before
+
+
 # ----------------------------------------------------------------------------------------
 # 3. a store in a read-only folder
 
@@ -410,6 +421,21 @@ def test_importing_an_export_twice_skips_the_types_the_store_has(tmp_path):
         added = store.import_json_report(out, existing="add")
         assert added.ids == [4, 5, 6] and added.skipped == [] and added.runs == 1
         assert store.count_types() == 6 and len(store.runs()) == 2 and _force_values(store) == 6
+
+
+def test_importing_a_force_table_alone_twice_adds_its_values_once(tmp_path):
+    src = small_store(tmp_path / "src.sqlite", n=2)
+    with GraspStore(src, readonly=True) as store:
+        doc = store.to_dict()
+    doc["types"], doc["runs"] = [], []
+    table = tmp_path / "table.json"
+    table.write_text(json.dumps(doc))
+    with GraspStore(tmp_path / "kb.sqlite") as store:
+        first = store.import_json_report(table)
+        n = _force_values(store)
+        assert first.ids == [] and first.forces == n > 0
+        again = store.import_json_report(table)
+        assert again.forces == 0 and _force_values(store) == n
 
 
 def test_an_import_adds_only_the_new_types_and_their_evidence(tmp_path):
@@ -652,7 +678,29 @@ def _pregrasp_volume(doc):
     doc["types"][0]["pregrasps"][1]["volume"] = -1.0
 
 
+def _pregrasp1(key, value):
+    def f(doc):
+        g = doc["types"][0]["pregrasps"][1]
+        if value is None:
+            del g[key]
+        else:
+            g[key] = value
+
+    return f
+
+
+def _far_palm(doc):
+    doc["types"][0]["pregrasps"][1]["X_OH"][0][3] = 1e6
+
+
 BAD_DOCS = [
+    # types training could never make (a grasp with one said "every one of the 0 pregrasps is blocked")
+    (_type0("pregrasps", []), "type 0", "pregrasps must not be empty"),
+    (_type0("n_objects", 0), "type 0", "n_objects must be >= 1"),
+    (_pregrasp1("epsilon", None), "type 0", "pregrasp 1 lacks 'epsilon'"),
+    (_pregrasp1("epsilon", -1.0), "type 0", "pregrasp 1 epsilon must be >= 0"),
+    (_far_palm, "type 0", "pregrasp 1 X_OH puts the palm 1e+06 m from the type's box"),
+    (_type0("shape_mean", ["0.1", 0.05, 0.02]), "type 0", "shape_mean must be numbers"),
     (_type0("n_objects", 2**63), "type 0", "n_objects"),
     (_type0("n_good_grasps", 10**30), "type 0", "n_good_grasps"),
     (_type0("id", 2**63), "type 0", "id must be"),

@@ -291,6 +291,29 @@ def test_grasp_reads_its_store_read_only_and_words_its_times(tmp_path, store):
 
 
 @needs_mujoco
+@pytest.mark.parametrize("learn", [False, True])
+@pytest.mark.parametrize("change, needle", [
+    ("UPDATE pregrasps SET joints = '[0, 0, 0]'", "does not fit hand 'barrett': pregrasp 0 has 3 joint values; the "
+                                                  "barrett hand has 8 joints"),
+    ("UPDATE pregrasps SET forces = '[1, 1, 1, 1]'", "does not fit hand 'barrett': pregrasp 0 has 4 finger forces"),
+    ("UPDATE runs SET hand = 'shadow'", "its types were trained with hand 'shadow', not this run's 'barrett'"),
+])
+def test_a_store_of_another_hand_is_refused_before_it_is_used(tmp_path, store, change, needle, learn):
+    """Grasps of another hand had been tried (and learning into them raised a traceback)."""
+    import sqlite3
+
+    con = sqlite3.connect(store)
+    con.execute(change)
+    con.commit()
+    con.close()
+    before = store.read_bytes()
+    r = gkb("task=grasp", f"store.path={store}", "object=box", f"grasp.learn={learn}", "hydra.run.dir=run",
+            cwd=tmp_path)
+    one_line_error(r, needle)
+    assert store.read_bytes() == before
+
+
+@needs_mujoco
 def test_no_good_grasp_within_the_budget_is_said_so(tmp_path, store):
     _can(tmp_path / "can.stl")
     r = gkb("task=grasp", f"store.path={store}", "object.mesh=can.stl", "object.scale=0.05", "object.weight=0.1",

@@ -148,7 +148,7 @@ def _learning_rng(seed, types, obj) -> np.random.Generator:
 
 
 @contextmanager
-def learning_lock(store: Path) -> Iterator[None]:
+def learning_lock(store: Path, create: bool = True) -> Iterator[None]:
     """One process at a time learns into the store at ``store``: it reads the types, grasps
     with them and writes what it learned before the next one reads them.
 
@@ -157,11 +157,19 @@ def learning_lock(store: Path) -> Iterator[None]:
     the other's object and each founded a type of its own (two types of one kind of object,
     where one after the other the second joins the first's). The lock is an ``flock`` of a
     file beside the store (not the store itself: SQLite's POSIX locks on it must stay its
-    own); the system releases it when the holder ends, however it ends."""
+    own); the system releases it when the holder ends, however it ends. ``create`` False: no
+    lock file, no learner has run here, and none is taken (a writer that only keeps learners
+    out, such as an import, leaves no file behind)."""
     import fcntl
 
     path = learning_lock_path(store)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fd = os.open(path, os.O_RDWR | (os.O_CREAT if create else 0), 0o666)
+    except FileNotFoundError:
+        if create:
+            raise
+        yield
+        return
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -257,6 +265,7 @@ def run_grasp(cfg: DictConfig) -> dict:
     path = readable_store(cfg)  # store.path, else the main job's base for this backend (gkb.mujoco.sqlite)
     with open_base(path, float(cfg.store.timeout), write=settings.learn, backend=name) as store, \
             ExitStack() as learning:
+        store.check_hand(hand)  # grasps of another hand: refused before anything is built
         # its size first: an object the hand cannot grasp is refused before CoACD runs on it
         obj = build_object(spec, hand, decompose=False)
         check_graspable(obj, hand, settings.min_length)

@@ -220,6 +220,7 @@ def run_main(cfg: DictConfig) -> dict:
         copy_store(base, kb)
 
     with GraspStore(kb, timeout=float(cfg.store.timeout)) as store:
+        store.check_hand(hand)
         types = store.types()
         n_types_start = len(types)
         by_name = {t.name: t for t in types}

@@ -301,8 +301,13 @@ def _json_path(cfg: DictConfig, task: str) -> Path:
 
 def run_export(cfg: DictConfig) -> dict:
     target = _json_path(cfg, "export")
-    if target.exists() and target.resolve() == store_path(cfg).resolve():
+    store = store_path(cfg)
+    if target.exists() and target.resolve() == store.resolve():
         raise ConfigError(f"task=export: path '{target}' is the store itself")
+    own = [store.name + suffix for suffix in ("-wal", "-shm", "-journal", ".learn-lock")]
+    if target.name in own and target.parent.resolve() == store.parent.resolve():
+        raise ConfigError(f"task=export: path '{target}' is one of the store's own files (SQLite's or gkb's "
+                          "beside it, which they overwrite or delete): give another name")
     if not target.parent.is_dir():
         raise ConfigError(f"task=export: the folder of '{target}' does not exist")
     with _open_readonly(cfg) as store:
@@ -355,10 +360,14 @@ def run_import(cfg: DictConfig) -> dict:
             with GraspStore(path, timeout=timeout):
                 pass  # back to WAL mode
     if report is None:
+        from gkb.tasks.grasp import learning_lock
+
         with open_store(path, timeout) as store:
             store.check_writable()
-            report = store.import_json_report(source, replace=replace, existing=existing, spread_limits=spread_limits,
-                                              hand=hand)
+            # not while a learner grasps with the types it read: replaced, their ids may name others
+            with learning_lock(path, create=False):
+                report = store.import_json_report(source, replace=replace, existing=existing,
+                                                  spread_limits=spread_limits, hand=hand)
             total = store.count_types()
     for name in report.skipped:
         log.warning("task=import: the store has a type named '%s' already: not imported (task.existing=add "
