@@ -403,6 +403,9 @@ def test_a_seed_sweep_on_one_backend_reports_each_job(tmp_path):
     md = (tmp_path / "sweep" / "crossval.md").read_text()
     assert "not compared" in md and "task.seed (0 / 1)" in md
     assert_tables_well_formed(md)
+    # each job's line names what the sweep sweeps, not the overrides the jobs share
+    lines = [l for l in r.stdout.splitlines() if l.startswith("gkb validate: ")]
+    assert [l.split(":")[1] for l in lines] == [f" {sim} (task.seed=0)", f" {sim} (task.seed=1)"], lines
 
 
 def test_two_jobs_of_one_backend_on_one_set_agree(tmp_path):

@@ -163,7 +163,9 @@ def run_validate(cfg: DictConfig) -> dict:
     write_json(output_dir() / "validate.json", {"hand": hand.name, **job, "grasp_set": record,
                                                 "sim_options": options, **run})
     if _in_sweep():  # what tells this job's line from the others' (task.seed=1, say)
-        own = [o for o in job["overrides"] if not o.lstrip("+~").startswith(("sim=", "task="))]
+        swept = _swept_keys()
+        own = [o for o in job["overrides"] if not o.lstrip("+~").startswith(("sim=", "task="))
+               and (swept is None or o.split("=", 1)[0].lstrip("+~") in swept)]
         name = f"{name} ({' '.join(own)})" if own else name
     if run["available"]:
         held = sum(g["held"] for g in run["grasps"])
@@ -173,6 +175,20 @@ def run_validate(cfg: DictConfig) -> dict:
     else:
         print(f"gkb validate: {name} not run: {run['reason']}")
     return run
+
+
+def _swept_keys() -> set[str] | None:
+    """The keys the sweep's command line sweeps (``task.seed=0,1``: task.seed), read from its
+    ``multirun.yaml``; None when that cannot be read (every override then labels the job)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        sweep = OmegaConf.load(Path(HydraConfig.get().sweep.dir) / "multirun.yaml")
+        given = [str(o) for o in sweep.hydra.overrides.task]
+        return {o.key_or_group for o in OverridesParser.create().parse_overrides(given) if o.is_sweep_override()}
+    except Exception:
+        return None
 
 
 def _in_sweep() -> bool:
