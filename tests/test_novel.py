@@ -326,6 +326,15 @@ def test_a_similar_box_is_grasped_in_a_few_steps_and_joins_the_type(kb):
         assert t.n_objects == 3 and t.stats["absorbed"] == ["block", "block"] and st.count_types() == 1
 
 
+def _grasped(st, obj):
+    """The store's types, and ``obj`` grasped with them on MuJoCo."""
+    types = st.types()
+    with create_simulator("mujoco", HAND) as sim:
+        sim.load_object(obj)
+        return types, grasp_novel(sim, obj, types, settings=GraspSettings(), hold=HoldConfig(),
+                                  force_table=st.force_table())
+
+
 @needs_mujoco
 def test_a_join_into_a_type_that_changed_meanwhile_learns_nothing(kb):
     """The types were read, the object grasped, and meanwhile another process (an import with
@@ -335,11 +344,7 @@ def test_a_join_into_a_type_that_changed_meanwhile_learns_nothing(kb):
     block = build_object(ObjectSpec(name="block", shape="box", extents=[0.075, 0.068, 0.066], weight=0.32,
                                     material="wood"), HAND)
     with GraspStore(kb) as st:
-        types = st.types()
-        with create_simulator("mujoco", HAND) as sim:
-            sim.load_object(block)
-            r = grasp_novel(sim, block, types, settings=GraspSettings(), hold=HoldConfig(),
-                            force_table=st.force_table())
+        types, r = _grasped(st, block)
         assert r.good
         other = ObjectType.from_dict(types[0].to_dict())
         other.name, other.material = "steel can", "metal"
