@@ -360,3 +360,42 @@ def test_execute_notes_an_object_out_of_the_hands_range_and_not_a_long_bottle(tm
     r = gkb("task=execute", "object=cylinder", "object.radius=0.04", "object.height=0.3", "hydra.run.dir=run2",
             cwd=tmp_path)
     assert r.returncode == 0 and "note:" not in r.stdout and "size 1." in r.stdout, r.stdout
+
+
+# ----------------------------------------------------------------------------------------
+# The main job's report
+
+
+def _novel_row(name, learned):
+    return {"object": {"name": name, "size": 0.3, "weight": 0.2, "material": "wood"}, "type": {"name": "cube"},
+            "grasp_source": "knowledge base", "learned": learned, "time_s": 0.01, "adjustment_steps": 2,
+            "evaluations": 3, "scratch_evaluations": 30, "epsilon": 0.05, "held": True, "good": True}
+
+
+def test_the_main_report_names_this_runs_new_types_and_a_scene_of_its_own_type():
+    """Table V lists the types this run founded, not those a base learned into before holds;
+    a scene grasped with the type founded from its object says so; the base's other settings
+    are in the summary."""
+    from test_store import make_type
+
+    from gkb.tasks.main import _report, format_report
+
+    old, new = make_type(0), make_type(1)
+    for t, tid, name in ((old, 9, "earlier"), (new, 10, "phone")):
+        t.id, t.name = tid, name
+        t.stats = {"created_from": "novel object", "reason": f"why {name}"}
+    novel = [_novel_row("phone", {"action": "new type", "type": "phone", "new_type": "phone"}),
+             _novel_row("block", {"action": "joined", "type": "cube", "new_type": None})]
+    scene = {"scene": "phone_cube", "object": {"name": "phone"}, "type": {"name": "phone"}, "time_s": 0.01,
+             "adjustment_steps": 0, "evaluations": 1, "blocked": 2, "candidates": 8, "epsilon": 0.1, "held": True,
+             "good": True}
+    rep = _report("mujoco", HAND, "base.sqlite", "kb.sqlite", [], novel, [scene], [old, new], {1, 9},
+                  ["sim.kp"], 12.0)
+    assert [t["name"] for t in rep["new_types"]] == ["phone"]
+    assert rep["summary"]["types_before"] == 2 and rep["summary"]["types_after"] == 2
+    md = format_report(rep)
+    table_v = md.split("## New object types (Table V)")[1].split("##")[0]
+    assert "| 10 | phone |" in table_v and "earlier" not in table_v
+    assert "| phone_cube | phone | phone (founded from it in this run) |" in md
+    assert "the objects' ratios of the two, median 10.0x" in md and "| scratch evaluations |" in md
+    assert "- the base was trained with other settings than this run's: sim.kp" in md

@@ -195,6 +195,7 @@ def run_main(cfg: DictConfig) -> dict:
     specs = [sp for sp in specs if only is None or sp.name in only]
     train_objs = build_training_objects(specs, hand, cache_dir=cfg.cache_dir)
     have = set()
+    other: list[str] = []  # the settings the base's training differs from this run's in
     settings_now = run_config(cfg, backend, options)
     if base.exists() and (not base.is_file() or base.stat().st_size > 0):  # only read here: never created
         with GraspStore(base, create=False, readonly=True, timeout=float(cfg.store.timeout)) as st:
@@ -207,7 +208,8 @@ def run_main(cfg: DictConfig) -> dict:
     missing = [o.name for o in train_objs if o.name not in have]
     trained_now = []
     if missing:
-        print(f"gkb: training {len(missing)} object type(s) into {base} on {backend} (once; later runs reuse them)")
+        print(f"gkb: training {len(missing)} object type{'' if len(missing) == 1 else 's'} into {base} on {backend} "
+              "(once; later runs reuse them)")
         train_settings.existing = "skip"
         res = train_set(train_settings, backend=backend, hand=hand, store_path=base, search_cfg=search_cfg,
                         hold_cfg=hold_cfg, sim_options=options, cache_dir=cfg.cache_dir,
@@ -223,6 +225,7 @@ def run_main(cfg: DictConfig) -> dict:
         store.check_hand(hand)
         types = store.types()
         n_types_start = len(types)
+        ids_start = {t.id for t in types}
         by_name = {t.name: t for t in types}
 
         # 2. training objects: the first good grasp from scratch
@@ -299,7 +302,7 @@ def run_main(cfg: DictConfig) -> dict:
             scene_rows.append(row)
         final_types = store.types()
 
-    report = _report(backend, hand, base, kb, training_rows, novel_rows, scene_rows, final_types, n_types_start,
+    report = _report(backend, hand, base, kb, training_rows, novel_rows, scene_rows, final_types, ids_start, other,
                      time.perf_counter() - t_start)
     write_json(out_dir / "report.json", report)
     md = format_report(report)
@@ -361,21 +364,26 @@ def _new_type_grasp(t, obj, new_sim, hold_cfg, out_dir: Path, backend: str, pict
                       "joints": [float(v) for v in out.joints], "forces": [float(v) for v in g.forces]}}
 
 
-def _report(backend, hand, base, kb, training, novel, scenes, types, n_types_start, total_s) -> dict:
+def _report(backend, hand, base, kb, training, novel, scenes, types, ids_start, trained_otherwise, total_s) -> dict:
     kb_novel = [r for r in novel if r["good"]]
     ratio = [r["scratch_evaluations"] / r["evaluations"] for r in kb_novel
              if r.get("scratch_evaluations") and r["evaluations"]]
-    new_types = [t for t in types if (t.stats or {}).get("created_from") == "novel object"]
+    # the types this run founded (a base learned into before holds others made from novel objects)
+    new_types = [t for t in types if (t.stats or {}).get("created_from") == "novel object" and t.id not in ids_start]
+    founded = {(r["object"]["name"], (r.get("learned") or {}).get("new_type")) for r in novel}
+    for sc in scenes:  # a scene's object grasped with the type this run founded from it: no novel object
+        sc["type_founded_from_it"] = (sc["object"]["name"], (sc["type"] or {}).get("name")) in founded
     return {
         "task": "main", "sim": backend, "hand": hand.name, "store": str(base), "learned_store": str(kb),
         "time_s": total_s, "training": training, "novel": novel, "scenes": scenes,
+        "base_trained_otherwise": list(trained_otherwise),
         "new_types": [{"id": t.id, "name": t.name, "material": t.material, "shape_mean": t.shape_mean.tolist(),
                        "shape_std": t.shape_std.tolist(), "size_mean": t.size_mean, "size_std": t.size_std,
                        "weight_mean": t.weight_mean, "weight_std": t.weight_std,
                        "distinguishing_feature": t.stats.get("distinguishing_feature"),
                        "reason": t.stats.get("reason")} for t in new_types],
         "summary": {
-            "objects_seen": len(novel), "types_before": n_types_start, "types_after": len(types),
+            "objects_seen": len(novel), "types_before": len(ids_start), "types_after": len(types),
             "novel_good_from_kb": len(kb_novel),
             "novel_held": sum(1 for r in novel if r["held"]),
             "median_time_s": _median([r["time_s"] for r in kb_novel]),
@@ -417,7 +425,7 @@ def format_report(r: dict) -> str:
     out.append("## Novel objects, learning on (Table IV, bottom)")
     out.append("")
     out.append("| object | size | weight g | material | type | grasp from | time ms | adj. steps | evaluations | "
-               "from scratch | epsilon | held | learned |")
+               "scratch evaluations | epsilon | held | learned |")
     out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in r["novel"]:
         o, t = n["object"], n["type"] or {}
@@ -437,7 +445,8 @@ def format_report(r: dict) -> str:
     out.append("|---|---|---|---|---|---|---|---|---|---|")
     for sc in r["scenes"]:
         pp = p["scenes"].get(sc["scene"], {})
-        out.append(f"| {sc['scene']} | {sc['object']['name']} | {(sc['type'] or {}).get('name')} | "
+        own = " (founded from it in this run)" if sc.get("type_founded_from_it") else ""
+        out.append(f"| {sc['scene']} | {sc['object']['name']} | {(sc['type'] or {}).get('name')}{own} | "
                    f"{1000 * sc['time_s']:.1f} | {sc['adjustment_steps']} | {sc['evaluations']} | "
                    f"{sc['blocked']} of {sc['candidates']} | {sc['epsilon']:.3f} | {_held(sc['held'])} | "
                    f"*{_f(pp.get('time_s'), '{:.2f} s')}, {pp.get('adjustment_steps', '-')} steps* |")
@@ -464,8 +473,12 @@ def format_report(r: dict) -> str:
                f"chosen grasp held: {s['novel_held']} of {s['objects_seen']}")
     out.append(f"- medians over those: time to the first good grasp {_f(s['median_time_s'] and 1000 * s['median_time_s'], '{:.1f} ms')}, "
                f"adjustment steps {_f(s['median_adjustment_steps'], '{}')}, evaluations {_f(s['median_evaluations'], '{}')} "
-               f"(from scratch: {_f(s['median_scratch_evaluations'], '{}')}; ratio {_f(s['median_evaluation_ratio'], '{:.1f}x')})")
+               f"(from scratch: {_f(s['median_scratch_evaluations'], '{}')}; the objects' ratios of the two, median "
+               f"{_f(s['median_evaluation_ratio'], '{:.1f}x')})")
     out.append(f"- scenes held: {s['scenes_held']} of {len(r['scenes'])}; median adjustment steps "
                f"{_f(s['scene_median_adjustment_steps'], '{}')}")
     out.append(f"- store: {r['store']}; learned into {r['learned_store']}")
+    if r.get("base_trained_otherwise"):
+        out.append(f"- the base was trained with other settings than this run's: "
+                   f"{', '.join(r['base_trained_otherwise'])}")
     return "\n".join(out)
