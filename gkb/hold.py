@@ -150,7 +150,7 @@ def _warn_capped(hand, finger, joint: str, force: float, effort: float) -> None:
     beyond = force > float(finger.force_limit)
     (log.warning if beyond else log.info)(
         "hold test: a finger force of %.4g N%s needs more torque than joint %s of hand '%s' has (%.4g N m); "
-        "it pushes with that (said once)", force,
+        "it pushes with that (said once a joint)", force,
         f" (beyond the finger's rated {float(finger.force_limit):.4g} N)" if beyond else "", joint, hand.name, effort)
 
 

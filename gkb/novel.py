@@ -674,7 +674,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
         g = Grasp(X_OW @ out.X_WH, spread, np.full(n_fingers, f_used), out.joints.copy(), float(out.epsilon))
         good_list.append(g)
         msg = "good grasp found" + (" with the first pregrasp tried" if evaluations <= 1 else
-                                    f" after {evaluations - 1} adjustment steps")
+                                    f" after {evaluations - 1} adjustment step{'' if evaluations == 2 else 's'}")
         return NovelResult(_object_info(obj), info, near.candidates, True, g, out, h, float(out.epsilon), True,
                            max(evaluations - 1, 0), evaluations, hold_tests, elapsed, n_cands, blocked, force_how,
                            msg, good_list)

@@ -3,7 +3,7 @@
 # 2. for each training object, the time to its first good grasp from scratch (Algorithm 1's order);
 # 3. grasp each novel object (conf/novel/paper.yaml) with the knowledge base, learning on,
 #    and the same object from scratch, to compare the grasp evaluations;
-# 4. both obstacle scenes (the phone and the mug beside a cube, on a table);
+# 4. both obstacle scenes (the phone and the mug beside a cube; conf/novel/paper.yaml);
 # 5. the tables (terminal, report.md, report.json) and a picture of each chosen grasp.
 name: main
 # where the learning goes: run (a copy of the store in the run directory: every run starts

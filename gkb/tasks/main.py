@@ -472,11 +472,11 @@ def format_report(r: dict) -> str:
     out.append(f"- novel objects grasped from the knowledge base: {s['novel_good_from_kb']} of {s['objects_seen']}; "
                f"chosen grasp held: {s['novel_held']} of {s['objects_seen']}")
     out.append(f"- medians over those: time to the first good grasp {_f(s['median_time_s'] and 1000 * s['median_time_s'], '{:.1f} ms')}, "
-               f"adjustment steps {_f(s['median_adjustment_steps'], '{}')}, evaluations {_f(s['median_evaluations'], '{}')} "
-               f"(from scratch: {_f(s['median_scratch_evaluations'], '{}')}; the objects' ratios of the two, median "
+               f"adjustment steps {_f(s['median_adjustment_steps'], '{:g}')}, evaluations {_f(s['median_evaluations'], '{:g}')} "
+               f"(from scratch: {_f(s['median_scratch_evaluations'], '{:g}')}; the objects' ratios of the two, median "
                f"{_f(s['median_evaluation_ratio'], '{:.1f}x')})")
     out.append(f"- scenes held: {s['scenes_held']} of {len(r['scenes'])}; median adjustment steps "
-               f"{_f(s['scene_median_adjustment_steps'], '{}')}")
+               f"{_f(s['scene_median_adjustment_steps'], '{:g}')}")
     out.append(f"- store: {r['store']}; learned into {r['learned_store']}")
     if r.get("base_trained_otherwise"):
         out.append(f"- the base was trained with other settings than this run's: "
