@@ -1142,9 +1142,19 @@ class GraspStore:
         """Write the whole store to ``path`` as JSON, atomically (a temporary file in the same
         folder, renamed over ``path``, with the permissions ``open()`` would give); return the
         path. A ``path`` that is a folder or not writable, or a folder where no file can be
-        made, raises :class:`StoreError` naming it, and no temporary file is left."""
-        doc = self.to_dict()
+        made, raises :class:`StoreError` naming it, and no temporary file is left; so does the
+        store's own file or one of SQLite's (``-wal``, ``-shm``, ``-journal``) or gkb's
+        (``.learn-lock``) beside it, which the export would replace or SQLite delete."""
         target = Path(path)
+        own = [self.path.name + suffix for suffix in ("", "-wal", "-shm", "-journal", ".learn-lock")]
+        try:
+            same_folder = target.absolute().parent.resolve() == self.path.absolute().parent.resolve()
+        except OSError:
+            same_folder = False
+        if (target.name in own and same_folder) or (target.exists() and target.resolve() == self.path.resolve()):
+            raise StoreError(f"gkb store export '{target}' is the store's own file or one of those beside it "
+                             "(SQLite's, gkb's): give another name")
+        doc = self.to_dict()
         try:
             text = json.dumps(doc, allow_nan=False, indent=1)
         except ValueError as exc:

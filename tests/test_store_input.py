@@ -189,8 +189,20 @@ def test_export_to_one_of_the_stores_own_files_is_refused(tmp_path, suffix):
     small_store(tmp_path / "gkb.sqlite")
     before = files(tmp_path)
     r = gkb("task=export", f"path=gkb.sqlite{suffix}", "hydra.run.dir=run", cwd=tmp_path)
-    one_line_error(r, f"path '{tmp_path / ('gkb.sqlite' + suffix)}' is one of the store's own files")
+    one_line_error(r, f"gkb store export '{tmp_path / ('gkb.sqlite' + suffix)}' is the store's own file or one "
+                      "of those beside it")
     assert files(tmp_path) == before
+
+
+@pytest.mark.parametrize("name", ["kb.sqlite", "kb.sqlite-wal", "kb.sqlite-journal"])
+def test_export_json_refuses_the_stores_own_files(tmp_path, name):
+    """The library call, not only task=export: writing the JSON over the store destroyed it."""
+    path = small_store(tmp_path / "kb.sqlite", n=1)
+    before = path.read_bytes()
+    with GraspStore(path) as store:
+        with pytest.raises(StoreError, match="is the store's own file or one of those beside it"):
+            store.export_json(tmp_path / name)
+    assert path.read_bytes() == before and not (tmp_path / "kb.sqlite-journal").exists()
 
 
 # ----------------------------------------------------------------------------------------

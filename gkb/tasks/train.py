@@ -301,13 +301,6 @@ def _json_path(cfg: DictConfig, task: str) -> Path:
 
 def run_export(cfg: DictConfig) -> dict:
     target = _json_path(cfg, "export")
-    store = store_path(cfg)
-    if target.exists() and target.resolve() == store.resolve():
-        raise ConfigError(f"task=export: path '{target}' is the store itself")
-    own = [store.name + suffix for suffix in ("-wal", "-shm", "-journal", ".learn-lock")]
-    if target.name in own and target.parent.resolve() == store.parent.resolve():
-        raise ConfigError(f"task=export: path '{target}' is one of the store's own files (SQLite's or gkb's "
-                          "beside it, which they overwrite or delete): give another name")
     if not target.parent.is_dir():
         raise ConfigError(f"task=export: the folder of '{target}' does not exist")
     with _open_readonly(cfg) as store:
