@@ -81,6 +81,34 @@ def check_load(obj, X_WO) -> np.ndarray:
     return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
 
 
+def check_obstacle(obstacle) -> None:
+    """What every :meth:`Simulator.add_obstacle` checks before it touches its engine: an
+    :class:`Obstacle` whose pose is a rigid transform within :data:`gkb.transforms.MAX_DISTANCE`
+    and which is a box of three finite lengths > 0 m or a list of convex pieces (each solid and
+    finite); else a ConfigError naming the obstacle and the problem."""
+    from gkb.errors import ConfigError
+    from gkb.transforms import check_pose
+
+    if not isinstance(obstacle, Obstacle):
+        raise ConfigError(f"add_obstacle: the obstacle must be a gkb.sim.Obstacle, got {type(obstacle).__name__}")
+    what = f"add_obstacle: obstacle '{obstacle.name}'"
+    check_pose(obstacle.X_WB, f"{what}: its pose X_WB")
+    e = obstacle.extents
+    if e is not None:
+        ok = (not isinstance(e, (str, bytes)) and hasattr(e, "__len__") and len(e) == 3
+              and all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                      and math.isfinite(v) and v > 0 for v in e))
+        if not ok:
+            raise ConfigError(f"{what}: its extents must be three finite lengths > 0 m, got {e!r}")
+        return
+    if not obstacle.pieces or isinstance(obstacle.pieces, (str, bytes)) or not isinstance(obstacle.pieces, (list, tuple)):
+        raise ConfigError(f"{what}: give it extents (a box) or a list of convex pieces, got neither")
+    for k, piece in enumerate(obstacle.pieces):
+        problem = _piece_problem(piece)
+        if problem:
+            raise ConfigError(f"{what}: convex piece {k} {problem}")
+
+
 def dynamics_pieces(obj, backend: str) -> list:
     """The convex pieces an engine loads for ``obj``: its pieces, or, for an object not
     decomposed whose mesh is convex, that mesh's hull; a BackendError naming ``backend`` for

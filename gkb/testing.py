@@ -21,6 +21,7 @@ compiled code only when it returns; pytest-timeout, when installed, is left in c
 from __future__ import annotations
 
 import copy
+import re
 import signal
 import threading
 
@@ -325,6 +326,31 @@ class BackendContract:
             same(sim.hold(out, np.full(3, f)), want)
         sim.load_object(box)  # an object loaded after the obstacles ignores them too
         same(sim.hold(away, np.full(3, 10.0)), alone[2])
+
+    def test_a_bad_obstacle_is_a_config_error_and_changes_nothing(self, sim, hand):
+        """An obstacle a billion metres away aborted DART's process (ODE); a 3x3 or scaled pose,
+        negative or missing extents, a flat piece: one-line ConfigErrors, the scene as it was."""
+        from gkb.errors import ConfigError
+
+        X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
+        sim.add_obstacle(cube_behind_box())
+        flat = trimesh.Trimesh(vertices=[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]],
+                               faces=[[0, 1, 2], [1, 3, 2]], process=False)
+        bad = [(Obstacle("far", make_pose(p=[1e9, 0.0, 0.0]), extents=(0.1, 0.1, 0.1)), "from the world origin"),
+               (Obstacle("flat3", np.eye(3), extents=(0.1, 0.1, 0.1)), "must be a finite rigid 4x4 transform"),
+               (Obstacle("scaled", np.diag([2.0, 2.0, 2.0, 1.0]), extents=(0.1, 0.1, 0.1)), "a scale, shear or mirror"),
+               (Obstacle("negative", np.eye(4), extents=(0.1, -0.1, 0.1)), "three finite lengths > 0 m"),
+               (Obstacle("text", np.eye(4), extents="0.1"), "three finite lengths > 0 m"),
+               (Obstacle("none", np.eye(4)), "give it extents (a box) or a list of convex pieces"),
+               (Obstacle("plate", np.eye(4), pieces=[flat]), "convex piece 0"),
+               ("a box", "must be a gkb.sim.Obstacle")]
+        for ob, needle in bad:
+            with pytest.raises(ConfigError, match=re.escape(needle)) as err:
+                sim.add_obstacle(ob)
+            assert "\n" not in str(err.value)
+        assert len(sim.obstacles) == 1 and sim.hand_in_collision(X_WH, q)
+        sim.clear_obstacles()
+        assert self._grasp_box(sim).contacts
 
     def test_clear_obstacles(self, sim, hand):
         X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)

@@ -44,7 +44,7 @@ from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import MAX_DISTANCE
 
 from gkb_sim_dart import convex
@@ -368,6 +368,7 @@ class DartSimulator(Simulator):
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
         self._check_open()
+        check_obstacle(obstacle)
         import trimesh  # noqa: PLC0415
 
         if obstacle.extents is not None:

@@ -53,7 +53,7 @@ from gkb.hand import HandModel
 from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
                       penetrating_start)
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces, executed_here
+from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces, executed_here
 
 
 
@@ -594,8 +594,7 @@ class MujocoSimulator(Simulator):
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
         self._model()
-        if obstacle.extents is None and not obstacle.pieces:
-            raise BackendError(f"{self.name}: obstacle '{obstacle.name}' has neither extents nor pieces")
+        check_obstacle(obstacle)
         self.obstacles.append(obstacle)
         try:
             self._build()

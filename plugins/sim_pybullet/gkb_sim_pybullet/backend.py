@@ -96,7 +96,7 @@ from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
@@ -704,6 +704,7 @@ class PybulletSimulator(Simulator):
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
         w = self._world()
+        check_obstacle(obstacle)
         w.add_obstacle(obstacle, self._m_hull)
         self._dyn.add_obstacle(obstacle, 0.0)
         self.obstacles.append(obstacle)
