@@ -436,7 +436,10 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
                 hold: HoldConfig | None = None, epsilon_threshold: float = 0.03, force_table: ForceTable | None = None,
                 weight_known: bool = True, material_known: bool = True) -> NovelResult:
     """Grasp ``obj`` (loaded in ``sim`` at ``scene.X_WO`` with the scene's obstacles) guided
-    by ``types`` (module docstring). Raises :class:`ConfigError` when ``types`` is empty."""
+    by ``types`` (module docstring). Raises :class:`ConfigError` when ``types`` is empty or
+    ``obj`` is not the object loaded in ``sim``."""
+    from gkb.sim import check_loaded
+
     s = settings or GraspSettings()
     s.validate()
     hold = hold or HoldConfig()
@@ -444,6 +447,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     thr = float(s.epsilon_threshold if s.epsilon_threshold is not None else epsilon_threshold)
     if not types:
         raise ConfigError("the knowledge base has no object types: train first: gkb task=train")
+    check_loaded(sim, obj, "grasp_novel")
     hand = sim.hand
     feats = features_of(obj)
     lwh = (feats["length"], feats["width"], feats["height"])

@@ -355,6 +355,9 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
     units instead: ``runner(units, run, tick)`` returns one :class:`UnitResult` per unit, in
     order, where ``run(unit)`` runs one here and ``tick()`` reports one run elsewhere
     (:mod:`gkb.share` hands units to other processes). ``time_s`` is the search's wall time."""
+    from gkb.sim import check_loaded
+
+    check_loaded(sim, obj, "search")
     cfg = cfg or SearchConfig()
     hold = hold or HoldConfig()
     cfg.validate()

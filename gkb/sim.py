@@ -81,6 +81,19 @@ def check_load(obj, X_WO) -> np.ndarray:
     return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
 
 
+def check_loaded(sim, obj, what: str) -> None:
+    """A ConfigError unless ``obj`` is the object loaded in ``sim`` (a planner run on a
+    simulator holding another object, or none, grasped that one or nothing)."""
+    from gkb.errors import ConfigError
+
+    loaded = getattr(sim, "obj", None)
+    if loaded is None:
+        raise ConfigError(f"{what}: the simulator has no object: sim.load_object(obj) first")
+    if loaded is not obj:
+        raise ConfigError(f"{what}: the simulator holds object '{getattr(loaded, 'name', loaded)}', not "
+                          f"'{getattr(obj, 'name', obj)}': sim.load_object(obj) first")
+
+
 def check_obstacle(obstacle) -> None:
     """What every :meth:`Simulator.add_obstacle` checks before it touches its engine: an
     :class:`Obstacle` whose pose is a rigid transform within :data:`gkb.transforms.MAX_DISTANCE`

@@ -242,6 +242,28 @@ def test_an_empty_base_is_refused():
         grasp_novel(NoSim(), obj, [], Scene())
 
 
+@needs_mujoco
+def test_the_planners_refuse_an_object_the_simulator_does_not_hold(base):
+    """A box loaded and a cylinder asked for: grasp_novel had grasped the box and said "good";
+    with no object the search ran all its executions and the planner its whole budget."""
+    from gkb.search import search
+
+    box = build_object(ObjectSpec(name="box", shape="box", extents=[0.06, 0.06, 0.15], weight=0.3), HAND)
+    cyl = build_object(ObjectSpec(name="can", shape="cylinder", radius=0.03, height=0.15, weight=0.2), HAND)
+    with GraspStore(base, readonly=True) as st:
+        types = st.types()
+    with create_simulator("mujoco", HAND) as sim:
+        with pytest.raises(ConfigError, match="grasp_novel: the simulator has no object: sim.load_object"):
+            grasp_novel(sim, cyl, types)
+        with pytest.raises(ConfigError, match="search: the simulator has no object"):
+            search(sim, cyl, QUICK)
+        sim.load_object(box)
+        with pytest.raises(ConfigError, match="grasp_novel: the simulator holds object 'box', not 'can'"):
+            grasp_novel(sim, cyl, types)
+        with pytest.raises(ConfigError, match="search: the simulator holds object 'box', not 'can'"):
+            search(sim, cyl, QUICK)
+
+
 # ----------------------------------------------------------------------------------------
 # On MuJoCo
 
