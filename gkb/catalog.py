@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 class ObjectSpec:
     """What object to grasp. ``shape`` is 'box', 'cylinder', 'mug' (pybullet_data's) or 'mesh'."""
 
-    name: str | None = "box"  # None: the mesh file's name
+    name: str | None = None  # None: the mesh file's name, else the shape's ('box', 'cylinder', 'mug')
     shape: str = "box"
     extents: list[float] = field(default_factory=lambda: [0.06, 0.06, 0.15])  # box, m
     radius: float = 0.03  # cylinder, m
@@ -130,6 +130,8 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
     from gkb.resources import resolve_path
 
     spec = spec_from_mapping(spec)
+    if not spec.name:  # named after its mesh file, else its shape (a cylinder is not 'box')
+        spec = dataclasses.replace(spec, name=Path(str(spec.mesh)).stem if spec.mesh else str(spec.shape))
     if spec.shape not in SHAPES:
         raise ConfigError(f"object '{spec.name}': unknown shape '{spec.shape}'; known: {', '.join(SHAPES)}")
     if spec.shape == "box":
@@ -143,12 +145,12 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
         source = objects.mug_mesh_path()
     else:
         if not spec.mesh:
-            raise ConfigError(f"object{f' {spec.name!r}' if spec.name else ''}: shape 'mesh' needs object.mesh=PATH")
+            raise ConfigError(f"object '{spec.name}': shape 'mesh' needs object.mesh=PATH")
         try:
             source = resolve_path(str(spec.mesh))
         except FileNotFoundError as exc:
             raise ConfigError(f"object '{spec.name}': {exc}") from None
-    obj = objects.make_object(source, name=spec.name or None, weight=spec.weight, material=spec.material, com=spec.com,
+    obj = objects.make_object(source, name=spec.name, weight=spec.weight, material=spec.material, com=spec.com,
                               scale=spec.scale, max_volume=hand.max_graspable_volume)
     if decompose:
         obj.pieces = convex_pieces(obj.mesh, cache_dir=cache_dir, name=obj.name)

@@ -530,3 +530,18 @@ def test_a_weight_from_the_density_of_an_open_mesh_is_said_to_be_a_guess(caplog)
         make_object(tube, name="tube", material="glass", weight=0.2, max_volume=1.0)
         make_object(trimesh.creation.box(extents=[0.05, 0.05, 0.1]), name="box", max_volume=1.0)
     assert "weight" not in caplog.text
+
+
+def test_an_unnamed_spec_is_named_after_its_mesh_file_or_its_shape(tmp_path):
+    """ObjectSpec(mesh=PATH) and a cylinder without a name had been named 'box'."""
+    import trimesh
+
+    from gkb.catalog import ObjectSpec, build_object
+    from gkb.hands import get_hand
+
+    hand = get_hand("barrett")
+    trimesh.creation.box(extents=[0.05, 0.06, 0.1]).export(tmp_path / "brick.stl")
+    assert build_object(ObjectSpec(mesh=str(tmp_path / "brick.stl")), hand, decompose=False).name == "brick"
+    assert build_object(ObjectSpec(shape="cylinder"), hand, decompose=False).name == "cylinder"
+    assert build_object(ObjectSpec(), hand, decompose=False).name == "box"
+    assert build_object({"shape": "cylinder", "radius": 0.02}, hand, decompose=False).name == "cylinder"
