@@ -191,8 +191,11 @@ def _check_scale(label: str, vertices, faces, scale: float) -> None:
     a MeshError when the scale given is wrong (the mesh would be too long to be in metres,
     beyond floating point, or smaller than any hand can hold). Nothing at scale 1, where
     :func:`validate_mesh` says what is wrong with the mesh itself."""
+    used = np.unique(np.asarray(faces))
+    if not len(used):  # no face (a primitive too small for trimesh keeps none): validate_mesh says so
+        return
     with np.errstate(over="ignore", invalid="ignore"):  # trimesh warns on numbers this large
-        length = float(np.ptp(np.asarray(vertices)[np.unique(np.asarray(faces))], axis=0).max() * scale)
+        length = float(np.ptp(np.asarray(vertices)[used], axis=0).max() * scale)
     if scale != 1.0 or not math.isfinite(length):
         _check_size(label, length, scale)
 

@@ -545,3 +545,12 @@ def test_an_unnamed_spec_is_named_after_its_mesh_file_or_its_shape(tmp_path):
     assert build_object(ObjectSpec(shape="cylinder"), hand, decompose=False).name == "cylinder"
     assert build_object(ObjectSpec(), hand, decompose=False).name == "box"
     assert build_object({"shape": "cylinder", "radius": 0.02}, hand, decompose=False).name == "cylinder"
+
+
+def test_a_primitive_too_small_to_have_faces_is_a_mesh_error():
+    from gkb.catalog import ObjectSpec, build_object
+    from gkb.errors import MeshError
+    from gkb.hands import get_hand
+
+    with pytest.raises(MeshError, match="mesh 'cylinder' is empty: it has no faces"):
+        build_object(ObjectSpec(shape="cylinder", radius=1e-5, height=1e-3), get_hand("barrett"), decompose=False)
