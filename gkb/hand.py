@@ -179,11 +179,17 @@ class HandModel:
         from gkb.errors import ConfigError
 
         n = len(self.fingers)
+        raw = np.asarray(forces, dtype=object) if not isinstance(forces, np.ndarray) else forces
+        text = raw.dtype.kind in "USbO" and any(isinstance(v, (str, bytes, bool, np.bool_)) for v in raw.reshape(-1))
         try:
+            if text or raw.dtype.kind in "USb":
+                raise TypeError
             f = np.asarray(forces, dtype=np.float64)
         except (TypeError, ValueError):
             raise ConfigError(f"{what} must be numbers (N), one a finger of hand '{self.name}', "
                               f"not {forces!r}") from None
+        if f.ndim > 1 and f.size in (1, n):  # a column (3, 1) or a row (1, 3) of forces
+            f = f.reshape(-1)
         if f.ndim > 1 or (f.ndim == 1 and len(f) not in (1, n)):
             raise ConfigError(f"{what}: hand '{self.name}' has {n} fingers, got {f.size} forces")
         if not (np.all(np.isfinite(f)) and np.all(f >= 0.0)):
@@ -196,6 +202,8 @@ class HandModel:
 
         lo, hi = self.spread_limits
         try:
+            if isinstance(spread, (str, bytes, bool, np.bool_)):
+                raise TypeError
             s = float(spread)
         except (TypeError, ValueError):
             raise ConfigError(f"{what} must be a number (rad), not {spread!r}") from None

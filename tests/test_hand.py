@@ -85,3 +85,18 @@ def test_mjcf_parses_with_the_same_tree(hand):
     assert bodies == hand.link_names
     assert [j.get("name") for j in root.find("worldbody").iter("joint")] == hand.joint_names
     assert [a.get("joint") for a in root.find("actuator")] == hand.joint_names
+
+
+def test_forces_and_spreads_are_numbers_not_text_or_truth_values():
+    """'10' and True had passed as a force, '0' as a spread; a column of forces is the forces."""
+    from gkb.errors import ConfigError
+    from gkb.hands import get_hand
+
+    hand = get_hand("barrett")
+    for bad in ("10", [True, 1.0, 1.0], ["1", "2", "3"], np.array([True, False, True])):
+        with pytest.raises(ConfigError, match="forces must be numbers"):
+            hand.finger_forces(bad)
+    for bad in ("0", True):
+        with pytest.raises(ConfigError, match="spread must be a number"):
+            hand.check_spread(bad)
+    np.testing.assert_array_equal(hand.finger_forces(np.array([[1.0], [2.0], [3.0]])), [1.0, 2.0, 3.0])
