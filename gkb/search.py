@@ -25,6 +25,7 @@ found by bisection, and the grasp is recorded with that force.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -63,6 +64,24 @@ class SearchConfig:
     hold_warm_start: bool = True  # start each least-force search at the answer of the approach's previous good grasp
 
     def validate(self) -> None:
+        def number(v) -> bool:
+            return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+
+        for key in ("spread_min_deg", "spread_max_deg", "spread_step_deg", "retreat_step", "start_clearance",
+                    "force_min", "force_max", "force_step", "epsilon_threshold"):
+            if not number(getattr(self, key)):
+                raise ConfigError(f"search.{key} must be a finite number, got {getattr(self, key)!r}")
+        for key in ("edges", "hold_check", "hold_warm_start"):
+            if not isinstance(getattr(self, key), (bool, np.bool_)):
+                raise ConfigError(f"search.{key} must be true or false, got {getattr(self, key)!r}")
+        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)):
+            raise ConfigError(f"search.max_steps must be a whole number >= 1, got {self.max_steps!r}")
+        rolls = self.rolls_deg
+        if (isinstance(rolls, (str, bytes)) or not hasattr(rolls, "__len__") or not len(rolls)
+                or not all(number(r) for r in rolls)):
+            raise ConfigError(f"search.rolls_deg must be a non-empty list of finite angles (deg), got {rolls!r}")
+        if not self.epsilon_threshold >= 0:
+            raise ConfigError(f"search.epsilon_threshold must be >= 0, got {self.epsilon_threshold!r}")
         if self.face_positions not in (1, 5, 9):
             raise ConfigError(f"search.face_positions must be 1, 5 or 9, got {self.face_positions}")
         if not (0 < self.force_min <= self.force_max) or self.force_step <= 0:
@@ -71,6 +90,11 @@ class SearchConfig:
             raise ConfigError("search: need spread_step_deg > 0 and spread_min_deg <= spread_max_deg")
         if self.retreat_step <= 0 or self.max_steps < 1:
             raise ConfigError("search: need retreat_step > 0 and max_steps >= 1")
+        for what, lo, hi, step in (("force", self.force_min, self.force_max, self.force_step),
+                                   ("spread", self.spread_min_deg, self.spread_max_deg, self.spread_step_deg)):
+            if (hi - lo) / step > 10000:
+                raise ConfigError(f"search: the {what} grid from {lo:g} to {hi:g} in steps of {step:g} has more than "
+                                  "10000 values")
         if not self.start_clearance >= 0:
             raise ConfigError(f"search.start_clearance must be >= 0, got {self.start_clearance}")
 
@@ -361,6 +385,8 @@ def search(sim, obj, cfg: SearchConfig | None = None, hold: HoldConfig | None = 
     cfg = cfg or SearchConfig()
     hold = hold or HoldConfig()
     cfg.validate()
+    for key in ("spread_min_deg", "spread_max_deg"):  # the hand's, which validate() does not know
+        sim.hand.check_spread(math.radians(getattr(cfg, key)), f"search.{key} ({getattr(cfg, key):g} deg)")
     units = search_units(obj, cfg)
     n = len(units)
     t0 = time.perf_counter()

@@ -6,6 +6,8 @@ contact, which only the pose where the palm touches the object gives. On the ana
 sphere backend first, then on MuJoCo with a rod 20 mm across.
 """
 
+import re
+
 import numpy as np
 import pytest
 import trimesh
@@ -89,6 +91,34 @@ def test_start_clearance_must_not_be_negative():
 
     with pytest.raises(ConfigError, match="start_clearance"):
         SearchConfig(start_clearance=-0.001).validate()
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"spread_step_deg": float("nan")}, "search.spread_step_deg must be a finite number"),
+    ({"force_max": float("inf")}, "search.force_max must be a finite number"),
+    ({"retreat_step": float("nan")}, "search.retreat_step must be a finite number"),
+    ({"max_steps": 2.5}, "search.max_steps must be a whole number >= 1"),
+    ({"rolls_deg": 0.0}, "search.rolls_deg must be a non-empty list"),
+    ({"rolls_deg": []}, "search.rolls_deg must be a non-empty list"),
+    ({"rolls_deg": [float("nan")]}, "search.rolls_deg must be a non-empty list"),
+    ({"epsilon_threshold": -1.0}, "search.epsilon_threshold must be >= 0"),
+    ({"epsilon_threshold": float("nan")}, "search.epsilon_threshold must be a finite number"),
+    ({"edges": "yes"}, "search.edges must be true or false"),
+    ({"force_step": 1e-9}, "the force grid from 1 to 20 in steps of 1e-09 has more than 10000 values"),
+])
+def test_search_settings_no_search_can_run_are_one_line_errors(kwargs, needle):
+    """They had surfaced mid-search as numpy's errors, or run a search of no execution."""
+    from gkb.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        SearchConfig(**kwargs).validate()
+
+
+def test_a_search_spread_beyond_the_hands_is_refused_before_it_runs(ball):
+    from gkb.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape("search.spread_max_deg (720 deg)")):
+        search(ball, ball.obj, SearchConfig(spread_max_deg=720.0))
 
 
 @pytest.mark.skipif("mujoco" not in available_backends(), reason="needs the MuJoCo backend")
