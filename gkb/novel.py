@@ -83,7 +83,7 @@ from gkb.hold import HoldConfig
 from gkb.quality import wrench_space_gap
 from gkb.scene import Scene, boxes_overlap, hand_boxes
 from gkb.search import palm_contact_pose
-from gkb.transforms import axis_angle, inv, make_pose
+from gkb.transforms import axis_angle, check_pose, inv, make_pose
 
 log = logging.getLogger(__name__)
 
@@ -147,6 +147,10 @@ class GraspSettings:
     thresholds: dict | None = None  # join thresholds (None: train.thresholds or the defaults)
 
     def validate(self) -> None:
+        for key in ("budget", "probe", "neighbour_types"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ConfigError(f"grasp.{key} must be a whole number, got {v!r}")
         if self.budget < 1:
             raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
         e = self.epsilon_threshold
@@ -441,14 +445,32 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     from gkb.sim import check_loaded
 
     s = settings or GraspSettings()
+    if not isinstance(s, GraspSettings):
+        raise ConfigError(f"grasp_novel: settings must be a gkb.novel.GraspSettings (GraspSettings(**mapping) makes "
+                          f"one of a mapping), got {type(s).__name__}")
     s.validate()
     hold = hold or HoldConfig()
     scene = scene or Scene(X_WO=np.asarray(sim.X_WO))
-    thr = float(s.epsilon_threshold if s.epsilon_threshold is not None else epsilon_threshold)
+    thr = s.epsilon_threshold if s.epsilon_threshold is not None else epsilon_threshold
+    if isinstance(thr, bool) or not isinstance(thr, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(thr) and thr >= 0):
+        raise ConfigError(f"grasp_novel: epsilon_threshold must be a finite number >= 0, got {thr!r}")
+    thr = float(thr)
+    if not isinstance(types, (list, tuple)) or not all(isinstance(t, ObjectType) for t in types):
+        raise ConfigError("grasp_novel: types must be a list of gkb.gkbtypes.ObjectType (GraspStore.types() reads "
+                          "them), got " + (type(types).__name__ if not isinstance(types, (list, tuple)) else
+                                           "a list holding " + ", ".join(sorted({type(t).__name__ for t in types}))))
     if not types:
         raise ConfigError("the knowledge base has no object types: train first: gkb task=train")
     check_loaded(sim, obj, "grasp_novel")
     hand = sim.hand
+    # what task=grasp refuses before it builds anything: an object the hand cannot grasp, a
+    # pose that is no pose, an object inside an obstacle
+    problem = graspable_problem(obj, hand, s.min_length)
+    if problem is not None and problem[0] == "error":
+        raise ConfigError(problem[1])
+    check_pose(scene.X_WO, "grasp_novel: the scene's object pose X_WO")
+    scene.check_object(obj)
     feats = features_of(obj)
     lwh = (feats["length"], feats["width"], feats["height"])
     t0 = time.perf_counter()

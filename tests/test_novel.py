@@ -646,3 +646,31 @@ def test_main_job_on_the_paper_sets(tmp_path):
     for n in rep["novel"]:
         assert (tmp_path / "run" / n["picture"]).read_bytes()[:4] == b"\x89PNG"
     assert rep["summary"]["types_after"] > rep["summary"]["types_before"]
+
+
+@needs_mujoco
+def test_grasp_novel_refuses_what_task_grasp_refuses(base):
+    """Through the API too: a 10 mm cube (the CLI refuses it) had been called well grasped, an
+    object inside an obstacle ran the whole budget, bad settings and thresholds were taken."""
+    cube = build_object(ObjectSpec(name="tiny", shape="box", extents=[0.01, 0.01, 0.01], weight=0.01), HAND)
+    box = build_object(ObjectSpec(name="box", shape="box", extents=[0.06, 0.06, 0.15], weight=0.3), HAND)
+    inside = Scene(obstacles=[Obstacle("slab", np.eye(4), extents=(0.02, 0.2, 0.2))])
+    with GraspStore(base, readonly=True) as st:
+        types = st.types()
+    with create_simulator("mujoco", HAND) as sim:
+        sim.load_object(cube)
+        with pytest.raises(ConfigError, match="its longest side is 10.0 mm"):
+            grasp_novel(sim, cube, types)
+        sim.load_object(box)
+        with pytest.raises(ConfigError, match="obstacle 'slab'"):
+            grasp_novel(sim, box, types, inside)
+        with pytest.raises(ConfigError, match="the scene's object pose X_WO must be a finite rigid 4x4"):
+            grasp_novel(sim, box, types, Scene(X_WO=np.eye(3)))
+        for kwargs, needle in (({"settings": {"budget": 5}}, "settings must be a gkb.novel.GraspSettings"),
+                               ({"settings": GraspSettings(budget=2.5)}, "grasp.budget must be a whole number"),
+                               ({"epsilon_threshold": float("nan")}, "epsilon_threshold must be a finite number"),
+                               ({"epsilon_threshold": -1.0}, "epsilon_threshold must be a finite number >= 0")):
+            with pytest.raises(ConfigError, match=needle):
+                grasp_novel(sim, box, types, **kwargs)
+        with pytest.raises(ConfigError, match="types must be a list of gkb.gkbtypes.ObjectType"):
+            grasp_novel(sim, box, [t.to_dict() for t in types])
