@@ -499,10 +499,27 @@ def _obstacle_items(obstacle: "Obstacle", color) -> list[MeshItem]:
 
 def _grasp_scene(hand: "HandModel", X_WH, q, obj, X_WO, obstacles, support) -> tuple[list[MeshItem], int]:
     """The items of :func:`grasp_meshes`, and how many of the first ones are the hand and the
-    object (what a picture of the grasp frames)."""
-    X_WH = np.asarray(X_WH, dtype=np.float64)
+    object (what a picture of the grasp frames). A pose that is no rigid transform, joints
+    that are not the hand's, obstacles that are not a list of Obstacles: a ConfigError."""
+    from gkb.sim import Obstacle
+    from gkb.transforms import check_pose
+
+    X_WH = check_pose(X_WH, "render: the hand pose X_WH")
+    if X_WO is not None:
+        X_WO = check_pose(X_WO, "render: the object pose X_WO")
+    try:
+        q_arr = np.asarray(q, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        q_arr = None
+    if q_arr is None or len(q_arr) != hand.n_joints or not np.all(np.isfinite(q_arr)):
+        raise ConfigError(f"render: the joints q must be {hand.n_joints} finite angles of hand '{hand.name}', got {q!r}")
+    if isinstance(obstacles, Obstacle) or not all(isinstance(o, Obstacle) for o in obstacles):
+        raise ConfigError("render: obstacles must be a list of gkb.sim.Obstacle")
+    if support is not None and not isinstance(support, Obstacle) and (
+            isinstance(support, bool) or not isinstance(support, (int, float, np.integer, np.floating))):
+        raise ConfigError(f"render: support must be an Obstacle, a height (m) or None, got {support!r}")
     items = []
-    for name, X_HL in hand.fk(np.asarray(q, dtype=np.float64)).items():
+    for name, X_HL in hand.fk(q_arr).items():
         X_WL = X_WH @ X_HL
         colour = _link_colour(hand, name)
         for box in hand.links[name].boxes:

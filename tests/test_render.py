@@ -1,5 +1,6 @@
 """Headless pictures of grasps: PNG files, z-buffer, framing, atomic writes."""
 
+import re
 import struct
 import zlib
 
@@ -239,3 +240,26 @@ def test_no_cracks_between_triangles_sharing_an_edge():
     inside = np.hypot(i + 0.5 - 100.0, j + 0.5 - 100.0) < radius_px * 0.97
     assert inside.sum() > 8000 and not background[inside].any()
     assert background[~(np.hypot(i + 0.5 - 100.0, j + 0.5 - 100.0) < radius_px * 1.03)].all()
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"X_WH": np.eye(3)}, "render: the hand pose X_WH must be a finite rigid 4x4 transform"),
+    ({"X_WH": np.diag([5.0, 5.0, 5.0, 1.0])}, "a scale, shear or mirror"),
+    ({"X_WH": np.full((4, 4), np.nan)}, "render: the hand pose X_WH"),
+    ({"q": [0.0, 0.1]}, "render: the joints q must be 8 finite angles of hand 'barrett'"),
+    ({"obstacles": Obstacle("cube", np.eye(4), extents=(0.1, 0.1, 0.1))}, "obstacles must be a list"),
+    ({"support": True}, "support must be an Obstacle, a height (m) or None"),
+])
+def test_render_grasp_refuses_what_is_no_grasp(tmp_path, kwargs, needle):
+    """A scaled pose drew a hand five times its size; a 3x3 pose, short joints, one obstacle
+    for a list had been numpy's errors."""
+    from gkb.errors import ConfigError
+    from gkb.hands import get_hand
+    from gkb.render import render_grasp
+
+    hand = get_hand("barrett")
+    args = {"X_WH": np.eye(4), "q": hand.open_configuration(0.0), **kwargs}
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        render_grasp(tmp_path / "g.png", hand, args["X_WH"], args["q"], obstacles=kwargs.get("obstacles", ()),
+                     support=kwargs.get("support"))
+    assert not (tmp_path / "g.png").exists()
