@@ -208,7 +208,8 @@ class HandModel:
         except (TypeError, ValueError):
             raise ConfigError(f"{what} must be a number (rad), not {spread!r}") from None
         if not (lo - 1e-9 <= s <= hi + 1e-9):
-            raise ConfigError(f"{what} {s!r} rad is outside hand '{self.name}''s spread limits [{lo:.6g}, {hi:.6g}]")
+            raise ConfigError(f"{what} {s!r} rad is outside the spread limits [{lo:.6g}, {hi:.6g}] of hand "
+                              f"'{self.name}'")
         return s
 
     def spread_of(self, q: np.ndarray) -> float:

@@ -17,7 +17,7 @@ import importlib.metadata
 import logging
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -337,8 +337,18 @@ def plugin_trouble(name: str) -> str:
 
 
 def create_simulator(name: str, hand: HandModel, options: dict[str, Any] | None = None) -> Simulator:
-    """A new simulator of backend ``name`` running ``hand``."""
-    return get_backend(name).cls(hand, options)
+    """A new simulator of backend ``name`` running ``hand`` (a :class:`gkb.hand.HandModel`:
+    ``gkb.hands.get_hand('barrett')``), with ``options`` (a mapping) for the backend."""
+    from gkb.errors import ConfigError
+    from gkb.hand import HandModel
+
+    info = get_backend(name)
+    if not isinstance(hand, HandModel):
+        raise ConfigError(f"create_simulator: the hand must be a gkb.hand.HandModel (gkb.hands.get_hand(name) "
+                          f"makes one), got {hand!r}")
+    if options is not None and not isinstance(options, Mapping):
+        raise ConfigError(f"create_simulator: the options of backend '{name}' must be a mapping, got {options!r}")
+    return info.cls(hand, options)
 
 
 def config_search_paths() -> list[str]:

@@ -429,6 +429,8 @@ class GraspStore:
     """
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True, readonly: bool = False, timeout: float = 60.0):
+        if not isinstance(path, (str, os.PathLike)) or not str(path):
+            raise StoreError(f"a gkb store is a file path, not {path!r}")
         self.path = Path(path)
         self._con: sqlite3.Connection | None = None
         self._immutable = False  # opened with SQLite's immutable=1: the folder is not writable
@@ -1042,6 +1044,8 @@ class GraspStore:
 
     def get_type(self, type_id: int) -> ObjectType:
         """The type ``type_id``."""
+        if isinstance(type_id, bool) or not isinstance(type_id, (int, np.integer)):
+            raise self._error(f"object type ids are whole numbers, not {type_id!r}")
 
         def go():
             with self._read() as con:

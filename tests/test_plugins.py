@@ -160,6 +160,17 @@ def test_a_missing_engine_makes_the_backend_unavailable_not_the_others():
     assert "ghost" not in plugins.available_backends()
 
 
+def test_create_simulator_refuses_a_hand_or_options_of_the_wrong_kind():
+    from gkb.errors import ConfigError
+    from gkb.hands import get_hand
+
+    plugins.register(_plugin(BackendSpec("dummy", load=lambda: _Dummy)), name="d")
+    with pytest.raises(ConfigError, match="the hand must be a gkb.hand.HandModel .* got 'barrett'"):
+        plugins.create_simulator("dummy", "barrett")
+    with pytest.raises(ConfigError, match="the options of backend 'dummy' must be a mapping, got \\['kp'\\]"):
+        plugins.create_simulator("dummy", get_hand("barrett"), ["kp"])
+
+
 def test_an_unknown_backend_lists_the_installed_ones():
     plugins.register(_plugin(BackendSpec("dummy", load=lambda: _Dummy)), name="d")
     with pytest.raises(BackendError, match=r"unknown backend 'nope'; installed: .*dummy"):

@@ -449,3 +449,11 @@ def test_foreign_meta_table_of_another_shape(tmp_path):
     with pytest.raises(StoreError, match="meta table is not gkb's"):
         GraspStore(path)
     assert path.read_bytes() == before
+
+
+def test_a_store_path_and_a_type_id_of_the_wrong_kind_are_store_errors(tmp_path):
+    with pytest.raises(StoreError, match="a gkb store is a file path, not 5"):
+        GraspStore(5)
+    with GraspStore(tmp_path / "kb.sqlite") as store:
+        with pytest.raises(StoreError, match="object type ids are whole numbers, not 'a'"):
+            store.get_type("a")
