@@ -255,6 +255,26 @@ class BackendContract:
         assert sim.hand_in_collision(X_WH, hand.open_configuration(0.0))
         assert not sim.hand_in_collision(make_pose(p=(0.0, 0.0, -0.3)), hand.open_configuration(0.0))
 
+    def test_the_deepest_of_several_pieces_gives_the_penetration(self, hand, box):
+        """A slab 15 mm into the palm and a small cube 45 mm deep in it: the palm's distance,
+        the collision check and the contacts all see the cube's depth (a bound that stopped at
+        the slab had reported 15 mm)."""
+        from gkb.plugins import create_simulator
+
+        slab = trimesh.creation.box(extents=[0.2, 0.2, 0.02])
+        slab.apply_translation([0.0, 0.0, -0.005])
+        cube = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+        cube.apply_translation([0.0, 0.0, -0.04])
+        two = copy.copy(box)
+        two.pieces = [slab, cube]
+        q = hand.lower()
+        with create_simulator(self.backend, hand, self.options) as s:
+            s.load_object(two)
+            s.set_hand(np.eye(4), q)
+            assert s.link_distances(["palm"], 0.05)[0] == pytest.approx(-0.045, abs=1e-4)
+            assert s.hand_in_collision(np.eye(4), q, tolerance=0.03)
+            assert [(c.link, round(c.distance, 4)) for c in s.contacts(-0.03)] == [("palm", -0.045)]
+
     def test_obstacle_counts_for_collision(self, sim, hand):
         free = make_pose(p=(0.3, 0.0, 0.0))
         q = hand.open_configuration(0.0)

@@ -349,14 +349,22 @@ def _sat(c, R, h, V, lo, hi, N, nlo, nhi, E, elo, ehi, normal):
 
 @_jit
 def _sphere_bound(c, R, h, sc, sr):
-    """A lower bound on the distance from the box to anything inside the sphere (sc, sr)."""
+    """A lower bound on the signed distance from the box to anything inside the sphere (sc,
+    sr): the centre's distance to the box less the radius; with the centre inside the box,
+    minus the radius and the centre's depth (moved that far out through its nearest face, the
+    sphere clears the box: no penetration is deeper)."""
     s = 0.0
+    inner = 1e300
     for i in range(3):
         p = R[0, i] * (sc[0] - c[0]) + R[1, i] * (sc[1] - c[1]) + R[2, i] * (sc[2] - c[2])
         e = abs(p) - h[i]
         if e > 0.0:
             s += e * e
-    return np.sqrt(s) - sr
+        elif -e < inner:
+            inner = -e
+    if s > 0.0:
+        return np.sqrt(s) - sr
+    return -inner - sr
 
 
 @_jit
