@@ -372,6 +372,23 @@ class BackendContract:
         sim.clear_obstacles()
         assert self._grasp_box(sim).contacts
 
+    def test_a_bad_object_pose_is_a_config_error_and_changes_nothing(self, sim):
+        """set_object_pose a billion metres away aborted DART's process (ODE) at the next hold;
+        a NaN pose was held on DART, a scaled one scaled the object in its queries."""
+        from gkb.errors import ConfigError
+
+        before = self._grasp_box(sim)
+        for X, needle in ((make_pose(p=(1e9, 0.0, 0.0)), "from the world origin"),
+                          (np.full((4, 4), np.nan), "non-finite values"),
+                          (np.diag([2.0, 2.0, 2.0, 1.0]), "a scale, shear or mirror"),
+                          (np.eye(3), "shape (3, 3)")):
+            with pytest.raises(ConfigError, match=re.escape(needle)):
+                sim.set_object_pose(X)
+            np.testing.assert_allclose(sim.X_WO, np.eye(4), atol=1e-12)
+        after = self._grasp_box(sim)
+        np.testing.assert_allclose(after.joints, before.joints, atol=1e-9)
+        assert sim.hold(after, np.full(3, 10.0)).held == sim.hold(before, np.full(3, 10.0)).held
+
     def test_clear_obstacles(self, sim, hand):
         X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
         sim.clear_obstacles()  # none yet: nothing to do

@@ -45,7 +45,7 @@ from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
-from gkb.transforms import MAX_DISTANCE
+from gkb.transforms import MAX_DISTANCE, check_pose
 
 from gkb_sim_dart import convex
 
@@ -435,7 +435,7 @@ class DartSimulator(Simulator):
 
     def set_object_pose(self, X_WO: np.ndarray) -> None:
         self._check_open()
-        self.X_WO = np.array(X_WO, dtype=np.float64)
+        self.X_WO = check_pose(X_WO, "set_object_pose: the object pose X_WO")  # ODE aborts on far poses
         self.targets.set_pose(OBJECT, self.X_WO)
         if self.object_skel is not None:
             self.object_skel.getRootJoint().setTransform(_isometry(self.X_WO))

@@ -54,6 +54,7 @@ from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, fi
                       penetrating_start)
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces, executed_here
+from gkb.transforms import check_pose
 
 
 
@@ -647,7 +648,7 @@ class MujocoSimulator(Simulator):
 
     def set_object_pose(self, X_WO: np.ndarray) -> None:
         m, d = self._model()
-        X = np.array(X_WO, dtype=float)
+        X = check_pose(X_WO, "set_object_pose: the object pose X_WO")
         self.X_WO = X
         if self.obj is None:
             return

@@ -97,7 +97,7 @@ from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
 from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
-from gkb.transforms import quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
+from gkb.transforms import check_pose, quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
 
@@ -736,7 +736,7 @@ class PybulletSimulator(Simulator):
         w = self._world()
         if w.obj_id is None:
             raise BackendError(f"{self.name}: set_object_pose before load_object")
-        X_WO = np.asarray(X_WO, dtype=float)
+        X_WO = check_pose(X_WO, "set_object_pose: the object pose X_WO")
         w.place_object(X_WO)
         self.X_WO = X_WO.copy()
         self._version += 1
