@@ -94,6 +94,32 @@ def check_loaded(sim, obj, what: str) -> None:
                           f"'{getattr(obj, 'name', obj)}': sim.load_object(obj) first")
 
 
+def check_dynamics(sim, q_target, torque_limits, timestep) -> tuple[np.ndarray, np.ndarray, float]:
+    """What every :meth:`Simulator.dynamics_begin` checks: the timestep a finite number > 0 s,
+    the joint targets and torque limits one finite number a joint (or one for all), the limits
+    >= 0. Returns them as float arrays of the hand's joints and a float; else a ConfigError."""
+    from gkb.errors import ConfigError
+
+    name = getattr(sim, "name", "") or type(sim).__name__
+    if isinstance(timestep, (bool, np.bool_)) or not isinstance(timestep, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(timestep) and timestep > 0):
+        raise ConfigError(f"{name}: the timestep must be a finite number > 0 s, not {timestep!r}")
+    n = sim.hand.n_joints
+    out = []
+    for what, v in (("joint targets", q_target), ("torque limits", torque_limits)):
+        try:
+            a = np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)).copy()
+        except (TypeError, ValueError):
+            a = None
+        if a is None or not np.all(np.isfinite(a)):
+            raise ConfigError(f"{name}: the {what} must be {n} finite numbers (one a joint) or one for all, "
+                              f"not {v!r}")
+        out.append(a)
+    if np.any(out[1] < 0):
+        raise ConfigError(f"{name}: the torque limits must be >= 0 N m, not {out[1].tolist()}")
+    return out[0], out[1], float(timestep)
+
+
 def check_obstacle(obstacle) -> None:
     """What every :meth:`Simulator.add_obstacle` checks before it touches its engine: an
     :class:`Obstacle` whose pose is a rigid transform within :data:`gkb.transforms.MAX_DISTANCE`

@@ -389,6 +389,23 @@ class BackendContract:
         np.testing.assert_allclose(after.joints, before.joints, atol=1e-9)
         assert sim.hold(after, np.full(3, 10.0)).held == sim.hold(before, np.full(3, 10.0)).held
 
+    def test_dynamics_begin_refuses_what_no_episode_can_run(self, sim, hand):
+        """DART took a timestep of 0 (and kept the last), pybullet NaN targets and negative
+        limits: one rule on every backend, a ConfigError, and the next hold as before."""
+        from gkb.errors import ConfigError
+
+        q, lim = hand.open_configuration(0.0), np.ones(hand.n_joints)
+        for args, needle in (((q, lim, 0.0), "the timestep must be a finite number > 0 s"),
+                             ((q, lim, float("nan")), "the timestep must be a finite number > 0 s"),
+                             ((q, lim, True), "the timestep must be a finite number > 0 s"),
+                             ((np.full(hand.n_joints, np.nan), lim, 0.004), "the joint targets must be"),
+                             ((q[:3], lim, 0.004), "the joint targets must be"),
+                             ((q, -lim, 0.004), "the torque limits must be >= 0 N m")):
+            with pytest.raises(ConfigError, match=re.escape(needle)):
+                sim.dynamics_begin(*args)
+        out = self._grasp_box(sim)
+        assert sim.hold(out, np.full(3, 15.0)).held
+
     def test_clear_obstacles(self, sim, hand):
         X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
         sim.clear_obstacles()  # none yet: nothing to do

@@ -44,7 +44,7 @@ from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import MAX_DISTANCE, check_pose
 
 from gkb_sim_dart import convex
@@ -499,9 +499,10 @@ class DartSimulator(Simulator):
     # -- dynamics --------------------------------------------------------------------------
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         self._check_open()
+        q_target, torque_limits, timestep = check_dynamics(self, q_target, torque_limits, timestep)
         if self.object_skel is None:
             raise BackendError(f"{self.name}: dynamics_begin needs an object: call load_object first")
-        self.world.setTimeStep(float(timestep))
+        self.world.setTimeStep(timestep)
         self.world.setGravity(np.zeros(3))
         self.world.setTime(0.0)
         # the object free at its current pose, at rest

@@ -53,7 +53,7 @@ from gkb.hand import HandModel
 from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
                       penetrating_start)
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces, executed_here
+from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces, executed_here
 from gkb.transforms import check_pose
 
 
@@ -807,16 +807,9 @@ class MujocoSimulator(Simulator):
 
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         m, d = self._model()
-        timestep = float(timestep)
-        if not (timestep > 0 and math.isfinite(timestep)):
-            raise ConfigError(f"{self.name}: the timestep must be > 0 s, not {timestep!r}")
+        q_target, limits, timestep = check_dynamics(self, q_target, torque_limits, timestep)
         if self.obj is None:
             raise BackendError(f"{self.name}: dynamics_begin needs an object: call load_object first")
-        n = self.hand.n_joints
-        q_target = np.broadcast_to(np.asarray(q_target, dtype=float), (n,))
-        limits = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n,))
-        if not (np.all(np.isfinite(q_target)) and np.all(np.isfinite(limits)) and np.all(limits >= 0)):
-            raise ConfigError(f"{self.name}: joint targets must be finite and torque limits finite and >= 0")
         self._restore_kinematic(m, d)
         lo, hi = m.actuator_ctrlrange[self._act, 0], m.actuator_ctrlrange[self._act, 1]
         d.ctrl[self._act] = np.clip(q_target, lo, hi)

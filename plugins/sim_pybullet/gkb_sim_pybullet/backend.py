@@ -96,7 +96,7 @@ from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_load, check_obstacle, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import check_pose, quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
@@ -906,14 +906,9 @@ class PybulletSimulator(Simulator):
     # -- dynamics --------------------------------------------------------------------------
     def dynamics_begin(self, q_target: np.ndarray, torque_limits: np.ndarray, timestep: float) -> None:
         self._world()
+        q_target, torque_limits, dt = check_dynamics(self, q_target, torque_limits, timestep)
         if self._body is None:
             raise BackendError(f"{self.name}: dynamics_begin before load_object")
-        try:
-            dt = float(timestep)
-        except (TypeError, ValueError):
-            dt = math.nan
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise BackendError(f"{self.name}: the timestep must be a number > 0 s, got {timestep!r}")
         w = self._dyn
         cid = w.cid
         p.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=cid)
