@@ -623,6 +623,19 @@ class PybulletSimulator(Simulator):
         self._loads = 0
         self.set_hand(self.X_WH, self.q)
 
+    def _renew_keeping_object(self) -> None:
+        """:meth:`_renew_worlds` with the loaded object put back where it was (a scene whose
+        obstacles change on one object: each mesh obstacle leaves its shapes in the clients)."""
+        body, obj, X_WO = self._body, self.obj, self.X_WO
+        if self._in_dynamics:
+            self.dynamics_end()
+        self._renew_worlds()
+        if body is not None:
+            self._world().set_object(body, dynamic=False)
+            self._dyn.set_object(body, dynamic=True)
+            self._body, self.obj = body, obj
+            self.set_object_pose(X_WO)
+
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
         for w in (self._kin, self._dyn):
@@ -703,8 +716,13 @@ class PybulletSimulator(Simulator):
         self.set_object_pose(X_WO)
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
-        w = self._world()
+        self._world()
         check_obstacle(obstacle)
+        if obstacle.extents is None:  # its mesh shapes stay in the clients, as an object's do
+            if self._loads >= RENEW_EVERY:
+                self._renew_keeping_object()
+            self._loads += 1
+        w = self._world()
         w.add_obstacle(obstacle, self._m_hull)
         self._dyn.add_obstacle(obstacle, 0.0)
         self.obstacles.append(obstacle)

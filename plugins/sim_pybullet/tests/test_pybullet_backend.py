@@ -434,3 +434,29 @@ def test_loading_object_after_object_starts_fresh_clients_and_changes_no_result(
         np.testing.assert_array_equal(sim.link_distances(hand.link_names, 0.05), d_ref)
     with pytest.raises(BackendError, match="closed"):
         sim.load_object(box)
+
+
+def test_mesh_obstacles_added_again_and_again_start_fresh_clients_too(hand, box, monkeypatch):
+    """A mesh obstacle's shapes stay in the clients as an object's do (0.84 MB for the mug's
+    29 pieces, added and cleared on one object without end): they count towards RENEW_EVERY,
+    and the object is where it was in the fresh clients, with the same grasp."""
+    import trimesh
+
+    from gkb.sim import Obstacle
+    from gkb_sim_pybullet import backend
+
+    monkeypatch.setattr(backend, "RENEW_EVERY", 2)
+    F = np.full(3, 10.0)
+    plate = trimesh.creation.box(extents=[0.02, 0.2, 0.2])
+    wall = Obstacle("wall", make_pose(p=(-0.2, 0.0, 0.0)), pieces=[plate])
+    with create_simulator("pybullet", hand) as sim:
+        sim.load_object(box)
+        ref = sim.execute(side_pose(0.025, 0.02), 0.0, F)
+        first = sim._kin
+        for _ in range(3):
+            sim.add_obstacle(wall)
+            sim.clear_obstacles()
+        assert sim._kin is not first and sim.obj is box
+        out = sim.execute(side_pose(0.025, 0.02), 0.0, F)
+        np.testing.assert_array_equal(out.joints, ref.joints)
+        assert out.epsilon == ref.epsilon and sim.hold(out, F).held
