@@ -260,7 +260,7 @@ def _report(exc: BaseException, verbose: bool) -> None:
         line = _launch_error_line(exc)
         if line is not None:
             sys.stderr.write(f"gkb: error: {line}\n")
-            sys.exit(2 if isinstance(exc, ValueError) else 1)
+            sys.exit(1 if isinstance(exc, BrokenExecutor) else 2)
     if isinstance(exc, (GkbError, *_config_errors())):  # a GkbError comes here when verbose
         if _in_task[0] and not isinstance(exc, GkbError):
             return  # raised by a task's code, not by the command line's config: a traceback
@@ -279,6 +279,9 @@ def _launch_error_line(exc: BaseException) -> str | None:
     out of memory); None for anything else."""
     if isinstance(exc, ValueError) and str(exc).startswith("Only one of --run, --multirun"):
         return f"{exc} (--cfg job shows one run's config: drop -m)"
+    if isinstance(exc, AttributeError) and "full_key:" in str(exc):  # OmegaConf failing to merge an override
+        key = str(exc).split("full_key:", 1)[1].split()[0]
+        return f"cannot set {key} to the value given ({one_line(str(exc).splitlines()[0])})"
     if isinstance(exc, BrokenExecutor):
         why = one_line(exc)
         return (f"a worker process of the sweep died and the sweep stopped ({why}); the jobs that "

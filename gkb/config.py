@@ -57,10 +57,48 @@ def _finite(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
+def _known(node, known, where: str) -> None:
+    """A ConfigError for a key of ``node`` not in ``known`` (one added with ``+KEY=VALUE``,
+    which Hydra takes into any config)."""
+    if node is None or not hasattr(node, "keys"):
+        return
+    unknown = sorted(str(k) for k in node.keys() if str(k) not in known)
+    if unknown:
+        what = f"{where}.{unknown[0]}" if where else unknown[0]
+        raise ConfigError(f"unknown config key {what} (+{what}=... adds it, but gkb reads no such key); "
+                          f"known{' in ' + where if where else ''}: {', '.join(sorted(known))}")
+
+
+def _check_keys(cfg) -> None:
+    """Every key of the run's config is one gkb reads: the schema's, each settings class's,
+    and for gkb's own tasks their config file's."""
+    from dataclasses import fields
+
+    from omegaconf import OmegaConf
+
+    from gkb.resources import conf_dir
+    from gkb.train import ClusterConfig
+
+    names = lambda cls: {f.name for f in fields(cls)}  # noqa: E731
+    _known(cfg, names(GkbSchema), "")
+    for group, cls in (("decompose", DecomposeLimits), ("hand", HandConfig), ("hold", HoldConfig),
+                       ("search", SearchConfig), ("train", TrainConfig), ("store", StoreConfig)):
+        _known(cfg.get(group), names(cls), group)
+    train = cfg.get("train")
+    if train is not None and hasattr(train.get("cluster"), "keys"):
+        _known(train.cluster, names(ClusterConfig), "train.cluster")
+    task = cfg.get("task")
+    name = task.get("name") if task is not None and hasattr(task, "get") else None
+    own = conf_dir() / "task" / f"{name}.yaml"
+    if name and own.is_file():
+        _known(task, set(OmegaConf.load(own).keys()), "task")
+
+
 def validate(cfg) -> None:
     """One-line :class:`ConfigError` for the first invalid value, before anything runs."""
     from gkb.materials import get_material
 
+    _check_keys(cfg)
     obj = cfg.object
     if obj.weight is not None and not (_finite(obj.weight) and obj.weight > 0):
         raise ConfigError(f"object.weight must be a number > 0 kg, got {obj.weight}")
@@ -78,6 +116,12 @@ def validate(cfg) -> None:
         from omegaconf import OmegaConf
 
         OmegaConf.to_object(cfg.train).validate()
+    if cfg.get("grasp") is not None:
+        from gkb.tasks.grasp import grasp_settings
+
+        grasp_settings(cfg)
+    if "hold" in (cfg.task or {}) and not isinstance(cfg.task.hold, bool):
+        raise ConfigError(f"task.hold must be true or false, got {cfg.task.hold!r}")
     if cfg.get("store") is not None and not str(cfg.store.path or "").strip():
         raise ConfigError("store.path must name a file")
     limits = cfg.get("decompose") or {}

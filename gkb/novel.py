@@ -153,6 +153,30 @@ class GraspSettings:
                 raise ConfigError(f"grasp.{key} must be a whole number, got {v!r}")
         if self.budget < 1:
             raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
+        for key in ("probe", "neighbour_types"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"grasp.{key} must be >= 1, got {getattr(self, key)}")
+        for key in ("learn", "symmetric"):  # a typo must not be read as true (learning writes the store)
+            if not isinstance(getattr(self, key), (bool, np.bool_)):
+                raise ConfigError(f"grasp.{key} must be true or false, got {getattr(self, key)!r}")
+        for key, lo in (("obstacle_margin", 0.0), ("snap_travel", 0.0), ("shape_margin", 0.0)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= lo):
+                raise ConfigError(f"grasp.{key} must be a finite number >= {lo:g}, got {v!r}")
+        r = self.repair_shifts
+        if isinstance(r, (str, bytes)) or not hasattr(r, "__len__") or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in r):
+            raise ConfigError(f"grasp.repair_shifts must be a list of distances > 0 m, got {r!r}")
+        if self.thresholds is not None:
+            if not hasattr(self.thresholds, "keys"):
+                raise ConfigError(f"grasp.thresholds must be a mapping of features to thresholds or null, got "
+                                  f"{self.thresholds!r}")
+            from gkb.train import check_seeding
+
+            try:
+                check_seeding(None, self.thresholds)
+            except ConfigError as exc:
+                raise ConfigError(str(exc).replace("train.thresholds", "grasp.thresholds", 1)) from None
         e = self.epsilon_threshold
         if e is not None and not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
             raise ConfigError(f"grasp.epsilon_threshold must be a number >= 0 or null (the search's), got {e!r}")

@@ -108,15 +108,24 @@ class ClusterConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        if not self.ks or any(int(k) < 2 for k in self.ks):
-            raise ConfigError(f"train.cluster.ks must be values of K >= 2, got {list(self.ks)}")
+        def whole(v) -> bool:
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+        ks = self.ks
+        if isinstance(ks, (str, bytes)) or not hasattr(ks, "__len__") or not len(ks) or not all(
+                whole(k) and k >= 2 for k in ks):
+            raise ConfigError(f"train.cluster.ks must be a list of whole numbers K >= 2, got {ks!r}")
         if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and self.tol >= 0):
             raise ConfigError(f"train.cluster.tol must be a number >= 0, got {self.tol}")
-        t = list(self.target)
-        if len(t) != 2 or not (1 <= int(t[0]) <= int(t[1])):
-            raise ConfigError(f"train.cluster.target must be [lo, hi] with 1 <= lo <= hi, got {t}")
+        t = self.target
+        if (isinstance(t, (str, bytes)) or not hasattr(t, "__len__") or len(t) != 2 or not all(whole(v) for v in t)
+                or not (1 <= t[0] <= t[1])):
+            raise ConfigError(f"train.cluster.target must be [lo, hi], whole numbers with 1 <= lo <= hi, got {t!r}")
         if self.method not in ("pam", "alternate"):
             raise ConfigError(f"train.cluster.method must be 'pam' or 'alternate', got '{self.method}'")
+        if self.weights is not None and not hasattr(self.weights, "keys"):
+            raise ConfigError(f"train.cluster.weights must be a mapping of feature blocks to weights, got "
+                              f"{self.weights!r}")
         for key in (self.weights or {}):
             if key not in FEATURE_BLOCKS:
                 raise ConfigError(f"train.cluster.weights: unknown block '{key}'; blocks: {', '.join(FEATURE_BLOCKS)}")
@@ -150,8 +159,19 @@ class TrainConfig:
             raise ConfigError(f"train.progress must be one of {', '.join(PROGRESS)}, got '{self.progress}'")
         if not (isinstance(self.share, bool) or self.share == "auto"):
             raise ConfigError(f"train.share must be auto, true or false, got '{self.share}'")
-        if not (isinstance(self.log_every_s, (int, float)) and self.log_every_s > 0):
-            raise ConfigError(f"train.log_every_s must be a number > 0, got {self.log_every_s}")
+        if not (isinstance(self.log_every_s, (int, float)) and not isinstance(self.log_every_s, bool)
+                and math.isfinite(self.log_every_s) and self.log_every_s > 0):
+            raise ConfigError(f"train.log_every_s must be a finite number > 0 s, got {self.log_every_s}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ConfigError(f"train.seed must be a whole number >= 0, got {self.seed!r}")
+        only = self.only
+        if only is not None and not isinstance(only, str) and not (
+                isinstance(only, (list, tuple)) or type(only).__name__ == "ListConfig"):
+            raise ConfigError(f"train.only must be a name or a list of names, got {only!r}")
+        if isinstance(self.force_edges, (str, bytes)) or not all(
+                v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in self.force_edges):
+            raise ConfigError(f"train.force_edges must be a list of weights (kg; null for the open end), got "
+                              f"{self.force_edges!r}")
         check_seeding(self.ranges, self.thresholds)
         self.edges()
 

@@ -95,3 +95,49 @@ def test_the_grasp_tasks_base_is_opened_read_only_unless_it_learns(tmp_path):
             store.add_type(make_type(1))
     with open_base(path, write=True) as store:
         assert not store.readonly and store.add_type(make_type(1)) == 2
+
+
+# Each had been a traceback, silently taken (grasp.learn=abc learned into the store), or an
+# error that named no key; each is now one line naming the key, exit 2, before anything runs.
+CLI_VALUES = [
+    (["+typo=1"], "unknown config key typo (+typo=... adds it"),
+    (["+search.typo=1"], "unknown config key search.typo"),
+    (["+hold.typo=1"], "unknown config key hold.typo"),
+    (["+train.cluster.typo=1"], "unknown config key train.cluster.typo"),
+    (["+task.typo=1"], "unknown config key task.typo"),
+    (["+store.typo=1"], "unknown config key store.typo"),
+    (["task.hold=abc"], "task.hold must be true or false"),
+    (["train.only=1"], "train.only must be a name or a list of names"),
+    (["train.seed=-1"], "train.seed must be a whole number >= 0"),
+    (["train.log_every_s=inf"], "train.log_every_s must be a finite number > 0 s"),
+    (["train.force_edges=[[1],[2]]"], "train.force_edges must be a list of weights"),
+    (["train.cluster.ks=[[1],[2]]"], "train.cluster.ks must be a list of whole numbers K >= 2"),
+    (["train.cluster.target=[[1],[2]]"], "train.cluster.target must be [lo, hi]"),
+    (["train.cluster.weights={a:1}"], "cannot set train.cluster.weights to the value given"),
+    (["grasp.learn=abc"], "grasp.learn must be true or false"),
+    (["grasp.symmetric=[1]"], "grasp.symmetric must be true or false"),
+    (["grasp.obstacle_margin=abc"], "grasp.obstacle_margin must be a finite number >= 0"),
+    (["grasp.shape_margin=nan"], "grasp.shape_margin must be a finite number >= 0"),
+    (["grasp.snap_travel=-1"], "grasp.snap_travel must be a finite number >= 0"),
+    (["grasp.repair_shifts=abc"], "grasp.repair_shifts must be a list of distances > 0 m"),
+    (["grasp.thresholds=abc"], "grasp.thresholds must be a mapping"),
+    (["grasp.thresholds={lenght: 0.1}"], "grasp.thresholds: unknown feature 'lenght'"),
+    (["grasp.probe=-1"], "grasp.probe must be >= 1"),
+    (["+sim=dart", "sim.max_hull_vertices=abc"], "sim.max_hull_vertices must be a whole number from 4 to 10000"),
+    (["+sim=dart", "sim.hull_tolerance=nan"], "sim.hull_tolerance must be a finite number >= 0"),
+    (["+sim=dart", "sim.hand_friction=-1"], "sim.hand_friction must be a finite number >= 0 or null"),
+    (["+sim=dart", "sim.max_joint_velocity=abc"], "sim.max_joint_velocity must be a finite number > 0 or null"),
+]
+
+
+@pytest.mark.parametrize("args, needle", CLI_VALUES, ids=[" ".join(a) for a, _ in CLI_VALUES])
+def test_a_value_no_run_can_use_is_one_line_naming_its_key(tmp_path, args, needle):
+    from clihelp import gkb, one_line_error
+
+    if "+sim=dart" in args:
+        from gkb.plugins import available_backends
+
+        if "dart" not in available_backends():
+            pytest.skip("needs the DART backend")
+    one_line_error(gkb("task=execute", *args, "hydra.run.dir=run", cwd=tmp_path), needle)
+    assert not (tmp_path / "run" / "result.json").exists()

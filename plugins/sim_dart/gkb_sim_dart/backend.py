@@ -68,6 +68,26 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
+def _check_numbers(opt: dict) -> None:
+    """The numeric options: a ConfigError naming the one that is no number of its range."""
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    v = opt["max_hull_vertices"]
+    if isinstance(v, bool) or not isinstance(v, int) or not 4 <= v <= 10000:
+        raise ConfigError(f"sim.max_hull_vertices must be a whole number from 4 to 10000, got {v!r}")
+    # (key, may be null, must be > 0 rather than >= 0)
+    for key, optional, strict in (("hull_tolerance", False, False), ("servo_gain", False, True),
+                                  ("max_joint_velocity", True, True), ("obstacle_friction", False, False),
+                                  ("hand_friction", True, False)):
+        v = opt[key]
+        if v is None and optional:
+            continue
+        if not (number(v) and (v > 0 if strict else v >= 0)):
+            raise ConfigError(f"sim.{key} must be a finite number {'> 0' if strict else '>= 0'}"
+                              f"{' or null' if optional else ''}, got {v!r}")
+
+
 def _isometry(X: np.ndarray):
     return dart.math.Isometry3(np.asarray(X, dtype=np.float64))
 
@@ -125,6 +145,7 @@ class DartSimulator(Simulator):
                 raise ConfigError(f"sim.{key} must be {', '.join(known[:-1])} or {known[-1]}, got {self.opt[key]!r}")
         if not isinstance(self.opt["primitive_cylinders"], bool):
             raise ConfigError(f"sim.primitive_cylinders must be true or false, got {self.opt['primitive_cylinders']!r}")
+        _check_numbers(self.opt)
         if not convex.HAVE_NUMBA:
             log.warning("gkb-sim-dart: numba is not installed: distance queries run in plain Python (slow)")
         self._closed = False
