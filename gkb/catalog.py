@@ -18,6 +18,7 @@ that file's folder when ``base_dir`` is given.
 from __future__ import annotations
 
 import dataclasses
+import math
 import logging
 import os
 from collections.abc import Mapping
@@ -122,6 +123,15 @@ def _apply_rule(spec: ObjectSpec, base_dir=None) -> ObjectSpec:
     return dataclasses.replace(spec, shape=shape, mesh=mesh)
 
 
+def _within_reach(name, what: str, length: float) -> None:
+    """A primitive has no units to get wrong: one longer than any object gkb takes is a typo."""
+    from gkb.objects import MAX_LENGTH
+
+    if not length <= MAX_LENGTH:
+        raise ConfigError(f"object '{name}': its {what} make it {length:.6g} m long, more than the {MAX_LENGTH:g} m "
+                          "of the longest object gkb takes")
+
+
 def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = True,
                  cache_dir: str | os.PathLike | None = None):
     """The :class:`~gkb.objects.GraspObject` a spec describes, with its convex pieces."""
@@ -139,7 +149,14 @@ def build_object(spec: ObjectSpec | dict, hand: HandModel, *, decompose: bool = 
             source = objects.box_mesh(spec.extents)
         except ConfigError as exc:
             raise ConfigError(f"object '{spec.name}': {exc}") from None
+        _within_reach(spec.name, "extents", max(source.extents))
     elif spec.shape == "cylinder":
+        try:  # before the mesh is made (trimesh warns on such numbers); cylinder_mesh checks the rest
+            length = max(2.0 * float(spec.radius), float(spec.height))
+        except (TypeError, ValueError):
+            length = 0.0
+        if math.isfinite(length):
+            _within_reach(spec.name, "radius and height", length)
         source = objects.cylinder_mesh(spec.radius, spec.height)
     elif spec.shape == "mug":
         source = objects.mug_mesh_path()

@@ -130,8 +130,8 @@ def validate(cfg) -> None:
         if v is not None and not (_finite(v) and v > 0):
             raise ConfigError(f"decompose.{key} must be a number > 0 {unit} or null, got {v}")
     task = cfg.task or {}
-    if "clearance" in task and not (_finite(task.clearance) and task.clearance >= 0):
-        raise ConfigError(f"task.clearance must be a number >= 0 m, got {task.clearance}")
+    if "clearance" in task and not (_finite(task.clearance) and 0 <= task.clearance <= 1.0):
+        raise ConfigError(f"task.clearance must be a number from 0 to 1 m, got {task.clearance}")
     if "force" in task and not (_finite(task.force) and task.force > 0):
         raise ConfigError(f"task.force must be a number > 0 N, got {task.force}")
     if "roll" in task and not _finite(task.roll):

@@ -97,6 +97,9 @@ class SearchConfig:
                                   "10000 values")
         if not self.start_clearance >= 0:
             raise ConfigError(f"search.start_clearance must be >= 0, got {self.start_clearance}")
+        for key in ("retreat_step", "start_clearance"):  # metres a hand-sized search moves: not kilometres
+            if getattr(self, key) > 1.0:
+                raise ConfigError(f"search.{key} must be at most 1 m, got {getattr(self, key)!r}")
 
     def spreads(self) -> np.ndarray:
         return np.deg2rad(np.arange(self.spread_min_deg, self.spread_max_deg + 1e-9, self.spread_step_deg))
