@@ -245,7 +245,10 @@ class Simulator(abc.ABC):
                                   "does not implement Simulator.clear_obstacles()")
 
     def reset(self) -> None:
-        """Back to the state after :meth:`load_object`: object at X_WO, hand open, at rest."""
+        """Back to the state after :meth:`load_object`: object at X_WO, hand open, at rest; a
+        dynamic episode under way is ended first (a backend marks one with ``_in_dynamics``)."""
+        if getattr(self, "_in_dynamics", False):
+            self.dynamics_end()
         if self.obj is not None:
             self.set_object_pose(self.X_WO)
         self.set_hand(self.X_WH, self.hand.open_configuration(self.hand.spread_limits[0]))

@@ -406,6 +406,19 @@ class BackendContract:
         out = self._grasp_box(sim)
         assert sim.hold(out, np.full(3, 15.0)).held
 
+    def test_reset_during_an_episode_ends_it(self, sim, hand):
+        """pybullet's object stayed where the episode had thrown it, its joints the simulated ones."""
+        from gkb.hold import G
+
+        q = hand.open_configuration(0.0)
+        sim.set_hand(side_pose(0.025, 0.02), q)
+        sim.dynamics_begin(q, np.ones(hand.n_joints), 0.004)
+        sim.dynamics_step(50, np.array([0.0, 0.0, -5.0 * G * sim.obj.weight]), True)
+        sim.reset()
+        np.testing.assert_allclose(sim.object_pose(), np.eye(4), atol=1e-9)
+        np.testing.assert_allclose(sim.hand_joints(), hand.open_configuration(hand.spread_limits[0]), atol=1e-9)
+        assert self._grasp_box(sim).contacts
+
     def test_clear_obstacles(self, sim, hand):
         X_WH, q = side_pose(0.025, 0.02), hand.open_configuration(0.0)
         sim.clear_obstacles()  # none yet: nothing to do
