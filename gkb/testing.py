@@ -406,6 +406,17 @@ class BackendContract:
         out = self._grasp_box(sim)
         assert sim.hold(out, np.full(3, 15.0)).held
 
+    def test_a_load_during_an_episode_ends_it(self, sim, hand, box):
+        """DART had kept the episode (and its servos) going with the new object."""
+        from gkb.errors import BackendError
+
+        q = hand.open_configuration(0.0)
+        sim.dynamics_begin(q, np.ones(hand.n_joints), 0.004)
+        sim.load_object(box)
+        with pytest.raises(BackendError, match="dynamics_step outside dynamics_begin"):
+            sim.dynamics_step(1, np.zeros(3), True)
+        assert self._grasp_box(sim).contacts
+
     def test_reset_during_an_episode_ends_it(self, sim, hand):
         """pybullet's object stayed where the episode had thrown it, its joints the simulated ones."""
         from gkb.hold import G

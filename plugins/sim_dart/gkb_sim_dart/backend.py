@@ -351,6 +351,8 @@ class DartSimulator(Simulator):
     def load_object(self, obj, X_WO: np.ndarray | None = None) -> None:
         self._check_open()
         X_WO = check_load(obj, X_WO)
+        if self._in_dynamics:  # an episode under way ends with its object, as on the other backends
+            self.dynamics_end()
         pieces = dynamics_pieces(obj, self.name)
         com = np.asarray(obj.com, dtype=np.float64)
         # the new object is built before the old one leaves: a failed load keeps the old one
