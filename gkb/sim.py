@@ -81,6 +81,16 @@ def check_load(obj, X_WO) -> np.ndarray:
     return np.eye(4) if X_WO is None else check_pose(X_WO, f"X_WO (the pose of object '{obj.name}')")
 
 
+def check_distmax(sim, distmax) -> None:
+    """The ConfigError of :meth:`Simulator.link_distances` for a ``distmax`` that is no number
+    >= 0 (a negative one read as penetration on one engine and as 0 on another)."""
+    if isinstance(distmax, (bool, np.bool_)) or not isinstance(distmax, (int, float, np.integer, np.floating)) \
+            or not distmax >= 0:
+        from gkb.errors import ConfigError
+
+        raise ConfigError(f"{sim.name}: link_distances' distmax must be a number >= 0 m, not {distmax!r}")
+
+
 def check_loaded(sim, obj, what: str) -> None:
     """A ConfigError unless ``obj`` is the object loaded in ``sim`` (a planner run on a
     simulator holding another object, or none, grasped that one or nothing)."""
@@ -266,7 +276,8 @@ class Simulator(abc.ABC):
     def link_distances(self, links: Sequence[str], distmax: float, obstacles: bool = True) -> np.ndarray:
         """Signed distances (m) from each link to the object (and the obstacles when asked),
         at the current hand placement; negative is penetration. A value may be any number
-        >= distmax when the link is farther than distmax."""
+        >= distmax when the link is farther than distmax; ``distmax`` is a number >= 0 (else
+        a ConfigError: :func:`check_distmax`)."""
 
     @abc.abstractmethod
     def contacts(self, margin: float) -> list[Contact]:

@@ -247,6 +247,16 @@ class BackendContract:
         d = sim.link_distances(["palm"], distmax=0.1)
         assert d[0] == pytest.approx(0.03, abs=1e-3)
 
+    def test_a_distmax_below_zero_is_a_config_error(self, sim, hand):
+        """A negative one read as penetration on one engine, as 0 on another."""
+        from gkb.errors import ConfigError
+
+        sim.set_hand(side_pose(0.025, 0.02), hand.open_configuration(0.0))
+        for bad in (-0.01, float("nan"), "0.05", True):
+            with pytest.raises(ConfigError, match="link_distances' distmax must be a number >= 0 m"):
+                sim.link_distances(["palm"], bad)
+        assert sim.link_distances(["palm"], 0.0)[0] >= 0.0
+
     def test_distance_is_negative_in_penetration(self, sim, hand):
         X_WH = make_pose(p=(0.0, 0.0, -0.05 + 0.004))  # the palm 4 mm into the box
         sim.set_hand(X_WH, hand.open_configuration(0.0))

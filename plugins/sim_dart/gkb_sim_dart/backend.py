@@ -44,7 +44,7 @@ from gkb.errors import BackendError, ConfigError, one_line
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_distmax, check_dynamics, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import MAX_DISTANCE, check_pose
 
 from gkb_sim_dart import convex
@@ -488,6 +488,7 @@ class DartSimulator(Simulator):
 
     def link_distances(self, links: Sequence[str], distmax: float, obstacles: bool = True) -> np.ndarray:
         self._check_open()
+        check_distmax(self, distmax)
         links = list(links)
         if len(self.targets) == 0:
             return np.full(len(links), np.inf)

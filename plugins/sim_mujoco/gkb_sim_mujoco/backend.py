@@ -53,7 +53,7 @@ from gkb.hand import HandModel
 from gkb.hold import (G, HoldConfig, HoldJudge, check_outcome, drive_targets, finish, hold_config, hold_test,
                       penetrating_start)
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces, executed_here
+from gkb.sim import Obstacle, Simulator, check_distmax, check_dynamics, check_load, check_obstacle, dynamics_pieces, executed_here
 from gkb.transforms import check_pose
 
 
@@ -726,6 +726,7 @@ class MujocoSimulator(Simulator):
         m, d = self._m, self._d
         if m is None:
             raise BackendError(f"{self.name}: the simulator is closed")
+        check_distmax(self, distmax)
         plan = self._plans.get((tuple(links), obstacles))
         if plan is None:
             plan = self._plan(links, obstacles)

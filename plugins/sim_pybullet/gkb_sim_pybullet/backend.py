@@ -96,7 +96,7 @@ from gkb.decompose import box_pose
 from gkb.errors import BackendError, ConfigError
 from gkb.grasp import Contact
 from gkb.resources import hand_asset
-from gkb.sim import Obstacle, Simulator, check_dynamics, check_load, check_obstacle, dynamics_pieces
+from gkb.sim import Obstacle, Simulator, check_distmax, check_dynamics, check_load, check_obstacle, dynamics_pieces
 from gkb.transforms import check_pose, quat_wxyz, quat_wxyz_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
@@ -824,6 +824,7 @@ class PybulletSimulator(Simulator):
         Bullet's rounding.
         """
         w = self._world()
+        check_distmax(self, distmax)
         cid, hid = w.cid, w.hand_id
         cutoff = self.opts["distance_cutoff"]
         dq = max(float(distmax) if cutoff is None else min(float(distmax), float(cutoff)), 0.0)
