@@ -394,12 +394,10 @@ class DartSimulator(Simulator):
         check_obstacle(obstacle)
         import trimesh  # noqa: PLC0415
 
-        if obstacle.extents is not None:
+        if obstacle.extents is not None:  # a box, or its convex pieces (gkb.sim.check_obstacle)
             pieces = [trimesh.creation.box(extents=[float(e) for e in obstacle.extents])]
-        elif obstacle.pieces:
-            pieces = list(obstacle.pieces)
         else:
-            raise BackendError(f"{self.name}: obstacle '{obstacle.name}' has neither extents nor pieces")
+            pieces = list(obstacle.pieces)
         path = self._write_urdf(f"obstacle{len(self._obstacle_skels)}", pieces, None)
         skel = self._load_skeleton(path, "FIXED")
         skel.setName(f"obstacle_{obstacle.name}_{len(self._obstacle_skels)}")

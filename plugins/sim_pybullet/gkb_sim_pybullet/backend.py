@@ -509,23 +509,19 @@ class _World:
     def add_obstacle(self, obstacle: Obstacle, hull_margin: float) -> None:
         cid = self.cid
         X = np.asarray(obstacle.X_WB, dtype=float)
-        if obstacle.extents is not None:
+        if obstacle.extents is not None:  # checked (gkb.sim.check_obstacle): three lengths > 0
             half = [0.5 * float(e) for e in obstacle.extents]
-            if len(half) != 3 or not all(math.isfinite(h) and h > 0.0 for h in half):
-                raise BackendError(f"pybullet: obstacle '{obstacle.name}' has bad extents {obstacle.extents}")
             shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
             pos, orn = _pose(X)
             bid = p.createMultiBody(0.0, shape, basePosition=pos, baseOrientation=orn, physicsClientId=cid)
             p.changeDynamics(bid, -1, collisionMargin=0.0, lateralFriction=1.0, physicsClientId=cid)  # exact
             margin = 0.0
-        elif obstacle.pieces:
+        else:  # its convex pieces (an obstacle has one or the other: gkb.sim.check_obstacle)
             data = _piece_data(obstacle.pieces, f"obstacle '{obstacle.name}'")
             bid, X_BI = self.load_pieces(_Body("obstacle", data), dynamic=False)
             pos, orn = _pose(X @ X_BI)
             p.resetBasePositionAndOrientation(bid, pos, orn, physicsClientId=cid)
             margin = hull_margin
-        else:
-            raise BackendError(f"pybullet: obstacle '{obstacle.name}' has neither extents nor pieces")
         self.obstacles.append((bid, margin))
         self._object_ignores(bid)
 
