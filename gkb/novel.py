@@ -772,6 +772,13 @@ def learn(store, result: NovelResult, obj, types: list[ObjectType], *, hand, tra
     from gkb.gkbtypes import absorb
     from gkb.train import ClusterConfig, _plain, to_box_frame, train_object
 
+    if not isinstance(result, NovelResult):
+        raise ConfigError(f"learn: the result must be grasp_novel's NovelResult, got {type(result).__name__}")
+    mine = _object_info(obj)
+    if result.object and (result.object.get("name") != mine["name"] or not np.allclose(
+            result.object.get("obb_extents", []), mine["obb_extents"], rtol=1e-9, atol=1e-12)):
+        raise ConfigError(f"learn: the result is of object '{result.object.get('name')}', not of '{obj.name}' "
+                          "(grasp_novel's result of the object learned from)")
     cluster = cluster or ClusterConfig()
     feats = features_of(obj)
     lwh = (feats["length"], feats["width"], feats["height"])

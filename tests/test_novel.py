@@ -372,6 +372,11 @@ def test_a_join_into_a_type_that_changed_meanwhile_learns_nothing(kb):
         other.name, other.material = "steel can", "metal"
         st.replace_type(other)
         before = st.get_type(types[0].id).to_dict()
+        cube = build_object(ObjectSpec(name="cube", shape="box", extents=[0.07, 0.07, 0.07], weight=0.3,
+                                       material="wood"), HAND)
+        with pytest.raises(ConfigError, match="learn: the result is of object 'block', not of 'cube'"):
+            learn(st, r, cube, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
+                  settings=GraspSettings(), search_cfg=QUICK)
         with pytest.raises(StoreError, match=f"object type {types[0].id} changed while 'block' was grasped "
                                              r"\(it is 'steel can' now, and the object does not join it\)"):
             learn(st, r, block, types, hand=HAND, train_sim=lambda: create_simulator("mujoco", HAND),
