@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from typing import Any, Optional
 
 from gkb.catalog import ObjectSpec
-from gkb.errors import ConfigError
+from gkb.errors import ConfigError, finite_number
 from gkb.hold import HoldConfig
 from gkb.search import SearchConfig
 from gkb.train import StoreConfig, TrainConfig
@@ -53,8 +53,7 @@ def register_schema() -> None:
     ConfigStore.instance().store(name="gkb_schema", node=GkbSchema)
 
 
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+_finite = finite_number
 
 
 def _known(node, known, where: str) -> None:

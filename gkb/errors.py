@@ -40,6 +40,23 @@ def did_you_mean(name, options) -> str:
     return f" (did you mean '{near[0]}'?)" if near else ""
 
 
+def finite_number(x) -> bool:
+    """Whether ``x`` is what a numeric setting must be: a real number (Python's or numpy's, not
+    a truth value nor text) and finite."""
+    import math
+    import numbers
+
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and type(x).__name__ != "bool_" \
+        and math.isfinite(x)
+
+
+def whole_number(x) -> bool:
+    """Whether ``x`` is an integer (Python's or numpy's), not a truth value."""
+    import numbers
+
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool) and type(x).__name__ != "bool_"
+
+
 class GkbError(Exception):
     """Base of every error gkb reports to its user as one line."""
 

@@ -179,10 +179,10 @@ class HandModel:
         from gkb.errors import ConfigError
 
         n = len(self.fingers)
-        raw = np.asarray(forces, dtype=object) if not isinstance(forces, np.ndarray) else forces
-        text = raw.dtype.kind in "USbO" and any(isinstance(v, (str, bytes, bool, np.bool_)) for v in raw.reshape(-1))
-        try:
-            if text or raw.dtype.kind in "USb":
+        raw = forces if isinstance(forces, np.ndarray) else np.asarray(forces, dtype=object)
+        try:  # text and truth values are no forces, though numpy would read them as numbers
+            if raw.dtype.kind in "USb" or (raw.dtype.kind == "O" and any(
+                    isinstance(v, (str, bytes, bool, np.bool_)) for v in raw.reshape(-1))):
                 raise TypeError
             f = np.asarray(forces, dtype=np.float64)
         except (TypeError, ValueError):

@@ -66,7 +66,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from gkb.errors import ConfigError, GkbError
+from gkb.errors import ConfigError, GkbError, finite_number, whole_number
 from gkb.gkbtypes import (
     DEFAULT_THRESHOLDS,
     ForceTable,
@@ -149,7 +149,7 @@ class GraspSettings:
     def validate(self) -> None:
         for key in ("budget", "probe", "neighbour_types"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            if not whole_number(v):
                 raise ConfigError(f"grasp.{key} must be a whole number, got {v!r}")
         if self.budget < 1:
             raise ConfigError(f"grasp.budget must be >= 1, got {self.budget}")
@@ -161,11 +161,10 @@ class GraspSettings:
                 raise ConfigError(f"grasp.{key} must be true or false, got {getattr(self, key)!r}")
         for key, lo in (("obstacle_margin", 0.0), ("snap_travel", 0.0), ("shape_margin", 0.0)):
             v = getattr(self, key)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= lo):
+            if not (finite_number(v) and v >= lo):
                 raise ConfigError(f"grasp.{key} must be a finite number >= {lo:g}, got {v!r}")
         r = self.repair_shifts
-        if isinstance(r, (str, bytes)) or not hasattr(r, "__len__") or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in r):
+        if isinstance(r, (str, bytes)) or not hasattr(r, "__len__") or not all(finite_number(v) and v > 0 for v in r):
             raise ConfigError(f"grasp.repair_shifts must be a list of distances > 0 m, got {r!r}")
         if self.thresholds is not None:
             if not hasattr(self.thresholds, "keys"):
@@ -476,8 +475,7 @@ def grasp_novel(sim, obj, types: list[ObjectType], scene: Scene | None = None, *
     hold = hold or HoldConfig()
     scene = scene or Scene(X_WO=np.asarray(sim.X_WO))
     thr = s.epsilon_threshold if s.epsilon_threshold is not None else epsilon_threshold
-    if isinstance(thr, bool) or not isinstance(thr, (int, float, np.integer, np.floating)) or not (
-            math.isfinite(thr) and thr >= 0):
+    if not (finite_number(thr) and thr >= 0):
         raise ConfigError(f"grasp_novel: epsilon_threshold must be a finite number >= 0, got {thr!r}")
     thr = float(thr)
     if not isinstance(types, (list, tuple)) or not all(isinstance(t, ObjectType) for t in types):

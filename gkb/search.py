@@ -34,7 +34,7 @@ import numpy as np
 
 from gkb.approach import standoff_pose
 from gkb.closing import grasp_volume
-from gkb.errors import ConfigError
+from gkb.errors import ConfigError, finite_number, whole_number
 from gkb.grasp import Grasp
 from gkb.hold import HoldConfig
 from gkb.sim import CloseSettings
@@ -64,9 +64,7 @@ class SearchConfig:
     hold_warm_start: bool = True  # start each least-force search at the answer of the approach's previous good grasp
 
     def validate(self) -> None:
-        def number(v) -> bool:
-            return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
-
+        number = finite_number
         for key in ("spread_min_deg", "spread_max_deg", "spread_step_deg", "retreat_step", "start_clearance",
                     "force_min", "force_max", "force_step", "epsilon_threshold"):
             if not number(getattr(self, key)):
@@ -74,7 +72,7 @@ class SearchConfig:
         for key in ("edges", "hold_check", "hold_warm_start"):
             if not isinstance(getattr(self, key), (bool, np.bool_)):
                 raise ConfigError(f"search.{key} must be true or false, got {getattr(self, key)!r}")
-        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)):
+        if not whole_number(self.max_steps):
             raise ConfigError(f"search.max_steps must be a whole number >= 1, got {self.max_steps!r}")
         rolls = self.rolls_deg
         if (isinstance(rolls, (str, bytes)) or not hasattr(rolls, "__len__") or not len(rolls)

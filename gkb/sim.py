@@ -110,9 +110,10 @@ def check_dynamics(sim, q_target, torque_limits, timestep) -> tuple[np.ndarray, 
     >= 0. Returns them as float arrays of the hand's joints and a float; else a ConfigError."""
     from gkb.errors import ConfigError
 
+    from gkb.errors import finite_number
+
     name = getattr(sim, "name", "") or type(sim).__name__
-    if isinstance(timestep, (bool, np.bool_)) or not isinstance(timestep, (int, float, np.integer, np.floating)) \
-            or not (math.isfinite(timestep) and timestep > 0):
+    if not (finite_number(timestep) and timestep > 0):
         raise ConfigError(f"{name}: the timestep must be a finite number > 0 s, not {timestep!r}")
     n = sim.hand.n_joints
     out = []
@@ -135,7 +136,7 @@ def check_obstacle(obstacle) -> None:
     :class:`Obstacle` whose pose is a rigid transform within :data:`gkb.transforms.MAX_DISTANCE`
     and which is a box of three finite lengths > 0 m or a list of convex pieces (each solid and
     finite); else a ConfigError naming the obstacle and the problem."""
-    from gkb.errors import ConfigError
+    from gkb.errors import ConfigError, finite_number
     from gkb.transforms import check_pose
 
     if not isinstance(obstacle, Obstacle):
@@ -145,8 +146,7 @@ def check_obstacle(obstacle) -> None:
     e = obstacle.extents
     if e is not None:
         ok = (not isinstance(e, (str, bytes)) and hasattr(e, "__len__") and len(e) == 3
-              and all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-                      and math.isfinite(v) and v > 0 for v in e))
+              and all(finite_number(v) and v > 0 for v in e))
         if not ok:
             raise ConfigError(f"{what}: its extents must be three finite lengths > 0 m, got {e!r}")
         return

@@ -57,7 +57,7 @@ from typing import Any, Optional
 import numpy as np
 
 from gkb.cluster import DEFAULT_TARGET, DEFAULT_TOL, FEATURE_BLOCKS, condense_grasps
-from gkb.errors import ConfigError, GkbError
+from gkb.errors import ConfigError, GkbError, finite_number, whole_number
 from gkb.gkbtypes import (
     DEFAULT_RANGES,
     DEFAULT_THRESHOLDS,
@@ -108,9 +108,7 @@ class ClusterConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        def whole(v) -> bool:
-            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
+        whole = whole_number
         ks = self.ks
         if isinstance(ks, (str, bytes)) or not hasattr(ks, "__len__") or not len(ks) or not all(
                 whole(k) and k >= 2 for k in ks):
@@ -159,10 +157,9 @@ class TrainConfig:
             raise ConfigError(f"train.progress must be one of {', '.join(PROGRESS)}, got '{self.progress}'")
         if not (isinstance(self.share, bool) or self.share == "auto"):
             raise ConfigError(f"train.share must be auto, true or false, got '{self.share}'")
-        if not (isinstance(self.log_every_s, (int, float)) and not isinstance(self.log_every_s, bool)
-                and math.isfinite(self.log_every_s) and self.log_every_s > 0):
+        if not (finite_number(self.log_every_s) and self.log_every_s > 0):
             raise ConfigError(f"train.log_every_s must be a finite number > 0 s, got {self.log_every_s}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+        if not whole_number(self.seed) or self.seed < 0:
             raise ConfigError(f"train.seed must be a whole number >= 0, got {self.seed!r}")
         only = self.only
         if only is not None and not isinstance(only, str) and not (

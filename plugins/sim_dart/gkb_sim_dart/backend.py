@@ -40,7 +40,7 @@ import dartpy as dart
 import numpy as np
 
 from gkb.decompose import box_pose, cylinder_pose
-from gkb.errors import BackendError, ConfigError, one_line
+from gkb.errors import BackendError, ConfigError, finite_number, one_line, whole_number
 from gkb.grasp import Contact
 from gkb.hand import HandModel
 from gkb.resources import hand_asset
@@ -70,11 +70,8 @@ DEFAULTS: dict[str, Any] = {
 
 def _check_numbers(opt: dict) -> None:
     """The numeric options: a ConfigError naming the one that is no number of its range."""
-    def number(v) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
     v = opt["max_hull_vertices"]
-    if isinstance(v, bool) or not isinstance(v, int) or not 4 <= v <= 10000:
+    if not whole_number(v) or not 4 <= v <= 10000:
         raise ConfigError(f"sim.max_hull_vertices must be a whole number from 4 to 10000, got {v!r}")
     # (key, may be null, must be > 0 rather than >= 0)
     for key, optional, strict in (("hull_tolerance", False, False), ("servo_gain", False, True),
@@ -83,7 +80,7 @@ def _check_numbers(opt: dict) -> None:
         v = opt[key]
         if v is None and optional:
             continue
-        if not (number(v) and (v > 0 if strict else v >= 0)):
+        if not (finite_number(v) and (v > 0 if strict else v >= 0)):
             raise ConfigError(f"sim.{key} must be a finite number {'> 0' if strict else '>= 0'}"
                               f"{' or null' if optional else ''}, got {v!r}")
 
