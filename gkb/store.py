@@ -75,7 +75,7 @@ from typing import Iterator, Mapping
 import numpy as np
 
 from gkb import __version__
-from gkb.errors import GkbError, one_line
+from gkb.errors import GkbError, one_line, whole_number
 from gkb.fileio import atomic_write
 from gkb.gkbtypes import ForceTable, ObjectType, grasp_from_dict, grasp_to_dict
 from gkb.transforms import is_rigid
@@ -291,7 +291,7 @@ def _nums(a) -> list:
 
 
 def _holds(have: list, want: list) -> bool:
-    """Whether the sorted values ``have`` hold the sorted values ``want``, repeats counted."""
+    """Whether the values ``have`` hold the values ``want``, repeats counted."""
     from collections import Counter
 
     return not (Counter(want) - Counter(have))
@@ -1044,7 +1044,7 @@ class GraspStore:
 
     def get_type(self, type_id: int) -> ObjectType:
         """The type ``type_id``."""
-        if isinstance(type_id, bool) or not isinstance(type_id, (int, np.integer)):
+        if not whole_number(type_id):
             raise self._error(f"object type ids are whole numbers, not {type_id!r}")
 
         def go():
@@ -1368,8 +1368,8 @@ class GraspStore:
                         if take and report.skipped:
                             report.force_overlap = True
                         if not types and take:  # a table alone: imported already if the store holds it all
-                            have = {k: sorted(v) for k, v in current.cells().items()}
-                            take = not all(_holds(have.get(k, []), sorted(v)) for k, v in ft.cells().items())
+                            have = current.cells()
+                            take = not all(_holds(have.get(k, []), v) for k, v in ft.cells().items())
                         for (m, b), forces in ft.cells().items():
                             if not take:
                                 break
